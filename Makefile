@@ -1,0 +1,28 @@
+# Two entry points for a fresh machine (Python >= 3.10 and make):
+#   make demo   - set up, run the main job, print a summary and write a plot
+#   make test   - set up and run the whole test suite
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+OUT    ?= out
+
+.PHONY: demo test bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@
+
+demo: $(VENV)/.installed
+	@mkdir -p $(OUT)
+	$(VENV)/bin/companion scan examples/scans/room-360deg-154beams.csv --plot $(OUT)/demo-scan.png
+
+test: $(VENV)/.installed
+	$(PY) -m pytest
+
+bench: $(VENV)/.installed
+	$(PY) benchmarks/planner.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache
