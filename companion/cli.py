@@ -1,0 +1,167 @@
+"""The ``companion`` command.
+
+``companion scan FILE [--params P] [--json] [--plot OUT.png] [--scan K]`` runs the planner
+on one recorded scan: which obstacles it recognised, which safety zones it found, which
+it chose and the heading it would steer — for a user asking "why did the boat turn
+there?".  Bad arguments and files give one line on stderr and exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from dataclasses import replace
+from typing import Any, Sequence
+
+from companion.frames import signed_bearing_deg
+from companion.io.params import CompanionParams, ParamsError, load_params
+from companion.io.scan_csv import RecordedScan, ScanFileError, read_scan
+from companion.perception.obstacles import ScanError
+from companion.planning.safety_zone import ScanPlan, plan_scan
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, status 2
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _in_file_convention(angle_deg: float, first_angle_deg: float) -> float:
+    """An unwrapped planner angle expressed in the file's own range of angles."""
+    return round(first_angle_deg + (angle_deg - first_angle_deg) % 360.0, 6)
+
+
+def plan_to_dict(plan: ScanPlan, scan: RecordedScan, params: CompanionParams) -> dict[str, Any]:
+    """The JSON object of ``companion scan --json``."""
+    a0 = float(scan.angles_ccw_deg[0])
+    detect = params.safety_zone.detection_range_m
+    obstacles = [
+        {
+            "start_deg": _in_file_convention(o.start_ccw_deg, a0),
+            "end_deg": _in_file_convention(o.end_ccw_deg, a0),
+            "range_m": round(o.range_m, 4),
+            "min_range_m": round(o.min_range_m, 4),
+            "n_beams": o.n_beams,
+            "in_detection_range": o.range_m <= detect,
+        }
+        for o in plan.obstacles
+    ]
+    zones = [
+        {
+            "start_deg": _in_file_convention(z.start_ccw_deg, a0),
+            "end_deg": _in_file_convention(z.end_ccw_deg, a0),
+            "start_range_m": None if z.start_range_m is None else round(z.start_range_m, 4),
+            "end_range_m": None if z.end_range_m is None else round(z.end_range_m, 4),
+            "width_deg": round(z.width_deg, 6),
+        }
+        for z in plan.zones
+    ]
+    rec = plan.recognition
+    unseen = None
+    if not rec.full_circle:
+        unseen = {"start_deg": float(scan.angles_ccw_deg[-1]), "end_deg": float(scan.angles_ccw_deg[0])}
+    if plan.obstacle_in_range:
+        mode = "avoid" if plan.chosen_zone is not None else "blocked"
+    else:
+        mode = "waypoint"
+    return {
+        "file": scan.path,
+        "scan": scan.scan_index,
+        "n_beams": int(scan.angles_ccw_deg.size),
+        "full_circle": rec.full_circle,
+        "unseen_sector": unseen,
+        "obstacles": obstacles,
+        "zones": zones,
+        "chosen_zone": plan.chosen_zone,
+        "desired_bearing_deg": None if plan.desired_bearing_deg is None else round(signed_bearing_deg(plan.desired_bearing_deg), 6),
+        "nearest_obstacle_m": None if plan.nearest_obstacle_m is None else round(plan.nearest_obstacle_m, 4),
+        "mode": mode,
+        "heading_weighting": params.safety_zone.heading_weighting,
+        "warnings": list(scan.warnings),
+    }
+
+
+def _summary(d: dict[str, Any]) -> str:
+    fov = "360°" if d["full_circle"] else f"{d['unseen_sector']['end_deg']:g}..{d['unseen_sector']['start_deg']:g}° (rest unseen)"
+    out = [f"scan {d['scan']} of {d['file']}: {d['n_beams']} beams, field of view {fov}"]
+    out += [f"warning: {w}" for w in d["warnings"]]
+    out.append(f"obstacles: {len(d['obstacles'])} (angles CCW from the bow, as in the file)")
+    for i, o in enumerate(d["obstacles"]):
+        tag = "" if o["in_detection_range"] else "  (beyond detection range)"
+        out.append(f"  #{i:<2} {o['start_deg']:8.2f} -> {o['end_deg']:8.2f} deg  range {o['range_m']:6.2f} m{tag}")
+    out.append(f"safety zones: {len(d['zones'])}")
+    for i, z in enumerate(d["zones"]):
+        mark = " <- chosen (widest)" if i == d["chosen_zone"] else ""
+        sr = "unseen" if z["start_range_m"] is None else f"{z['start_range_m']:.2f} m"
+        er = "unseen" if z["end_range_m"] is None else f"{z['end_range_m']:.2f} m"
+        out.append(f"  #{i:<2} {z['start_deg']:8.2f} -> {z['end_deg']:8.2f} deg  width {z['width_deg']:6.1f} deg  bounded by {sr} / {er}{mark}")
+    b = d["desired_bearing_deg"]
+    if b is None:
+        out.append("desired bearing: none (no safety zone: the boat would stop)")
+    else:
+        side = "ahead" if abs(b) < 1e-9 else ("to starboard" if b > 0 else "to port")
+        out.append(f"desired bearing: {b:+.1f} deg clockwise from the bow ({abs(b):.1f} deg {side}), eq. 11 {d['heading_weighting']}")
+    mode = {"avoid": "avoid (an obstacle is inside the detection range)",
+            "blocked": "blocked (obstacles in range and no zone)",
+            "waypoint": "waypoint following (nothing inside the detection range)"}[d["mode"]]
+    out.append(f"mode (Fig. 10): {mode}")
+    return "\n".join(out)
+
+
+def _cmd_scan(args: argparse.Namespace) -> int:
+    try:
+        params = load_params(args.params)
+        if args.heading_weighting:
+            params = replace(params, safety_zone=replace(params.safety_zone, heading_weighting=args.heading_weighting))
+        scan = read_scan(args.file, args.scan)
+        plan = plan_scan(scan.angles_ccw_deg, scan.ranges_m, params.obstacles, params.safety_zone)
+    except (ParamsError, ScanFileError) as exc:
+        print(f"companion scan: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ScanError as exc:
+        print(f"companion scan: error: {args.file}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    d = plan_to_dict(plan, scan, params)
+    if args.plot:
+        from companion.viz import plot_scan
+
+        title = f"{args.file} (scan {scan.scan_index})"
+        try:
+            path = plot_scan(plan, scan.angles_ccw_deg, scan.ranges_m, args.plot, title, params.safety_zone.detection_range_m)
+        except OSError as exc:
+            print(f"companion scan: error: cannot write the plot {args.plot}: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        d["plot"] = str(path)
+    if args.json:
+        print(json.dumps(d))
+    else:
+        print(_summary(d))
+        if args.plot:
+            print(f"plot: {d['plot']}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="companion", description="MAVLink companion autopilot for twin-thruster boats.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    scan = sub.add_parser("scan", help="run the safety-zone planner on one recorded LiDAR scan")
+    scan.add_argument("file", help="CSV with header angle_deg,range_m (or scan,angle_deg,range_m); .gz accepted")
+    scan.add_argument("--params", help="parameter file (default: the shipped params/boat.toml)")
+    scan.add_argument("--json", action="store_true", help="print one JSON object")
+    scan.add_argument("--plot", metavar="OUT.png", help="draw the scan, obstacles, zones and heading (Fig. 9)")
+    scan.add_argument("--scan", type=int, default=None, metavar="K", help="which scan of a multi-scan recording (default: the first)")
+    scan.add_argument("--heading-weighting", choices=("text", "printed"), help="eq. 11 variant (overrides the params file)")
+    scan.set_defaults(func=_cmd_scan)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Heading PID (section 3.2, eq. 1-2, Table 2), in degrees and thrust percent.
+
+::
+
+    e = ψd - ψ                       # eq. 1, wrapped to [-180, 180)
+    n = kp·e + ki·∫e dt + kd·ė       # eq. 2
+
+The paper's gains (Table 2: kp = 0.45, ki = 0.01, kd = 0.2) take degrees of heading error
+and give thrust percent, so this controller runs in degrees throughout and its gains
+carry those units (STYLE.md §8).  Beyond the paper:
+
+- the error is wrapped, so a target of 350° from 10° is -20°, not +340°;
+- the integral is clamped (``integral_limit_pct`` bounds ki·∫e) and frozen while the
+  output saturates in the direction of the error (anti-windup);
+- by default the derivative acts on the measured heading (ė = -dψ/dt when ψd is
+  constant), so a jump of the target gives no derivative kick; with a gyro the measured
+  yaw rate is used directly.  ``derivative_on_measurement=False`` is the paper's form;
+- the output is limited to ±``output_limit_pct``.
+
+Time comes in as an argument (``t_s``, from message time stamps); the first step has no
+Δt and so no integral or derivative term.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.frames import wrap_180_deg
+
+
+class PidInputError(ValueError):
+    """A non-finite input, or time going backwards."""
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingGains:
+    """Gains and limits of the heading PID (Table 2 defaults)."""
+
+    kp_pct_per_deg: float = 0.45  # Table 2
+    ki_pct_per_deg_s: float = 0.01  # Table 2
+    kd_pct_s_per_deg: float = 0.2  # Table 2
+    output_limit_pct: float = 100.0
+    integral_limit_pct: float = 20.0
+    derivative_on_measurement: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("kp_pct_per_deg", "ki_pct_per_deg_s", "kd_pct_s_per_deg", "output_limit_pct", "integral_limit_pct"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise PidInputError(f"{name} must be finite and >= 0, got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class PidState:
+    integral_deg_s: float = 0.0
+    prev_t_s: float | None = None
+    prev_error_deg: float | None = None
+    prev_heading_deg: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class PidOutput:
+    """The controller's output and its terms (logged for tuning)."""
+
+    output_pct: float
+    error_deg: float
+    p_pct: float
+    i_pct: float
+    d_pct: float
+    saturated: bool
+
+
+def heading_pid_step(
+    state: PidState,
+    target_deg: float,
+    heading_deg: float,
+    t_s: float,
+    gains: HeadingGains,
+    yaw_rate_deg_s: float | None = None,
+) -> tuple[PidState, PidOutput]:
+    """One step of the heading PID.
+
+    Parameters
+    ----------
+    state : PidState
+        The previous step's state (``PidState()`` to start).
+    target_deg, heading_deg : float
+        Desired heading ψd and measured heading ψ, clockwise from north.
+    t_s : float
+        Time of the measurement, seconds (monotonic; from message time stamps).
+    gains : HeadingGains
+    yaw_rate_deg_s : float, optional
+        Measured yaw rate (clockwise positive), used for the derivative on measurement.
+
+    Returns
+    -------
+    (PidState, PidOutput)
+        ``output_pct`` > 0 asks for a clockwise turn (more port thrust, see the mixer).
+    """
+    for name, value in (("target_deg", target_deg), ("heading_deg", heading_deg), ("t_s", t_s)):
+        if not math.isfinite(value):
+            raise PidInputError(f"{name} must be finite, got {value}")
+    error_deg = float(wrap_180_deg(target_deg - heading_deg))  # eq. 1
+    dt_s = None
+    if state.prev_t_s is not None:
+        dt_s = t_s - state.prev_t_s
+        if dt_s < 0.0:
+            raise PidInputError(f"time went backwards: dt = {dt_s} s")
+        if dt_s == 0.0:
+            dt_s = None
+
+    p_pct = gains.kp_pct_per_deg * error_deg
+    d_pct = 0.0
+    if gains.derivative_on_measurement:
+        if yaw_rate_deg_s is not None:
+            d_pct = -gains.kd_pct_s_per_deg * yaw_rate_deg_s
+        elif dt_s is not None and state.prev_heading_deg is not None:
+            rate = float(wrap_180_deg(heading_deg - state.prev_heading_deg)) / dt_s
+            d_pct = -gains.kd_pct_s_per_deg * rate
+    elif dt_s is not None and state.prev_error_deg is not None:
+        d_pct = gains.kd_pct_s_per_deg * float(wrap_180_deg(error_deg - state.prev_error_deg)) / dt_s
+
+    integral = state.integral_deg_s
+    if dt_s is not None and gains.ki_pct_per_deg_s > 0.0:
+        candidate = integral + error_deg * dt_s
+        limit = gains.integral_limit_pct / gains.ki_pct_per_deg_s
+        candidate = min(max(candidate, -limit), limit)
+        unsat = p_pct + gains.ki_pct_per_deg_s * candidate + d_pct
+        pushing_out = abs(unsat) > gains.output_limit_pct and unsat * error_deg > 0.0
+        if not pushing_out:
+            integral = candidate
+    i_pct = gains.ki_pct_per_deg_s * integral
+
+    total = p_pct + i_pct + d_pct  # eq. 2
+    limit_pct = gains.output_limit_pct
+    output = min(max(total, -limit_pct), limit_pct)
+    new_state = PidState(integral, t_s, error_deg, heading_deg)
+    return new_state, PidOutput(output, error_deg, p_pct, i_pct, d_pct, output != total)

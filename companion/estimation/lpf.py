@@ -1,0 +1,97 @@
+"""The paper's GPS low-pass filter (eq. 6-7) and speed estimate (eq. 12).
+
+Each GPS fix (10 Hz on PASS Mk. I) goes through a first-order low-pass filter::
+
+    x̂_k = α·x̂_{k-1} + (1 - α)·x_k          # eq. 6
+    ŷ_k = α·ŷ_{k-1} + (1 - α)·y_k          # eq. 7
+
+with α = 0.8 (section 3.3).  The first fix initialises the filter.  The boat's speed is
+estimated from consecutive positions, U_k = sqrt((Δx/Δt)² + (Δy/Δt)²) (eq. 12).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+class FilterInputError(ValueError):
+    """A non-finite position, a bad α or a non-increasing time stamp."""
+
+
+@dataclass(frozen=True, slots=True)
+class GpsFilterParams:
+    """The GPS low-pass filter's constant and the GPS rate it was tuned for (section 3.3)."""
+
+    alpha: float = 0.8
+    rate_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.alpha < 1.0:
+            raise FilterInputError(f"alpha must be in [0, 1), got {self.alpha}")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
+            raise FilterInputError(f"rate_hz must be > 0, got {self.rate_hz}")
+
+
+@dataclass(frozen=True, slots=True)
+class LpfState:
+    """Filtered position in the local NED frame, or ``None`` before the first fix."""
+
+    north_m: float | None = None
+    east_m: float | None = None
+
+
+def lpf_step(state: LpfState, north_m: float, east_m: float, alpha: float) -> LpfState:
+    """One step of the low-pass filter of eq. 6-7.
+
+    Parameters
+    ----------
+    state : LpfState
+        The previous estimate x̂_{k-1}, ŷ_{k-1} (empty before the first fix).
+    north_m, east_m : float
+        The new measured position x_k, y_k.
+    alpha : float
+        Filter constant α in [0, 1); 0.8 in the paper.
+    """
+    if not 0.0 <= alpha < 1.0:
+        raise FilterInputError(f"alpha must be in [0, 1), got {alpha}")
+    if not (math.isfinite(north_m) and math.isfinite(east_m)):
+        raise FilterInputError(f"position must be finite, got ({north_m}, {east_m})")
+    if state.north_m is None or state.east_m is None:
+        return LpfState(north_m, east_m)
+    return LpfState(
+        alpha * state.north_m + (1.0 - alpha) * north_m,  # eq. 6
+        alpha * state.east_m + (1.0 - alpha) * east_m,  # eq. 7
+    )
+
+
+class PositionLpf:
+    """A small stateful wrapper of :func:`lpf_step` for a stream of fixes."""
+
+    def __init__(self, alpha: float = 0.8) -> None:
+        if not 0.0 <= alpha < 1.0:
+            raise FilterInputError(f"alpha must be in [0, 1), got {alpha}")
+        self.alpha = alpha
+        self.state = LpfState()
+
+    def update(self, north_m: float, east_m: float) -> tuple[float, float]:
+        self.state = lpf_step(self.state, north_m, east_m, self.alpha)
+        return float(self.state.north_m), float(self.state.east_m)  # type: ignore[arg-type]
+
+    def reset(self) -> None:
+        self.state = LpfState()
+
+
+def speed_from_fixes(
+    prev_north_m: float, prev_east_m: float, prev_t_s: float, north_m: float, east_m: float, t_s: float
+) -> float:
+    """Speed over ground from two consecutive positions (eq. 12), m/s.
+
+    Raises
+    ------
+    FilterInputError
+        If the time stamps do not increase.
+    """
+    dt_s = t_s - prev_t_s
+    if not dt_s > 0.0:
+        raise FilterInputError(f"time stamps must increase, got dt = {dt_s} s")
+    return math.hypot((north_m - prev_north_m) / dt_s, (east_m - prev_east_m) / dt_s)  # eq. 12

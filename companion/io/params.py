@@ -1,0 +1,283 @@
+"""Loading and validating the companion's parameter file (``params/boat.toml``).
+
+Every key is declared in :data:`SCHEMA` with its type, range and, for scalars, the
+≤ 16-character name under which a ground station sees it.  Loading is all or nothing:
+unknown sections or keys, wrong types, out-of-range values and inconsistent groups (an
+n0 schedule whose rows differ in length) raise :class:`ParamsError` naming the file, the
+line and the reason, and no value is applied.  Keys left out take their defaults.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+from companion.control.mixer import BaseThrustSchedule, SpeedTable, ThrustLimits
+from companion.control.pid import HeadingGains
+from companion.estimation.lpf import GpsFilterParams
+from companion.perception.obstacles import ObstacleParams
+from companion.planning.guidance import GuidanceParams
+from companion.planning.safety_zone import ZoneParams
+from companion.types import BoatDims
+
+
+class ParamsError(ValueError):
+    """A parameter file that cannot be applied.
+
+    Attributes
+    ----------
+    path : str
+    line : int or None
+    reason : str
+    """
+
+    def __init__(self, path: str, line: int | None, reason: str) -> None:
+        self.path, self.line, self.reason = path, line, reason
+        where = f"{path}:{line}" if line is not None else path
+        super().__init__(f"{where}: {reason}")
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustParams:
+    limits: ThrustLimits = ThrustLimits()
+    schedule: BaseThrustSchedule = BaseThrustSchedule()
+
+
+@dataclass(frozen=True, slots=True)
+class CompanionParams:
+    """All the companion's parameters, one frozen dataclass per stage."""
+
+    boat: BoatDims = BoatDims()
+    heading_pid: HeadingGains = HeadingGains()
+    gps_filter: GpsFilterParams = GpsFilterParams()
+    guidance: GuidanceParams = GuidanceParams()
+    obstacles: ObstacleParams = ObstacleParams()
+    safety_zone: ZoneParams = ZoneParams()
+    thrust: ThrustParams = ThrustParams()
+    speed_table: SpeedTable = SpeedTable()
+
+
+@dataclass(frozen=True, slots=True)
+class Spec:
+    """Declaration of one key: kind, inclusive range, choices and ground-station name."""
+
+    kind: str  # "float", "bool", "str", "floats", "sectors"
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] = ()
+    gcs_name: str | None = None
+    attr: str | None = None  # field name in the stage dataclass, when it differs
+
+
+SCHEMA: dict[str, dict[str, Spec]] = {
+    "boat": {
+        "length_m": Spec("float", 0.1, 50.0),
+        "width_m": Spec("float", 0.05, 20.0),
+        "height_m": Spec("float", 0.01, 20.0),
+        "draft_m": Spec("float", 0.0, 10.0),
+    },
+    "heading_pid": {
+        "kp_pct_per_deg": Spec("float", 0.0, 10.0, gcs_name="HDG_KP"),
+        "ki_pct_per_deg_s": Spec("float", 0.0, 10.0, gcs_name="HDG_KI"),
+        "kd_pct_s_per_deg": Spec("float", 0.0, 10.0, gcs_name="HDG_KD"),
+        "output_limit_pct": Spec("float", 0.0, 100.0, gcs_name="HDG_OUT_MAX"),
+        "integral_limit_pct": Spec("float", 0.0, 100.0, gcs_name="HDG_I_MAX"),
+        "derivative_on_measurement": Spec("bool", gcs_name="HDG_D_ON_MEAS"),
+    },
+    "gps_filter": {
+        "alpha": Spec("float", 0.0, 0.999, gcs_name="LPF_ALPHA"),
+        "rate_hz": Spec("float", 0.1, 100.0),
+    },
+    "guidance": {
+        "arrival_radius_m": Spec("float", 0.1, 100.0, gcs_name="WP_ARRIVE_M"),
+        "projection": Spec("str", choices=("auto", "utmk", "utm")),
+    },
+    "obstacles": {
+        "eta1_deg": Spec("float", 0.0, 90.0, gcs_name="OBS_ETA1_DEG"),
+        "eta2_m": Spec("float", 0.001, 10.0, gcs_name="OBS_ETA2_M"),
+        "range_min_m": Spec("float", 0.0, 10.0, gcs_name="OBS_RMIN_M"),
+        "range_max_m": Spec("float", 0.1, 200.0, gcs_name="OBS_RMAX_M"),
+        "mask_sectors_ccw_deg": Spec("sectors"),
+        "split_spread_failures": Spec("bool", gcs_name="OBS_SPLIT"),
+    },
+    "safety_zone": {
+        "detection_range_m": Spec("float", 0.1, 200.0, gcs_name="ZONE_DETECT_M"),
+        "heading_weighting": Spec("str", choices=("text", "printed")),
+    },
+    "thrust": {
+        "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),
+        "max_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MAX_PCT"),
+        "n0_distances_m": Spec("floats", 0.0, 200.0),
+        "n0_pct": Spec("floats", -100.0, 100.0),
+    },
+    "speed_table": {
+        "thrust_pct": Spec("floats", -100.0, 100.0),
+        "speed_m_s": Spec("floats", 0.0, 20.0),
+    },
+}
+
+_THRUST_KEYS = {"min_pct": ("limits", "min_pct"), "max_pct": ("limits", "max_pct"),
+                "n0_distances_m": ("schedule", "distances_m"), "n0_pct": ("schedule", "n0_pct")}
+
+
+def _locate(text: str) -> dict[tuple[str, str | None], int]:
+    """Line numbers of section headers (key None) and of ``key =`` lines, 1-based."""
+    where: dict[tuple[str, str | None], int] = {}
+    section = ""
+    header = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-]+)\s*\]")
+    assignment = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
+    for number, line in enumerate(text.splitlines(), start=1):
+        m = header.match(line)
+        if m:
+            section = m.group(1)
+            where.setdefault((section, None), number)
+            continue
+        m = assignment.match(line)
+        if m:
+            where.setdefault((section, m.group(1)), number)
+    return where
+
+
+def _check_value(spec: Spec, value: Any, where: str) -> Any:
+    """Type and range check one value; return it converted.  Raises ValueError(reason)."""
+    def in_range(x: float) -> float:
+        if not math.isfinite(x):
+            raise ValueError(f"{where} must be finite, got {x}")
+        if (spec.lo is not None and x < spec.lo) or (spec.hi is not None and x > spec.hi):
+            raise ValueError(f"{where} = {x} is outside [{spec.lo}, {spec.hi}]")
+        return float(x)
+
+    if spec.kind == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where} must be a number, got {value!r}")
+        return in_range(float(value))
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"{where} must be true or false, got {value!r}")
+        return value
+    if spec.kind == "str":
+        if not isinstance(value, str) or value not in spec.choices:
+            raise ValueError(f"{where} must be one of {', '.join(map(repr, spec.choices))}, got {value!r}")
+        return value
+    if spec.kind == "floats":
+        if not isinstance(value, list) or not value:
+            raise ValueError(f"{where} must be a non-empty list of numbers, got {value!r}")
+        for x in value:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise ValueError(f"{where} must be a list of numbers, got element {x!r}")
+        return tuple(in_range(float(x)) for x in value)
+    if spec.kind == "sectors":
+        if not isinstance(value, list):
+            raise ValueError(f"{where} must be a list of [start_deg, end_deg] pairs, got {value!r}")
+        out = []
+        for pair in value:
+            if (not isinstance(pair, list) or len(pair) != 2
+                    or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in pair)):
+                raise ValueError(f"{where} must be a list of [start_deg, end_deg] pairs, got element {pair!r}")
+            out.append((float(pair[0]), float(pair[1])))
+        return tuple(out)
+    raise ValueError(f"unknown kind {spec.kind!r}")  # pragma: no cover - schema error
+
+
+def params_from_mapping(data: dict[str, Any], path: str = "<params>", text: str = "",
+                        base: CompanionParams | None = None) -> CompanionParams:
+    """Validate a parsed mapping of sections and build :class:`CompanionParams` from it."""
+    lines = _locate(text)
+    base = base if base is not None else CompanionParams()
+    if not isinstance(data, dict):
+        raise ParamsError(path, None, "the file must be a table of sections")
+    stages: dict[str, Any] = {}
+    for section, entries in data.items():
+        if section not in SCHEMA:
+            known = ", ".join(SCHEMA)
+            raise ParamsError(path, lines.get((section, None)), f"unknown section [{section}] (known: {known})")
+        if not isinstance(entries, dict):
+            raise ParamsError(path, lines.get((section, None)), f"{section} must be a [{section}] table")
+        changes: dict[str, Any] = {}
+        for key, value in entries.items():
+            spec = SCHEMA[section].get(key)
+            line = lines.get((section, key), lines.get((section, None)))
+            if spec is None:
+                known = ", ".join(SCHEMA[section])
+                raise ParamsError(path, line, f"unknown key {section}.{key} (known: {known})")
+            try:
+                changes[key] = _check_value(spec, value, f"{section}.{key}")
+            except ValueError as exc:
+                raise ParamsError(path, line, str(exc)) from None
+        try:
+            stages[section] = _build_stage(getattr(base, section), section, changes)
+        except ValueError as exc:
+            raise ParamsError(path, lines.get((section, None)), f"[{section}]: {exc}") from None
+    try:
+        params = replace(base, **stages)
+        _check_across(params)
+    except ValueError as exc:
+        raise ParamsError(path, None, str(exc)) from None
+    return params
+
+
+def _build_stage(current: Any, section: str, changes: dict[str, Any]) -> Any:
+    if section == "thrust":
+        limits = {attr: v for k, v in changes.items() for part, attr in [_THRUST_KEYS[k]] if part == "limits"}
+        sched = {attr: v for k, v in changes.items() for part, attr in [_THRUST_KEYS[k]] if part == "schedule"}
+        return ThrustParams(replace(current.limits, **limits), replace(current.schedule, **sched))
+    return replace(current, **changes)
+
+
+def _check_across(p: CompanionParams) -> None:
+    if p.safety_zone.detection_range_m > p.obstacles.range_max_m:
+        raise ValueError(
+            f"safety_zone.detection_range_m ({p.safety_zone.detection_range_m}) exceeds "
+            f"obstacles.range_max_m ({p.obstacles.range_max_m}): nothing could be seen that far"
+        )
+
+
+def load_params(path: str | Path | None = None) -> CompanionParams:
+    """Load and validate a parameter file (default: the shipped ``params/boat.toml``)."""
+    if path is None:
+        from params import DEFAULT_PARAMS_PATH
+
+        path = DEFAULT_PARAMS_PATH
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ParamsError(str(p), None, "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParamsError(str(p), None, f"cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise ParamsError(str(p), int(m.group(1)) if m else None, f"not valid TOML: {exc}") from None
+    return params_from_mapping(data, str(p), text)
+
+
+def gcs_parameters(params: CompanionParams) -> dict[str, float]:
+    """The scalar parameters as a ground station sees them: {GCS name: value}."""
+    out: dict[str, float] = {}
+    for section, keys in SCHEMA.items():
+        stage = getattr(params, section)
+        for key, spec in keys.items():
+            if spec.gcs_name is None:
+                continue
+            if section == "thrust":
+                part, attr = _THRUST_KEYS[key]
+                value = getattr(getattr(stage, part), attr)
+            else:
+                value = getattr(stage, key)
+            out[spec.gcs_name] = float(value)
+    return out
+
+
+__all__ = [
+    "CompanionParams", "ParamsError", "SCHEMA", "Spec", "ThrustParams",
+    "gcs_parameters", "load_params", "params_from_mapping",
+]

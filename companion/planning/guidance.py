@@ -1,0 +1,127 @@
+"""Waypoint guidance (section 3.3, eq. 5) and a mission as an ordered list of waypoints.
+
+The desired heading towards a waypoint is the bearing from the boat to it in the local NED
+frame (the paper converts both to UTM-K first and takes ψd = atan((y_wp - y_s)/(x_wp - x_s)),
+with x north and y east).  ``atan2`` makes all four quadrants work::
+
+    ψd = atan2(y_wp - y_s, x_wp - x_s)      # eq. 5, clockwise from north
+
+A waypoint is reached inside a 2.5 m radius, about twice the boat's length (Fossen 2002).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+
+class MissionError(ValueError):
+    """An empty mission, a bad waypoint or a bad radius."""
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceParams:
+    """Arrival radius (section 3.3) and the grid used for local coordinates."""
+
+    arrival_radius_m: float = 2.5
+    projection: str = "auto"  # "auto" (UTM-K in Korea, UTM elsewhere), "utmk" or "utm"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.arrival_radius_m) and self.arrival_radius_m > 0.0):
+            raise MissionError(f"arrival_radius_m must be > 0, got {self.arrival_radius_m}")
+        if self.projection not in ("auto", "utmk", "utm"):
+            raise MissionError(f"projection must be 'auto', 'utmk' or 'utm', got {self.projection!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Waypoint:
+    """A waypoint in the local NED frame; ``radius_m`` overrides the default arrival radius."""
+
+    north_m: float
+    east_m: float
+    radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.north_m) and math.isfinite(self.east_m)):
+            raise MissionError(f"waypoint position must be finite, got ({self.north_m}, {self.east_m})")
+        if self.radius_m is not None and not self.radius_m > 0.0:
+            raise MissionError(f"waypoint radius must be > 0 m, got {self.radius_m}")
+
+
+def bearing_to_deg(north_m: float, east_m: float, target_north_m: float, target_east_m: float) -> float:
+    """Bearing from a position to a target, clockwise from north, in [0, 360) (eq. 5)."""
+    bearing = math.degrees(math.atan2(target_east_m - east_m, target_north_m - north_m))  # eq. 5
+    return bearing % 360.0
+
+
+def distance_m(north_m: float, east_m: float, target_north_m: float, target_east_m: float) -> float:
+    """Horizontal distance between two local NED points."""
+    return math.hypot(target_north_m - north_m, target_east_m - east_m)
+
+
+def has_arrived(north_m: float, east_m: float, waypoint: Waypoint, default_radius_m: float = 2.5) -> bool:
+    """Whether the boat is inside the waypoint's arrival circle (strictly inside the radius)."""
+    radius_m = waypoint.radius_m if waypoint.radius_m is not None else default_radius_m
+    if not radius_m > 0.0:
+        raise MissionError(f"arrival radius must be > 0 m, got {radius_m}")
+    return distance_m(north_m, east_m, waypoint.north_m, waypoint.east_m) < radius_m
+
+
+@dataclass(frozen=True, slots=True)
+class Mission:
+    """An ordered list of waypoints."""
+
+    waypoints: tuple[Waypoint, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.waypoints) == 0:
+            raise MissionError("a mission needs at least one waypoint")
+
+    @classmethod
+    def from_points(cls, points_ned_m, radius_m: float | None = None) -> "Mission":
+        return cls(tuple(Waypoint(float(n), float(e), radius_m) for n, e in points_ned_m))
+
+    def __len__(self) -> int:
+        return len(self.waypoints)
+
+
+@dataclass(frozen=True, slots=True)
+class MissionProgress:
+    """Where the boat is in a mission: the index of the waypoint being followed."""
+
+    index: int = 0
+    complete: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceOutput:
+    progress: MissionProgress
+    desired_heading_deg: float | None  # None once the mission is complete
+    distance_to_waypoint_m: float | None
+    arrived_at: int | None  # index of the waypoint reached in this step, if any
+
+
+def guidance_step(
+    progress: MissionProgress, mission: Mission, north_m: float, east_m: float, arrival_radius_m: float = 2.5
+) -> GuidanceOutput:
+    """Advance through the mission and give the heading to the current waypoint.
+
+    At most one waypoint is passed per step, so each arrival is reported.
+    """
+    if progress.complete:
+        return GuidanceOutput(progress, None, None, None)
+    if not 0 <= progress.index < len(mission):
+        raise MissionError(f"waypoint index {progress.index} outside a mission of {len(mission)}")
+    arrived_at = None
+    wp = mission.waypoints[progress.index]
+    if has_arrived(north_m, east_m, wp, arrival_radius_m):
+        arrived_at = progress.index
+        if progress.index + 1 >= len(mission):
+            return GuidanceOutput(replace(progress, complete=True), None, None, arrived_at)
+        progress = replace(progress, index=progress.index + 1)
+        wp = mission.waypoints[progress.index]
+    return GuidanceOutput(
+        progress,
+        bearing_to_deg(north_m, east_m, wp.north_m, wp.east_m),
+        distance_m(north_m, east_m, wp.north_m, wp.east_m),
+        arrived_at,
+    )

@@ -1,0 +1,48 @@
+"""The mode switch of Fig. 10: waypoint following, or the safety-zone heading.
+
+With no obstacle inside the detection range the boat steers for its waypoint (eq. 5);
+otherwise it steers into the chosen safety zone (eq. 11).  When obstacles are in range
+and no zone exists (boxed in, or only the unseen sector is open) the boat holds its
+heading and the base thrust drops to zero: ``blocked``.  Without a LiDAR (``plan`` is
+``None``) only the waypoint is followed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from companion.frames import wrap_360_deg
+from companion.planning.safety_zone import ScanPlan
+
+Mode = Literal["waypoint", "avoid", "blocked", "done"]
+
+
+@dataclass(frozen=True, slots=True)
+class HeadingDecision:
+    mode: Mode
+    desired_heading_deg: float | None  # clockwise from north, [0, 360); None when done
+    nearest_obstacle_m: float | None
+
+
+def select_heading(plan: ScanPlan | None, heading_deg: float, waypoint_heading_deg: float | None) -> HeadingDecision:
+    """Choose the desired heading (Fig. 10).
+
+    Parameters
+    ----------
+    plan : ScanPlan or None
+        The planner's view of the latest scan (None: no LiDAR).
+    heading_deg : float
+        Current heading, clockwise from north.
+    waypoint_heading_deg : float or None
+        Heading to the current waypoint (eq. 5); None when the mission is complete.
+    """
+    if plan is not None and plan.obstacle_in_range:
+        if plan.desired_bearing_deg is None:
+            return HeadingDecision("blocked", float(wrap_360_deg(heading_deg)), plan.nearest_obstacle_m)
+        return HeadingDecision(
+            "avoid", float(wrap_360_deg(heading_deg + plan.desired_bearing_deg)), plan.nearest_obstacle_m
+        )
+    nearest = plan.nearest_obstacle_m if plan is not None else None
+    if waypoint_heading_deg is None:
+        return HeadingDecision("done", None, nearest)
+    return HeadingDecision("waypoint", float(wrap_360_deg(waypoint_heading_deg)), nearest)

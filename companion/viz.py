@@ -1,0 +1,82 @@
+"""Pictures for people: the planner's view of one scan, in the style of the paper's Fig. 9.
+
+The boat sits at the centre with its bow up; port is to the left.  Blue points are the
+LiDAR returns, sectors are the recognised obstacles (red inside the detection range,
+green beyond it), pale wedges the safety zones (the chosen one darker), the red line the
+desired heading and the green line the current heading (the bow), as in Fig. 9.  A grey
+hatched wedge is the sector the scanner does not see.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from companion.planning.safety_zone import ScanPlan
+
+
+def _mpl_deg(angle_ccw_from_bow_deg: float) -> float:
+    """Matplotlib angles run CCW from +x; the bow points to +y."""
+    return 90.0 + angle_ccw_from_bow_deg
+
+
+def plot_scan(plan: ScanPlan, angles_ccw_deg, ranges_m, out_path: str | Path, title: str = "",
+              detection_range_m: float = 5.0) -> Path:
+    """Draw the plan of one scan to a PNG file and return its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Wedge
+
+    angles = np.asarray(angles_ccw_deg, dtype=float)
+    ranges = np.asarray(ranges_m, dtype=float)
+    finite = np.isfinite(ranges) & (ranges > 0)
+    r_show = float(np.nanmax(ranges[finite])) if finite.any() else detection_range_m
+    extent = max(detection_range_m, min(r_show, 3.0 * detection_range_m)) * 1.08
+
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    rec = plan.recognition
+    if not rec.full_circle:
+        a_first, a_last = float(angles[0]), float(angles[-1])
+        ax.add_patch(Wedge((0, 0), extent, _mpl_deg(a_last), _mpl_deg(a_first + 360.0), facecolor="0.85",
+                           edgecolor="0.6", hatch="//", alpha=0.6, label="unseen (unknown)"))
+    for i, z in enumerate(plan.zones):
+        chosen = i == plan.chosen_zone
+        ax.add_patch(Wedge((0, 0), detection_range_m, _mpl_deg(z.start_ccw_deg), _mpl_deg(z.end_ccw_deg),
+                           facecolor="tab:blue", alpha=0.28 if chosen else 0.08, edgecolor="tab:blue",
+                           linewidth=1.5 if chosen else 0.5, label="chosen safety zone" if chosen else None))
+    labelled: set[str] = set()
+    for o in rec.obstacles:
+        near = o.range_m <= detection_range_m
+        colour = "tab:red" if near else "tab:green"
+        label = ("obstacle in range" if near else "obstacle beyond range")
+        half = 0.5 * rec.spacing_deg
+        ax.add_patch(Wedge((0, 0), o.range_m, _mpl_deg(o.start_ccw_deg - half), _mpl_deg(o.end_ccw_deg + half),
+                           facecolor=colour, alpha=0.35, edgecolor=colour,
+                           label=label if label not in labelled else None))
+        labelled.add(label)
+    th = np.radians(angles[finite])
+    ax.scatter(-ranges[finite] * np.sin(th), ranges[finite] * np.cos(th), s=6, c="tab:blue", label="LiDAR returns", zorder=3)
+    ax.plot([0, 0], [0, 0.9 * extent], color="tab:green", linewidth=2, label="current heading (bow)")
+    if plan.desired_ccw_deg is not None:
+        t = math.radians(plan.desired_ccw_deg)
+        ax.plot([0, -0.9 * extent * math.sin(t)], [0, 0.9 * extent * math.cos(t)], color="tab:red", linewidth=2.5,
+                label=f"desired heading ({plan.desired_bearing_deg:+.1f}° cw)")
+    ax.add_patch(plt.Circle((0, 0), detection_range_m, fill=False, linestyle="--", color="0.4", linewidth=0.8))
+    ax.plot([-0.32, 0.32, 0.32, 0.0, -0.32, -0.32], [-0.6, -0.6, 0.35, 0.6, 0.35, -0.6], color="k", linewidth=1)
+    ax.set_xlim(-extent, extent)
+    ax.set_ylim(-extent, extent)
+    ax.set_aspect("equal")
+    ax.set_xlabel("to starboard (m)")
+    ax.set_ylabel("ahead (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8, framealpha=0.85)
+    ax.set_title(title or "Safety-zone planner")
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

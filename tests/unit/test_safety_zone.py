@@ -1,0 +1,333 @@
+"""Obstacle recognition (Fig. 7), safety zones (eq. 10), eq. 11 and the mode switch (Fig. 10)."""
+import gzip
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from companion.perception.obstacles import ObstacleParams, ScanError, recognise_obstacles, sort_beams
+from companion.planning.mode import select_heading
+from companion.planning.reference_loop import plan_scan_loop
+from companion.planning.safety_zone import SafetyZone, ZoneParams, ZoneParamsError, plan_scan, zone_heading_ccw_deg
+
+SHARED_LIDAR = Path(__file__).resolve().parents[3] / "shared" / "data" / "lidar"
+PAPER_RULES = ObstacleParams(split_spread_failures=False)
+
+
+def circle(n=360):
+    return np.arange(n) * 360.0 / n, np.full(n, np.nan)
+
+
+# --- recognition (Fig. 7) -------------------------------------------------------------
+
+def test_fig7_left_a_tight_run_is_one_obstacle():
+    a, r = circle()
+    r[40:50] = [3.0, 3.1, 2.9, 3.0, 3.05, 2.95, 3.0, 3.1, 2.9, 3.0]
+    (ob,) = recognise_obstacles(a, r).obstacles
+    assert (ob.start_ccw_deg, ob.end_ccw_deg, ob.n_beams) == (40.0, 49.0, 10)
+    assert ob.range_m == pytest.approx(3.0)  # d̄
+    assert ob.min_range_m == pytest.approx(2.9)
+
+
+def test_fig7_right_a_run_failing_the_spread_test_is_not_an_obstacle():
+    a, r = circle()
+    r[100:141] = 3.0 + 0.05 * np.arange(41)  # drifts smoothly from 3 m to 5 m: spread ±1 m > η2
+    assert recognise_obstacles(a, r, PAPER_RULES).obstacles == ()
+    # Our default cuts it into pieces of < η2 total variation, each a valid obstacle.
+    obs = recognise_obstacles(a, r).obstacles
+    assert len(obs) == 7
+    assert obs[0].start_ccw_deg == 100.0 and obs[-1].end_ccw_deg == 140.0
+    for ob in obs:
+        seg = r[ob.start_index : ob.end_index + 1]
+        assert np.max(np.abs(seg - seg.mean())) <= 0.3
+
+
+def test_range_jump_ends_a_run():
+    a, r = circle()
+    r[10:20] = 2.0
+    r[20:30] = 4.0  # adjacent, but 2 m further: another object
+    obs = recognise_obstacles(a, r).obstacles
+    assert [(o.start_ccw_deg, o.end_ccw_deg) for o in obs] == [(10.0, 19.0), (20.0, 29.0)]
+    assert [round(o.range_m, 6) for o in obs] == [2.0, 4.0]
+
+
+@pytest.mark.parametrize("n, eta1_beams", [(360, 2), (1440, 8), (8000, 44)])
+def test_eta1_is_an_angle(n, eta1_beams):
+    # η1 = 2° means "more than 2 beams" at 1°, "more than 8" at 0.25°, "more than 44" at 0.045°.
+    a, r = circle(n)
+    rec = recognise_obstacles(a, r)
+    assert rec.eta1_beams == eta1_beams
+    r[100 : 100 + eta1_beams] = 3.0
+    assert recognise_obstacles(a, r).obstacles == ()
+    r[100 + eta1_beams] = 3.0
+    assert len(recognise_obstacles(a, r).obstacles) == 1
+
+
+@pytest.mark.parametrize("n", [360, 1440, 8000])
+def test_a_buoy_is_seen_the_same_at_any_beam_count(n):
+    a, _ = circle(n)
+    # A 0.5 m buoy 3 m ahead on the port bow at 30°: half-angle asin(0.25 / 3) = 4.78°.
+    half = math.degrees(math.asin(0.25 / 3.0))
+    r = np.where(np.abs(a - 30.0) <= half, 3.0 - 0.25 * np.cos(np.radians(a - 30.0) * 3.0 / 0.25), np.nan)
+    (ob,) = recognise_obstacles(a, r).obstacles
+    assert ob.start_ccw_deg == pytest.approx(30.0 - half, abs=360.0 / n)
+    assert ob.end_ccw_deg == pytest.approx(30.0 + half, abs=360.0 / n)
+
+
+@pytest.mark.parametrize("value", [0.0, np.inf, -np.inf, np.nan, 12.5, 100.0])
+def test_no_return_is_free_space_never_an_error(value):
+    a, r = circle()
+    r[:] = value
+    plan = plan_scan(a, r)
+    assert plan.obstacles == () and not plan.obstacle_in_range
+    assert plan.desired_bearing_deg == 0.0  # the whole circle is free: straight on
+    assert len(plan.zones) == 1 and plan.zones[0].width_deg == 360.0
+
+
+def test_obstacle_straddling_the_array_ends_is_one_obstacle():
+    a, r = circle()
+    r[355:] = 2.0
+    r[:6] = 2.0
+    (ob,) = recognise_obstacles(a, r).obstacles
+    assert ob.n_beams == 11
+    assert (ob.start_ccw_deg, ob.end_ccw_deg) == (355.0, 365.0)
+    assert (ob.start_index, ob.end_index) == (355, 5)
+
+
+def test_straddling_in_a_minus_180_convention():
+    a = np.arange(-180.0, 180.0, 1.0)
+    r = np.full(a.size, np.nan)
+    r[(a >= 175.0) | (a <= -176.0)] = 2.0  # 175..179 and -180..-176: behind the boat
+    (ob,) = recognise_obstacles(a, r).obstacles
+    assert ob.n_beams == 10 and ob.start_ccw_deg == 175.0 and ob.end_ccw_deg == 184.0
+
+
+def test_hull_returns_and_masked_sector_are_ignored():
+    a, r = circle()
+    r[170:191] = 0.10  # the boat's own stern, closer than range_min_m = 0.15
+    assert recognise_obstacles(a, r).obstacles == ()
+    r[170:191] = 1.0  # a mast behind the scanner, masked
+    params = ObstacleParams(mask_sectors_ccw_deg=((165.0, 195.0),))
+    assert recognise_obstacles(a, r, params).obstacles == ()
+    assert len(recognise_obstacles(a, r).obstacles) == 1
+    wrap_mask = ObstacleParams(mask_sectors_ccw_deg=((350.0, 10.0),))
+    r2 = np.full(360, np.nan)
+    r2[355:] = 1.0
+    r2[:6] = 1.0
+    assert recognise_obstacles(a, r2, wrap_mask).obstacles == ()
+
+
+@pytest.mark.parametrize(
+    "angles, ranges, match",
+    [
+        ([0.0, 2.0, 1.0], [1.0, 1.0, 1.0], "ascending"),
+        ([0.0, 1.0, 1.0], [1.0, 1.0, 1.0], "ascending"),
+        ([0.0, 1.0], [1.0, 1.0], "at least 3"),
+        ([0.0, 1.0, 2.0], [1.0, 1.0], "equally long"),
+        ([0.0, 180.0, 360.0], [1.0, 1.0, 1.0], "less than 360"),
+        ([0.0, np.nan, 2.0], [1.0, 1.0, 1.0], "finite"),
+    ],
+)
+def test_bad_scans_raise(angles, ranges, match):
+    with pytest.raises(ScanError, match=match):
+        plan_scan(angles, ranges)
+
+
+def test_bad_params_raise():
+    with pytest.raises(ScanError):
+        ObstacleParams(eta2_m=0.0)
+    with pytest.raises(ScanError):
+        ObstacleParams(range_min_m=5.0, range_max_m=1.0)
+    with pytest.raises(ZoneParamsError):
+        ZoneParams(heading_weighting="sideways")  # type: ignore[arg-type]
+
+
+def test_sort_beams_orders_and_merges_nearest():
+    a, r, moved, merged = sort_beams([0.0, 2.0, 1.0, 2.0, 3.0], [1.0, 5.0, 2.0, 4.0, np.nan])
+    assert_allclose(a, [0.0, 1.0, 2.0, 3.0])
+    assert_allclose(r[:3], [1.0, 2.0, 4.0])
+    assert np.isnan(r[3])
+    assert (moved, merged) == (2, 1)  # beams 1 and 2 swapped places; one duplicate at 2°
+
+
+# --- safety zones (eq. 10) and eq. 11 ------------------------------------------------------
+
+def test_eq11_text_intent_and_as_printed_by_hand():
+    zone = SafetyZone(0.0, 90.0, 1.0, 9.0)  # SPEC.md's example
+    assert zone_heading_ccw_deg(zone, "text") == pytest.approx(81.0)  # leans to the far obstacle
+    assert zone_heading_ccw_deg(zone, "printed") == pytest.approx(9.0)  # beside the near one
+    assert zone_heading_ccw_deg(SafetyZone(10.0, 50.0, 2.0, 2.0), "text") == pytest.approx(30.0)
+    assert zone_heading_ccw_deg(SafetyZone(10.0, 50.0, None, 3.0)) == pytest.approx(30.0)  # unseen edge: midway
+
+
+def _zone_0_to_90_scan():
+    a, r = circle()
+    r[340:] = 1.0
+    r[0] = 1.0  # obstacle A ends at 0°, 1 m away
+    r[90:331] = 9.0  # obstacle B starts at 90°, 9 m away
+    return a, r
+
+
+@pytest.mark.parametrize("weighting, bearing", [("text", -81.0), ("printed", -9.0)])
+def test_eq11_variants_from_a_scan(weighting, bearing):
+    a, r = _zone_0_to_90_scan()
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(detection_range_m=10.0, heading_weighting=weighting))
+    chosen = plan.zones[plan.chosen_zone]
+    assert (chosen.start_ccw_deg % 360.0, chosen.end_ccw_deg % 360.0) == (0.0, 90.0)
+    assert (chosen.start_range_m, chosen.end_range_m) == (1.0, 9.0)
+    # 81° (or 9°) counter-clockwise from the bow = to port = negative clockwise bearing
+    assert plan.desired_bearing_deg == pytest.approx(bearing)
+    assert plan.nearest_obstacle_m == 1.0
+
+
+def test_widest_zone_is_chosen_and_zones_wrap_through_zero():
+    a, r = circle()
+    r[20:41] = 3.0  # obstacle 20..40
+    r[100:301] = 4.0  # obstacle 100..300
+    plan = plan_scan(a, r)
+    widths = sorted(round(z.width_deg, 6) for z in plan.zones)
+    assert widths == [60.0, 80.0]  # 40..100, and 300..380 (through 0°)
+    chosen = plan.zones[plan.chosen_zone]
+    assert chosen.width_deg == pytest.approx(80.0)
+    assert (chosen.start_ccw_deg % 360.0, chosen.end_ccw_deg % 360.0) == (300.0, 20.0)
+    # text weighting: (300·4 + 380·3)/7 = 334.29° CCW = 25.71° to starboard
+    assert plan.desired_bearing_deg == pytest.approx(360.0 - (300.0 * 4 + 380.0 * 3) / 7.0)
+
+
+def test_obstacles_beyond_detection_range_do_not_bound_zones():
+    a, r = circle()
+    r[350:] = 8.0
+    r[:11] = 8.0
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(detection_range_m=5.0))
+    assert len(plan.obstacles) == 1 and plan.in_range == ()
+    assert select_heading(plan, 30.0, 75.0).mode == "waypoint"
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(detection_range_m=10.0))
+    assert len(plan.zones) == 1 and plan.desired_bearing_deg == pytest.approx(180.0)
+
+
+def test_boxed_in_gives_no_zone_and_blocks():
+    a, r = circle()
+    r[:120] = 2.0
+    r[120:240] = 3.0
+    r[240:] = 2.5
+    plan = plan_scan(a, r)
+    assert len(plan.obstacles) == 3 and plan.zones == () and plan.chosen_zone is None
+    decision = select_heading(plan, 45.0, 90.0)
+    assert decision.mode == "blocked" and decision.desired_heading_deg == 45.0
+
+
+# --- partial field of view ---------------------------------------------------------------------------
+
+def test_unseen_sector_is_unknown_not_free():
+    a = np.arange(-120.0, 120.5, 0.5)
+    r = np.full(a.size, np.nan)
+    plan = plan_scan(a, r)
+    assert not plan.recognition.full_circle
+    (zone,) = plan.zones
+    assert (zone.start_ccw_deg, zone.end_ccw_deg) == (-120.0, 120.0)  # not the 360° circle
+    assert plan.desired_bearing_deg == pytest.approx(0.0)
+
+
+def test_zones_stop_at_the_unseen_sector():
+    a = np.arange(-120.0, 120.5, 0.5)
+    r = np.full(a.size, np.nan)
+    r[(a >= -90.0) & (a <= 100.0)] = 2.0  # a wall in front, open only at the edges of the view
+    plan = plan_scan(a, r)
+    assert [(z.start_ccw_deg, z.end_ccw_deg) for z in plan.zones] == [(-120.0, -90.0), (100.0, 120.0)]
+    # The widest (-120..-90) is bounded by the unseen sector at -120: heading midway, -105° CCW.
+    assert plan.desired_bearing_deg == pytest.approx(105.0)
+    r[:] = 2.0  # all blocked: the unseen rear must not become an escape route
+    plan = plan_scan(a, r)
+    assert plan.zones == () and plan.desired_bearing_deg is None
+
+
+# --- Fig. 10 ------------------------------------------------------------------------------------------------
+
+def test_mode_switch():
+    a, r = circle()
+    assert select_heading(plan_scan(a, r), 10.0, 123.0).mode == "waypoint"
+    assert select_heading(plan_scan(a, r), 10.0, 123.0).desired_heading_deg == 123.0
+    assert select_heading(None, 10.0, 200.0).desired_heading_deg == 200.0  # no LiDAR
+    r[350:] = 2.0
+    r[:11] = 2.0  # dead ahead at 2 m
+    plan = plan_scan(a, r)
+    d = select_heading(plan, 350.0, 0.0)
+    assert d.mode == "avoid" and d.nearest_obstacle_m == 2.0
+    assert d.desired_heading_deg == pytest.approx((350.0 + plan.desired_bearing_deg) % 360.0)
+    assert select_heading(plan_scan(*circle()), 0.0, None).mode == "done"
+
+
+# --- against the beam-by-beam reference, and on real scans -----------------------------------------
+
+def _random_scan(rng):
+    n = int(rng.integers(3, 500))
+    if rng.random() < 0.5:
+        a = np.arange(n) * 360.0 / n + rng.uniform(-180.0, 180.0)
+    else:
+        fov = rng.uniform(10.0, 350.0)
+        a = np.linspace(-fov / 2, fov / 2, n)
+    r = rng.uniform(0.1, 8.0, n)
+    for _ in range(int(rng.integers(1, 6))):
+        start, length = int(rng.integers(0, n)), int(rng.integers(1, max(2, n // 4)))
+        idx = (start + np.arange(length)) % n
+        r[idx] = rng.uniform(0.5, 7.0) + np.cumsum(rng.normal(0.0, 0.05, length))
+    r[rng.random(n) < rng.uniform(0.0, 0.5)] = rng.choice([0.0, np.inf, np.nan, 20.0])
+    op = ObstacleParams(
+        eta1_deg=float(rng.uniform(0.0, 10.0)),
+        eta2_m=float(rng.uniform(0.05, 0.5)),
+        split_spread_failures=bool(rng.random() < 0.5),
+        mask_sectors_ccw_deg=((170.0, 190.0),) if rng.random() < 0.3 else (),
+    )
+    zp = ZoneParams(detection_range_m=float(rng.uniform(1.0, 10.0)), heading_weighting=str(rng.choice(["text", "printed"])))
+    return a, r, op, zp
+
+
+def test_vectorised_planner_matches_the_beam_by_beam_reference():
+    rng = np.random.default_rng(20201)
+    for _ in range(400):
+        a, r, op, zp = _random_scan(rng)
+        plan = plan_scan(a, r, op, zp)
+        obstacles, zones, chosen, bearing, nearest = plan_scan_loop(a, r, op, zp)
+        got = [(o.start_ccw_deg, o.end_ccw_deg, o.range_m, o.min_range_m) for o in plan.obstacles]
+        assert len(got) == len(obstacles)
+        for g, e in zip(got, obstacles):
+            assert_allclose(g, e, rtol=1e-12, atol=1e-9)
+        assert len(plan.zones) == len(zones)
+        for g, e in zip(plan.zones, zones):
+            assert_allclose(
+                [g.start_ccw_deg, g.end_ccw_deg, np.nan if g.start_range_m is None else g.start_range_m, np.nan if g.end_range_m is None else g.end_range_m],
+                [e.start_ccw_deg, e.end_ccw_deg, np.nan if e.start_range_m is None else e.start_range_m, np.nan if e.end_range_m is None else e.end_range_m],
+                rtol=1e-12, atol=1e-9)
+        assert plan.chosen_zone == chosen
+        assert plan.nearest_obstacle_m == nearest
+        if bearing is None:
+            assert plan.desired_bearing_deg is None
+        else:
+            assert plan.desired_bearing_deg == pytest.approx(bearing, abs=1e-9)
+
+
+def _recorded_scans():
+    for path in sorted(SHARED_LIDAR.glob("*.csv.gz")):
+        rows = np.genfromtxt(gzip.open(path, "rt"), delimiter=",", skip_header=1, filling_values=np.nan)
+        for sid in np.unique(rows[:, 0]):
+            sel = rows[rows[:, 0] == sid]
+            yield path.name, int(sid), sel[:, 1], sel[:, 2]
+
+
+@pytest.mark.skipif(not SHARED_LIDAR.is_dir(), reason="recorded scans not present")
+def test_every_recorded_scan_goes_through_and_no_zone_crosses_the_unseen_sector():
+    count = 0
+    for name, sid, angles, ranges in _recorded_scans():
+        a, r, _, _ = sort_beams(angles, ranges)
+        plan = plan_scan(a, r)
+        count += 1
+        if plan.recognition.full_circle:
+            continue
+        lo, hi = a[0], a[-1]
+        for z in plan.zones:
+            assert lo <= z.start_ccw_deg <= z.end_ccw_deg <= hi, (name, sid, z)
+        if plan.desired_ccw_deg is not None:
+            assert lo <= plan.desired_ccw_deg <= hi, (name, sid)
+    assert count == 363
