@@ -1,0 +1,585 @@
+"""Sensor error models of the simulated boat: GPS, IMU/compass and a 2D LiDAR.
+
+Each model is a pure step ``(state, params, dt_s, rng, truth...) -> (new state, reading)``:
+nothing is stored between calls, nothing reads a clock, and all randomness comes from the
+``numpy.random.Generator`` passed in.  Each call draws a fixed number of variates whatever
+the inputs, so a seeded run is reproducible exactly and one sensor's geometry cannot shift
+another sensor's random stream.
+
+GPS (paper section 3.3, Fig. 6)
+    A fix's horizontal error is a slowly wandering bias plus white noise, per axis (north
+    and east independent)::
+
+        b_k = phi * b_{k-1} + bias_sigma * sqrt(1 - phi**2) * w1_k,  phi = exp(-dt / tau)
+        e_k = b_k + white_sigma * w2_k
+
+    with ``w1, w2`` standard normal: the bias is a first-order Gauss-Markov process whose
+    stationary standard deviation is ``bias_sigma``.  The defaults were fitted so that a
+    15-minute stationary run reproduces the paper's figures (raw fixes within about 2.8 m,
+    the alpha = 0.8 low-pass filter within about 2.3 m); ``docs/scenarios.md`` describes
+    the fit and :func:`stationary_gps_figures` recomputes it.
+
+IMU and compass
+    Gyro and accelerometer readings in the body frame FRD with Gauss-Markov biases and
+    white noise; the accelerometer measures specific force, so a level boat at rest reads
+    ``(0, 0, -g)``.  The attitude (roll, pitch, heading) is an AHRS output with white
+    noise; the compass heading adds a slowly wandering bias (residual hard/soft iron).
+
+LiDAR
+    :func:`lidar_scan` ray-casts the world (:func:`sitl.world.raycast_detailed`) and adds
+    range noise, random dropouts, the minimum and maximum range, and optional returns from
+    the water surface when a tilted scan plane dips into it.  Beams follow the paper's
+    convention (section 2.2, eq. 8): beam ``i`` points ``i * 360 / N`` degrees
+    counter-clockwise from the bow.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.world import World, raycast_detailed
+
+__all__ = [
+    "GRAVITY_M_S2",
+    "GpsErrorState",
+    "GpsNoiseParams",
+    "ImuNoiseParams",
+    "ImuReading",
+    "ImuState",
+    "LidarParams",
+    "SensorError",
+    "gps_error_step",
+    "gps_stationary_state",
+    "imu_measure",
+    "lidar_beam_angles_ccw_deg",
+    "lidar_scan",
+    "stationary_gps_figures",
+]
+
+GRAVITY_M_S2 = 9.80665
+"""Standard gravity, m/s^2 (the magnitude an accelerometer at rest reads)."""
+
+MAX_LIDAR_BEAMS = 8000
+
+
+class SensorError(ValueError):
+    """A sensor parameter or input is out of range or not finite."""
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    wrapped = (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if wrapped >= math.pi else wrapped
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not math.isfinite(value):
+        raise SensorError(f"{name} must be finite, got {value!r}")
+
+
+def _check_nonneg(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0.0):
+        raise SensorError(f"{name} must be finite and >= 0, got {value!r}")
+
+
+def _check_pos(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise SensorError(f"{name} must be finite and > 0, got {value!r}")
+
+
+def _check_dt(dt_s: float) -> None:
+    if not (math.isfinite(dt_s) and dt_s >= 0.0):
+        raise SensorError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+
+
+def _triple(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _gauss_markov_coeffs(dt_s: float, tau_s: float, sigma: float) -> tuple[float, float]:
+    """Return ``(phi, q)`` so that ``b' = phi*b + q*w`` keeps the variance ``sigma**2``."""
+    phi = math.exp(-dt_s / tau_s)
+    return phi, sigma * math.sqrt(max(0.0, 1.0 - phi * phi))
+
+
+# --------------------------------------------------------------------------------------
+# GPS
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class GpsNoiseParams:
+    """Horizontal GPS error model: Gauss-Markov bias plus white noise, per axis.
+
+    Parameters
+    ----------
+    white_sigma_m : float
+        Standard deviation of the white part of each fix, per axis (north, east), m.
+    bias_sigma_m : float
+        Stationary standard deviation of the wandering bias, per axis, m.
+    bias_tau_s : float
+        Correlation time of the bias, s (> 0).
+    rate_hz : float
+        Fix rate, Hz (the paper's receiver: 10 Hz).
+    """
+
+    white_sigma_m: float = 0.275
+    bias_sigma_m: float = 0.695
+    bias_tau_s: float = 60.0
+    rate_hz: float = 10.0
+
+    def __post_init__(self) -> None:
+        _check_nonneg("white_sigma_m", self.white_sigma_m)
+        _check_nonneg("bias_sigma_m", self.bias_sigma_m)
+        _check_pos("bias_tau_s", self.bias_tau_s)
+        _check_pos("rate_hz", self.rate_hz)
+
+    @property
+    def period_s(self) -> float:
+        """Time between fixes, s."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class GpsErrorState:
+    """The GPS bias carried from fix to fix, m (north and east)."""
+
+    bias_north_m: float = 0.0
+    bias_east_m: float = 0.0
+
+
+def gps_stationary_state(params: GpsNoiseParams, rng: np.random.Generator) -> GpsErrorState:
+    """Draw a bias from the model's stationary distribution (a receiver already warmed up).
+
+    Parameters
+    ----------
+    params : GpsNoiseParams
+        The error model.
+    rng : numpy.random.Generator
+        Source of randomness; two standard normals are drawn.
+
+    Returns
+    -------
+    GpsErrorState
+        Bias with per-axis standard deviation ``params.bias_sigma_m``.
+    """
+    w = rng.standard_normal(2)
+    return GpsErrorState(float(params.bias_sigma_m * w[0]), float(params.bias_sigma_m * w[1]))
+
+
+def gps_error_step(
+    state: GpsErrorState, params: GpsNoiseParams, dt_s: float, rng: np.random.Generator
+) -> tuple[GpsErrorState, tuple[float, float]]:
+    """Advance the GPS bias by ``dt_s`` and return this fix's horizontal error.
+
+    Parameters
+    ----------
+    state : GpsErrorState
+        Bias at the previous fix, m.
+    params : GpsNoiseParams
+        The error model.
+    dt_s : float
+        Time since the previous fix, s (>= 0; normally ``params.period_s``).
+    rng : numpy.random.Generator
+        Source of randomness; exactly four standard normals are drawn per call.
+
+    Returns
+    -------
+    state : GpsErrorState
+        Bias at this fix.
+    error_ned_m : tuple of float
+        ``(north, east)`` error of this fix, m: the reported position is truth plus this.
+    """
+    _check_dt(dt_s)
+    w = rng.standard_normal(4)
+    phi, q = _gauss_markov_coeffs(dt_s, params.bias_tau_s, params.bias_sigma_m)
+    bias_n = phi * state.bias_north_m + q * float(w[0])
+    bias_e = phi * state.bias_east_m + q * float(w[1])
+    err_n = bias_n + params.white_sigma_m * float(w[2])
+    err_e = bias_e + params.white_sigma_m * float(w[3])
+    return GpsErrorState(bias_n, bias_e), (err_n, err_e)
+
+
+def stationary_gps_figures(
+    params: GpsNoiseParams = GpsNoiseParams(),
+    duration_s: float = 900.0,
+    seed: int = 0,
+    alpha: float = 0.8,
+) -> dict[str, float]:
+    """Repeat the paper's stationary GPS test (Fig. 6) on the error model.
+
+    A receiver sits still at the true point for ``duration_s``, reporting at
+    ``params.rate_hz`` with a bias drawn from the stationary distribution at the start.
+    The fixes go through the paper's low-pass filter (eq. 6-7),
+    ``x_hat_k = alpha * x_hat_{k-1} + (1 - alpha) * x_k``, started at the first fix.
+
+    Parameters
+    ----------
+    params : GpsNoiseParams
+        The error model (defaults: the calibrated values).
+    duration_s : float
+        Length of the run, s (the paper: about 15 min).
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    alpha : float
+        Filter constant in [0, 1) (the paper: 0.8).
+
+    Returns
+    -------
+    dict
+        ``raw_max_radius_m``, ``lpf_max_radius_m``: largest distance of a raw / filtered
+        fix from the true point, m; ``raw_rms_m``, ``lpf_rms_m``: root-mean-square of
+        those distances, m.
+    """
+    _check_pos("duration_s", duration_s)
+    if not (math.isfinite(alpha) and 0.0 <= alpha < 1.0):
+        raise SensorError(f"alpha must be in [0, 1), got {alpha!r}")
+    n = round(duration_s * params.rate_hz)
+    if n < 1:
+        raise SensorError(f"duration_s {duration_s!r} gives no fix at {params.rate_hz!r} Hz")
+    rng = np.random.default_rng(seed)
+    state = gps_stationary_state(params, rng)
+    dt_s = params.period_s
+    raw = np.empty((n, 2))
+    for k in range(n):
+        state, err = gps_error_step(state, params, dt_s, rng)
+        raw[k] = err
+    lpf = np.empty_like(raw)
+    est = raw[0].copy()
+    for k in range(n):
+        est = alpha * est + (1.0 - alpha) * raw[k]  # eq. 6-7
+        lpf[k] = est
+    raw_r = np.hypot(raw[:, 0], raw[:, 1])
+    lpf_r = np.hypot(lpf[:, 0], lpf[:, 1])
+    return {
+        "raw_max_radius_m": float(raw_r.max()),
+        "lpf_max_radius_m": float(lpf_r.max()),
+        "raw_rms_m": float(np.sqrt(np.mean(raw_r**2))),
+        "lpf_rms_m": float(np.sqrt(np.mean(lpf_r**2))),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# IMU and compass
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ImuNoiseParams:
+    """Error model of a Pixhawk-class IMU, its AHRS attitude and the compass.
+
+    Biases are first-order Gauss-Markov processes with the given stationary standard
+    deviation and correlation time; ``*_noise_sigma_*`` are white, per sample and axis.
+
+    Parameters
+    ----------
+    gyro_noise_sigma_rad_s, gyro_bias_sigma_rad_s, gyro_bias_tau_s : float
+        Gyro white noise and bias, rad/s, and the bias correlation time, s.
+    accel_noise_sigma_m_s2, accel_bias_sigma_m_s2, accel_bias_tau_s : float
+        Accelerometer white noise and bias, m/s^2, and the bias correlation time, s.
+    attitude_noise_sigma_rad : float
+        White noise on the AHRS roll, pitch and heading, rad.
+    compass_noise_sigma_rad, compass_bias_sigma_rad, compass_bias_tau_s : float
+        Compass heading white noise and bias, rad, and the bias correlation time, s.
+    gravity_m_s2 : float
+        Local gravity, m/s^2.
+    """
+
+    gyro_noise_sigma_rad_s: float = 0.003
+    gyro_bias_sigma_rad_s: float = 0.002
+    gyro_bias_tau_s: float = 300.0
+    accel_noise_sigma_m_s2: float = 0.05
+    accel_bias_sigma_m_s2: float = 0.03
+    accel_bias_tau_s: float = 300.0
+    attitude_noise_sigma_rad: float = 0.005
+    compass_noise_sigma_rad: float = 0.02
+    compass_bias_sigma_rad: float = 0.035
+    compass_bias_tau_s: float = 600.0
+    gravity_m_s2: float = GRAVITY_M_S2
+
+    def __post_init__(self) -> None:
+        for name in (
+            "gyro_noise_sigma_rad_s",
+            "gyro_bias_sigma_rad_s",
+            "accel_noise_sigma_m_s2",
+            "accel_bias_sigma_m_s2",
+            "attitude_noise_sigma_rad",
+            "compass_noise_sigma_rad",
+            "compass_bias_sigma_rad",
+        ):
+            _check_nonneg(name, getattr(self, name))
+        for name in ("gyro_bias_tau_s", "accel_bias_tau_s", "compass_bias_tau_s", "gravity_m_s2"):
+            _check_pos(name, getattr(self, name))
+
+
+@dataclass(frozen=True, slots=True)
+class ImuState:
+    """The slowly wandering IMU and compass biases carried between samples."""
+
+    gyro_bias_frd_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_bias_frd_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    compass_bias_rad: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ImuReading:
+    """One IMU sample.
+
+    Attributes
+    ----------
+    roll_rad, pitch_rad : float
+        AHRS roll (starboard down positive) and pitch (bow up positive), rad.
+    heading_rad : float
+        AHRS heading, clockwise from north, in [-pi, pi), rad.
+    gyro_frd_rad_s : tuple of float
+        Body rates about forward, right, down, rad/s.
+    accel_frd_m_s2 : tuple of float
+        Specific force along forward, right, down, m/s^2 (level at rest: ``(0, 0, -g)``).
+    compass_heading_rad : float
+        Magnetometer heading, clockwise from north, in [-pi, pi), rad.
+    """
+
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float
+    gyro_frd_rad_s: tuple[float, float, float]
+    accel_frd_m_s2: tuple[float, float, float]
+    compass_heading_rad: float
+
+
+def imu_measure(
+    state: ImuState,
+    params: ImuNoiseParams,
+    dt_s: float,
+    rng: np.random.Generator,
+    roll_rad: float,
+    pitch_rad: float,
+    heading_rad: float,
+    yaw_rate_rad_s: float,
+    surge_accel_m_s2: float,
+    sway_accel_m_s2: float,
+) -> tuple[ImuState, ImuReading]:
+    """Advance the biases by ``dt_s`` and measure the boat's true motion.
+
+    The true motion is the attitude (ZYX Euler: heading, pitch, roll), the heading rate
+    and the hull's horizontal acceleration in body axes.  Roll and pitch rates are taken as
+    zero, and so is the heave acceleration.  The gyro measures the body rates that the
+    heading rate gives at this attitude, ``(-sin(pitch), sin(roll)cos(pitch),
+    cos(roll)cos(pitch)) * yaw_rate``; the accelerometer measures specific force,
+    ``a_frd - R^T (0, 0, g)``, that is ``(surge + g sin(pitch), sway - g sin(roll)cos(pitch),
+    -g cos(roll)cos(pitch))``.
+
+    Parameters
+    ----------
+    state : ImuState
+        Biases at the previous sample.
+    params : ImuNoiseParams
+        The error model.
+    dt_s : float
+        Time since the previous sample, s (>= 0).
+    rng : numpy.random.Generator
+        Source of randomness; exactly 17 standard normals are drawn per call.
+    roll_rad, pitch_rad, heading_rad : float
+        True attitude, rad (heading clockwise from north).
+    yaw_rate_rad_s : float
+        True heading rate, rad/s (clockwise positive).
+    surge_accel_m_s2, sway_accel_m_s2 : float
+        True acceleration of the hull along its forward and right axes, m/s^2, including
+        the centripetal part of a turn (a boat turning at ``r`` with speed ``u`` has a sway
+        acceleration of about ``u * r``).
+
+    Returns
+    -------
+    state : ImuState
+        Biases at this sample.
+    reading : ImuReading
+        The measured values.
+    """
+    _check_dt(dt_s)
+    for name, value in (
+        ("roll_rad", roll_rad),
+        ("pitch_rad", pitch_rad),
+        ("heading_rad", heading_rad),
+        ("yaw_rate_rad_s", yaw_rate_rad_s),
+        ("surge_accel_m_s2", surge_accel_m_s2),
+        ("sway_accel_m_s2", sway_accel_m_s2),
+    ):
+        _check_finite(name, value)
+    w = rng.standard_normal(17)
+    phi_g, q_g = _gauss_markov_coeffs(dt_s, params.gyro_bias_tau_s, params.gyro_bias_sigma_rad_s)
+    phi_a, q_a = _gauss_markov_coeffs(dt_s, params.accel_bias_tau_s, params.accel_bias_sigma_m_s2)
+    phi_c, q_c = _gauss_markov_coeffs(
+        dt_s, params.compass_bias_tau_s, params.compass_bias_sigma_rad
+    )
+    gyro_bias = phi_g * np.asarray(state.gyro_bias_frd_rad_s) + q_g * w[0:3]
+    accel_bias = phi_a * np.asarray(state.accel_bias_frd_m_s2) + q_a * w[3:6]
+    compass_bias = phi_c * state.compass_bias_rad + q_c * float(w[6])
+
+    sr, cr = math.sin(roll_rad), math.cos(roll_rad)
+    sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
+    g = params.gravity_m_s2
+    true_gyro = np.array([-sp, sr * cp, cr * cp]) * yaw_rate_rad_s
+    true_accel = np.array([surge_accel_m_s2 + g * sp, sway_accel_m_s2 - g * sr * cp, -g * cr * cp])
+    gyro = true_gyro + gyro_bias + params.gyro_noise_sigma_rad_s * w[7:10]
+    accel = true_accel + accel_bias + params.accel_noise_sigma_m_s2 * w[10:13]
+    s_att = params.attitude_noise_sigma_rad
+    reading = ImuReading(
+        roll_rad=roll_rad + s_att * float(w[13]),
+        pitch_rad=pitch_rad + s_att * float(w[14]),
+        heading_rad=_wrap_pi(heading_rad + s_att * float(w[15])),
+        gyro_frd_rad_s=_triple(gyro),
+        accel_frd_m_s2=_triple(accel),
+        compass_heading_rad=_wrap_pi(
+            heading_rad + compass_bias + params.compass_noise_sigma_rad * float(w[16])
+        ),
+    )
+    new_state = ImuState(
+        gyro_bias_frd_rad_s=_triple(gyro_bias),
+        accel_bias_frd_m_s2=_triple(accel_bias),
+        compass_bias_rad=compass_bias,
+    )
+    return new_state, reading
+
+
+# --------------------------------------------------------------------------------------
+# LiDAR
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class LidarParams:
+    """A 360-degree 2D scanning LiDAR.
+
+    Parameters
+    ----------
+    n_beams : int
+        Beams per revolution, 1 .. 8000.
+    range_max_m, range_min_m : float
+        Ranges beyond ``range_max_m`` or below ``range_min_m`` give no return, m.
+    range_sigma_m : float
+        Standard deviation of the range noise, m.
+    dropout_prob : float
+        Probability that a beam gives no return whatever it hits, in [0, 1].
+    mount_height_m : float
+        Height of the scan centre above the water, m (> 0).
+    water_return_prob : float
+        Probability that a beam that meets the water surface reports it, in [0, 1]
+        (water mostly scatters a LiDAR's beam away; 0 means never).
+    """
+
+    n_beams: int = 360
+    range_max_m: float = 12.0
+    range_min_m: float = 0.15
+    range_sigma_m: float = 0.02
+    dropout_prob: float = 0.01
+    mount_height_m: float = 0.3
+    water_return_prob: float = 0.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_beams, bool) or not isinstance(self.n_beams, (int, np.integer)):
+            raise SensorError(f"n_beams must be an int, got {self.n_beams!r}")
+        if not 1 <= self.n_beams <= MAX_LIDAR_BEAMS:
+            raise SensorError(f"n_beams must be in 1..{MAX_LIDAR_BEAMS}, got {self.n_beams!r}")
+        _check_pos("range_max_m", self.range_max_m)
+        _check_nonneg("range_min_m", self.range_min_m)
+        if self.range_min_m >= self.range_max_m:
+            raise SensorError(
+                f"range_min_m {self.range_min_m!r} must be below range_max_m {self.range_max_m!r}"
+            )
+        _check_nonneg("range_sigma_m", self.range_sigma_m)
+        _check_pos("mount_height_m", self.mount_height_m)
+        for name in ("dropout_prob", "water_return_prob"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise SensorError(f"{name} must be in [0, 1], got {value!r}")
+
+
+def lidar_beam_angles_ccw_deg(n_beams: int) -> np.ndarray:
+    """Beam angles of an ``n_beams`` scan: ``i * 360 / n_beams`` degrees CCW from the bow.
+
+    Parameters
+    ----------
+    n_beams : int
+        Beams per revolution (>= 1).
+
+    Returns
+    -------
+    np.ndarray, shape (n_beams,)
+        Ascending angles in [0, 360), degrees counter-clockwise from the bow.
+    """
+    if n_beams < 1:
+        raise SensorError(f"n_beams must be >= 1, got {n_beams!r}")
+    return np.arange(n_beams, dtype=float) * (360.0 / n_beams)
+
+
+def lidar_scan(
+    world: World,
+    t_s: float,
+    north_m: float,
+    east_m: float,
+    heading_rad: float,
+    params: LidarParams,
+    rng: np.random.Generator,
+    roll_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One LiDAR revolution from the boat's pose at time ``t_s``.
+
+    The whole revolution is taken at ``t_s`` (no motion during the scan).  A beam gives no
+    return (``nan``) if nothing is hit within ``range_max_m``, if the measured range is
+    below ``range_min_m`` or above ``range_max_m``, if it drops out (probability
+    ``dropout_prob``), or if it meets the water and the water does not return it
+    (probability ``1 - water_return_prob``).  Returned ranges carry Gaussian noise.
+
+    Parameters
+    ----------
+    world : World
+        Walls and obstacles.
+    t_s : float
+        Time of the scan, s (moving obstacles are placed at this time).
+    north_m, east_m : float
+        Position of the scan centre in local NED, m.
+    heading_rad : float
+        Heading of the bow, clockwise from north, rad.
+    params : LidarParams
+        The sensor.
+    rng : numpy.random.Generator
+        Source of randomness; exactly ``3 * n_beams`` variates are drawn per call.
+    roll_rad, pitch_rad : float
+        Attitude of the scan plane, rad (starboard down and bow up positive).
+
+    Returns
+    -------
+    angles_ccw_deg : np.ndarray, shape (n_beams,)
+        Beam angles in [0, 360), ascending, degrees counter-clockwise from the bow.
+    ranges_m : np.ndarray, shape (n_beams,)
+        Measured range per beam, m, ``nan`` where there is no return.
+    """
+    angles_deg = lidar_beam_angles_ccw_deg(params.n_beams)
+    true_m, water = raycast_detailed(
+        world,
+        t_s,
+        (north_m, east_m),
+        heading_rad,
+        np.deg2rad(angles_deg),
+        params.range_max_m,
+        roll_rad=roll_rad,
+        pitch_rad=pitch_rad,
+        mount_height_m=params.mount_height_m,
+    )
+    n = params.n_beams
+    noise = rng.standard_normal(n)
+    u_drop = rng.random(n)
+    u_water = rng.random(n)
+    ranges = true_m + params.range_sigma_m * noise
+    lost = (
+        ~np.isfinite(true_m)
+        | (u_drop < params.dropout_prob)
+        | (water & (u_water >= params.water_return_prob))
+        | (ranges < params.range_min_m)
+        | (ranges > params.range_max_m)
+    )
+    ranges[lost] = np.nan
+    return angles_deg, ranges
