@@ -143,6 +143,97 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _percentile(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(q / 100.0 * (len(ordered) - 1))))]
+
+
+def _rss_mb() -> float | None:
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import signal
+    from pathlib import Path
+
+    from companion.app import Companion, RunOptions, StartupError
+    from companion.io.mavlink_link import validate_fc_url
+    from companion.io.mission_io import MissionFileError, load_mission_file
+
+    try:
+        validate_fc_url(args.fc)
+        params = load_params(args.params)
+        if args.actuation:
+            params = replace(params, actuation=replace(params.actuation, method=args.actuation))
+        mission = load_mission_file(args.mission) if args.mission else None
+        key = None
+        if args.signing_key:
+            key = _read_key(args.signing_key)
+    except (ParamsError, MissionFileError, ValueError) as exc:
+        print(f"companion run: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    lidar = None if args.lidar in (None, "none") else args.lidar
+    for name, path in (("--lidar", lidar), ("--gps", args.gps), ("--imu", args.imu)):
+        if path is not None and not Path(path).exists() and "://" not in path:
+            print(f"companion run: error: {name} {path}: no such device", file=sys.stderr)
+            return EXIT_USAGE
+    options = RunOptions(
+        fc_url=args.fc, params=params, params_path=Path(args.params) if args.params else None, lidar=lidar,
+        gps=args.gps, imu=args.imu, mission=mission, log_dir=Path(args.log) if args.log else None,
+        signing_key=key, exit_when_done=args.exit_when_done, max_runtime_s=args.max_runtime,
+        connect_timeout_s=args.connect_timeout,
+    )
+    app = Companion(options)
+
+    def _terminate(signum, frame):  # noqa: ARG001 - signal handler signature
+        app.stop_event.set()
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        stats = app.run()
+    except StartupError as exc:
+        print(f"companion run: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        stats = app.stats
+    p50, p99 = _percentile(stats.latencies_ms, 50), _percentile(stats.latencies_ms, 99)
+    rss = _rss_mb()
+    print(f"companion: {stats.steps} steps, {stats.commands_sent} commands sent, waypoints reached: "
+          f"{[i + 1 for i in stats.arrived]}, mission {'complete' if stats.mission_complete else 'not complete'}")
+    if p50 is not None:
+        print(f"loop latency (sensor in -> command out): median {p50:.2f} ms, p99 {p99:.2f} ms; resident memory {rss:.0f} MB")
+    if app.csv_path is not None:
+        print(f"logs: {app.csv_path} {app.tlog_path}")
+    return 0
+
+
+def _read_key(path: str) -> bytes:
+    import hashlib
+    from pathlib import Path
+
+    raw = Path(path).read_bytes()
+    text = raw.strip()
+    if len(raw) == 32:
+        return raw
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except ValueError:
+            pass
+    if not text:
+        raise ValueError(f"signing key file {path} is empty")
+    return hashlib.sha256(text).digest()  # a passphrase, as MAVProxy derives it
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="companion", description="MAVLink companion autopilot for twin-thruster boats.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -154,6 +245,21 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--scan", type=int, default=None, metavar="K", help="which scan of a multi-scan recording (default: the first)")
     scan.add_argument("--heading-weighting", choices=("text", "printed"), help="eq. 11 variant (overrides the params file)")
     scan.set_defaults(func=_cmd_scan)
+
+    run = sub.add_parser("run", help="drive a flight controller (or the SITL) over MAVLink")
+    run.add_argument("--fc", required=True, help="flight controller: tcp:127.0.0.1:5760, udpin:0.0.0.0:14551, /dev/ttyACM0,115200 ...")
+    run.add_argument("--lidar", help="RPLidar-protocol scanner device, or 'none' (waypoints only, nothing avoided)")
+    run.add_argument("--gps", help="NMEA GPS device (instead of the flight controller's GPS)")
+    run.add_argument("--imu", help="WitMotion serial AHRS device (instead of the flight controller's attitude)")
+    run.add_argument("--mission", help="QGC WPL 110 .waypoints or QGroundControl .plan (default: download from the flight controller)")
+    run.add_argument("--params", help="parameter file (default: the shipped params/boat.toml)")
+    run.add_argument("--log", metavar="DIR", help="write a .tlog and a CSV of the loop here")
+    run.add_argument("--actuation", choices=("rc-mixed", "rc-direct", "servo"), help="override actuation.method")
+    run.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes, 64 hex digits, or a passphrase)")
+    run.add_argument("--exit-when-done", action="store_true", help="stop when the mission is complete")
+    run.add_argument("--max-runtime", type=float, metavar="S", help="stop after S wall seconds")
+    run.add_argument("--connect-timeout", type=float, default=30.0, metavar="S", help="wait this long for the flight controller")
+    run.set_defaults(func=_cmd_run)
     return parser
 
 

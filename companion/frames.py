@@ -64,6 +64,17 @@ def ccw_from_bow_to_cw_bearing_deg(angle_ccw_deg: float) -> float:
     return signed_bearing_deg(-angle_ccw_deg)
 
 
+def ccw_to_cw_bearings_deg(angles_ccw_deg: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`ccw_from_bow_to_cw_bearing_deg`, in [0, 360) (for whole scans)."""
+    return (-np.asarray(angles_ccw_deg, dtype=float)) % 360.0
+
+
+def cw_bearings_to_ccw_deg(bearings_cw_deg: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`cw_bearing_to_ccw_from_bow_deg`: a device's clockwise angles as the
+    paper's counter-clockwise ones, in [0, 360)."""
+    return (-np.asarray(bearings_cw_deg, dtype=float)) % 360.0
+
+
 def cw_bearing_to_ccw_from_bow_deg(bearing_cw_deg: float) -> float:
     """Inverse of :func:`ccw_from_bow_to_cw_bearing_deg`, in [0, 360)."""
     return float(wrap_360_deg(-bearing_cw_deg))

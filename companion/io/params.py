@@ -19,13 +19,15 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
+from companion.control.actuation import METHODS, ActuationSettings
+from companion.control.engagement import MODE_NUMBERS, EngageParams
 from companion.control.mixer import BaseThrustSchedule, SpeedTable, ThrustLimits
 from companion.control.pid import HeadingGains
 from companion.estimation.lpf import GpsFilterParams
 from companion.perception.obstacles import ObstacleParams
 from companion.planning.guidance import GuidanceParams
 from companion.planning.safety_zone import ZoneParams
-from companion.types import BoatDims
+from companion.types import BoatDims, EstimationParams, FailsafeParams
 
 
 class ParamsError(ValueError):
@@ -48,6 +50,17 @@ class ParamsError(ValueError):
 class ThrustParams:
     limits: ThrustLimits = ThrustLimits()
     schedule: BaseThrustSchedule = BaseThrustSchedule()
+    n0_distance: str = "ahead"  # "ahead": nearest obstacle in the boat's corridor; "nearest": any direction
+    corridor_margin_m: float = 0.15
+    turn_slowdown_deg: float = 90.0  # n0 falls linearly to 0 at this heading error (0: off)
+
+    def __post_init__(self) -> None:
+        if self.n0_distance not in ("ahead", "nearest"):
+            raise ValueError(f"n0_distance must be 'ahead' or 'nearest', got {self.n0_distance!r}")
+        if not (math.isfinite(self.corridor_margin_m) and self.corridor_margin_m >= 0.0):
+            raise ValueError(f"corridor_margin_m must be >= 0, got {self.corridor_margin_m}")
+        if not (math.isfinite(self.turn_slowdown_deg) and 0.0 <= self.turn_slowdown_deg <= 180.0):
+            raise ValueError(f"turn_slowdown_deg must be within 0..180, got {self.turn_slowdown_deg}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,13 +75,17 @@ class CompanionParams:
     safety_zone: ZoneParams = ZoneParams()
     thrust: ThrustParams = ThrustParams()
     speed_table: SpeedTable = SpeedTable()
+    estimation: EstimationParams = EstimationParams()
+    actuation: ActuationSettings = ActuationSettings()
+    engage: EngageParams = EngageParams()
+    failsafe: FailsafeParams = FailsafeParams()
 
 
 @dataclass(frozen=True, slots=True)
 class Spec:
     """Declaration of one key: kind, inclusive range, choices and ground-station name."""
 
-    kind: str  # "float", "bool", "str", "floats", "sectors"
+    kind: str  # "float", "int", "bool", "str", "floats", "sectors"
     lo: float | None = None
     hi: float | None = None
     choices: tuple[str, ...] = ()
@@ -106,25 +123,60 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "range_max_m": Spec("float", 0.1, 200.0, gcs_name="OBS_RMAX_M"),
         "mask_sectors_ccw_deg": Spec("sectors"),
         "split_spread_failures": Spec("bool", gcs_name="OBS_SPLIT"),
+        "fill_gap_beams": Spec("int", 0, 50, gcs_name="OBS_FILL_GAP"),
     },
     "safety_zone": {
         "detection_range_m": Spec("float", 0.1, 200.0, gcs_name="ZONE_DETECT_M"),
         "heading_weighting": Spec("str", choices=("text", "printed")),
+        "planner": Spec("str", choices=("paper", "ours")),
+        "clearance_m": Spec("float", 0.0, 10.0, gcs_name="ZONE_CLEAR_M"),
+        "hysteresis_deg": Spec("float", 0.0, 90.0, gcs_name="ZONE_HYST_DEG"),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),
         "max_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MAX_PCT"),
         "n0_distances_m": Spec("floats", 0.0, 200.0),
         "n0_pct": Spec("floats", -100.0, 100.0),
+        "n0_distance": Spec("str", choices=("ahead", "nearest")),
+        "corridor_margin_m": Spec("float", 0.0, 5.0, gcs_name="THR_CORR_MARG"),
+        "turn_slowdown_deg": Spec("float", 0.0, 180.0, gcs_name="THR_TURN_SLOW"),
     },
     "speed_table": {
         "thrust_pct": Spec("floats", -100.0, 100.0),
         "speed_m_s": Spec("floats", 0.0, 20.0),
     },
+    "estimation": {
+        "position_source": Spec("str", choices=("kf", "lpf", "raw")),
+    },
+    "actuation": {
+        "method": Spec("str", choices=METHODS),
+        "steering_channel": Spec("int", 1, 8),
+        "throttle_channel": Spec("int", 1, 8),
+        "port_channel": Spec("int", 1, 16),
+        "stbd_channel": Spec("int", 1, 16),
+        "pwm_min_us": Spec("int", 800, 2200, gcs_name="ACT_PWM_MIN"),
+        "pwm_trim_us": Spec("int", 800, 2200, gcs_name="ACT_PWM_TRIM"),
+        "pwm_max_us": Spec("int", 800, 2200, gcs_name="ACT_PWM_MAX"),
+        "port_reversed": Spec("bool", gcs_name="ACT_PORT_REV"),
+        "stbd_reversed": Spec("bool", gcs_name="ACT_STBD_REV"),
+        "resend_hz": Spec("float", 5.0, 50.0, gcs_name="ACT_RESEND_HZ"),
+    },
+    "engage": {
+        "mode": Spec("str", choices=tuple(MODE_NUMBERS)),
+        "rc_channel": Spec("int", 0, 18, gcs_name="ENG_RC_CHAN"),
+        "rc_threshold_us": Spec("int", 800, 2200, gcs_name="ENG_RC_THRESH"),
+    },
+    "failsafe": {
+        "lidar_timeout_s": Spec("float", 0.05, 60.0, gcs_name="FS_LIDAR_S"),
+        "gps_timeout_s": Spec("float", 0.1, 60.0, gcs_name="FS_GPS_S"),
+        "fc_heartbeat_timeout_s": Spec("float", 0.5, 60.0, gcs_name="FS_FC_HB_S"),
+    },
 }
 
-_THRUST_KEYS = {"min_pct": ("limits", "min_pct"), "max_pct": ("limits", "max_pct"),
-                "n0_distances_m": ("schedule", "distances_m"), "n0_pct": ("schedule", "n0_pct")}
+THRUST_KEYS = {"min_pct": ("limits", "min_pct"), "max_pct": ("limits", "max_pct"),
+               "n0_distances_m": ("schedule", "distances_m"), "n0_pct": ("schedule", "n0_pct"),
+               "n0_distance": ("", "n0_distance"), "corridor_margin_m": ("", "corridor_margin_m"),
+               "turn_slowdown_deg": ("", "turn_slowdown_deg")}
 
 
 def _locate(text: str) -> dict[tuple[str, str | None], int]:
@@ -158,6 +210,10 @@ def _check_value(spec: Spec, value: Any, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(f"{where} must be a number, got {value!r}")
         return in_range(float(value))
+    if spec.kind == "int":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+            raise ValueError(f"{where} must be an integer, got {value!r}")
+        return int(in_range(float(value)))
     if spec.kind == "bool":
         if not isinstance(value, bool):
             raise ValueError(f"{where} must be true or false, got {value!r}")
@@ -225,9 +281,10 @@ def params_from_mapping(data: dict[str, Any], path: str = "<params>", text: str 
 
 def _build_stage(current: Any, section: str, changes: dict[str, Any]) -> Any:
     if section == "thrust":
-        limits = {attr: v for k, v in changes.items() for part, attr in [_THRUST_KEYS[k]] if part == "limits"}
-        sched = {attr: v for k, v in changes.items() for part, attr in [_THRUST_KEYS[k]] if part == "schedule"}
-        return ThrustParams(replace(current.limits, **limits), replace(current.schedule, **sched))
+        limits = {attr: v for k, v in changes.items() for part, attr in [THRUST_KEYS[k]] if part == "limits"}
+        sched = {attr: v for k, v in changes.items() for part, attr in [THRUST_KEYS[k]] if part == "schedule"}
+        own = {attr: v for k, v in changes.items() for part, attr in [THRUST_KEYS[k]] if part == ""}
+        return replace(current, limits=replace(current.limits, **limits), schedule=replace(current.schedule, **sched), **own)
     return replace(current, **changes)
 
 
@@ -269,8 +326,8 @@ def gcs_parameters(params: CompanionParams) -> dict[str, float]:
             if spec.gcs_name is None:
                 continue
             if section == "thrust":
-                part, attr = _THRUST_KEYS[key]
-                value = getattr(getattr(stage, part), attr)
+                part, attr = THRUST_KEYS[key]
+                value = getattr(getattr(stage, part) if part else stage, attr)
             else:
                 value = getattr(stage, key)
             out[spec.gcs_name] = float(value)

@@ -20,7 +20,10 @@ Beyond the paper, and all without a Python loop over beams:
   beyond ±η2) is, with ``split_spread_failures``, cut into pieces whose total range
   variation stays under η2, each tested again — the paper drops the whole run (Fig. 7,
   right), which lets slanted walls vanish; ``split_spread_failures = False`` is the
-  paper's rule.
+  paper's rule;
+- a dropout (up to ``fill_gap_beams`` beams with no return between two returns that
+  agree within η2) is filled by interpolation: a lost beam in a wall is not a gap to
+  steer into (the paper's rule, ``fill_gap_beams = 0``, makes it a one-beam zone).
 """
 from __future__ import annotations
 
@@ -45,8 +48,11 @@ class ObstacleParams:
     range_max_m: float = 12.0
     mask_sectors_ccw_deg: tuple[tuple[float, float], ...] = ()
     split_spread_failures: bool = True
+    fill_gap_beams: int = 2
 
     def __post_init__(self) -> None:
+        if not 0 <= self.fill_gap_beams <= 50:
+            raise ScanError(f"fill_gap_beams must be within 0..50, got {self.fill_gap_beams}")
         if not (math.isfinite(self.eta1_deg) and self.eta1_deg >= 0.0):
             raise ScanError(f"eta1_deg must be >= 0, got {self.eta1_deg}")
         if not (math.isfinite(self.eta2_m) and self.eta2_m > 0.0):
@@ -206,6 +212,8 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     valid = valid_returns(angles, ranges, params)
     r = np.where(valid, ranges, np.nan)
     eta2 = params.eta2_m
+    if params.fill_gap_beams > 0:
+        _fill_dropouts(r, valid, params.fill_gap_beams, eta2)
     # link[i]: beams i and i+1 belong to one run (both return, no jump beyond η2).
     link = np.abs(r[1:] - r[:-1]) <= eta2  # NaN compares False
     shift = 0
@@ -254,6 +262,25 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
                        idx[fk + kept_counts - 1], means[keep], np.minimum.reduceat(rv, first)[keep], kept_counts)
 
 
+def _fill_dropouts(r: np.ndarray, valid: np.ndarray, max_beams: int, eta2: float) -> None:
+    """Fill, in place, runs of at most ``max_beams`` missing beams between agreeing returns."""
+    if valid.all() or not valid.any():
+        return
+    n = r.size
+    pos = np.arange(n)
+    prev = np.maximum.accumulate(np.where(valid, pos, -1))
+    nxt = np.minimum.accumulate(np.where(valid, pos, n)[::-1])[::-1]
+    cand = (~valid & (prev >= 0) & (nxt < n) & (nxt - prev - 1 <= max_beams)).nonzero()[0]
+    if cand.size == 0:
+        return
+    p, q = prev[cand], nxt[cand]
+    rp, rq = r[p], r[q]
+    ok = np.abs(rq - rp) <= eta2
+    cand, p, q, rp, rq = cand[ok], p[ok], q[ok], rp[ok], rq[ok]
+    r[cand] = rp + (rq - rp) * (cand - p) / (q - p)
+    valid[cand] = True
+
+
 def _segment_stats(rv: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-segment first position, beam count, mean range and max deviation from the mean."""
     first = starts.nonzero()[0]
@@ -266,3 +293,32 @@ def _segment_stats(rv: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.n
     np.abs(dev, out=dev)
     maxdev = np.maximum.reduceat(dev, first)
     return first, counts, means, maxdev
+
+
+def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
+    """Distance ahead to the nearest obstacle point inside the boat's straight-ahead corridor.
+
+    A point at range r and angle θ from the bow lies at x = r·cos θ ahead and
+    y = r·sin θ abeam; it is in the corridor when x > 0 and |y| <= ``half_width_m``.
+    Only beams of recognised obstacles count.  Walls parallel to the course are not in
+    the corridor, so they do not slow the boat the way the plain nearest distance does.
+
+    Returns
+    -------
+    float or None
+        The smallest x, or None when the corridor is clear.
+    """
+    if rec.first_pos.size == 0:
+        return None
+    n = rec.angles_deg.size
+    marks = np.zeros(n + 1, dtype=np.int32)
+    np.add.at(marks, rec.first_pos, 1)
+    np.add.at(marks, rec.last_pos + 1, -1)
+    on_obstacle = np.cumsum(marks[:-1]) > 0
+    th = np.radians(rec.angles_deg[on_obstacle])
+    r = rec.ranges_m[on_obstacle]
+    x = r * np.cos(th)
+    inside = (x > 0.0) & (np.abs(r * np.sin(th)) <= half_width_m)
+    if not inside.any():
+        return None
+    return float(x[inside].min())

@@ -35,6 +35,24 @@ def plan_scan_loop(angles_ccw_deg, ranges_m, p: ObstacleParams = ObstacleParams(
     spacing = steps[(len(steps) - 1) // 2]  # the lower median
     full = angles[-1] - angles[0] + 1.5 * spacing >= 360.0
     valid = [_valid(angles[i], ranges[i], p) for i in range(n)]
+    ranges = [ranges[i] if valid[i] else math.nan for i in range(n)]
+    if p.fill_gap_beams > 0:  # dropouts between agreeing returns are filled
+        filled = list(valid)
+        i = 0
+        while i < n:
+            if valid[i]:
+                i += 1
+                continue
+            j = i
+            while j < n and not valid[j]:
+                j += 1
+            a, b = i - 1, j  # the returns either side of the gap
+            if a >= 0 and b < n and b - a - 1 <= p.fill_gap_beams and abs(ranges[b] - ranges[a]) <= p.eta2_m:
+                for k in range(i, j):
+                    ranges[k] = ranges[a] + (ranges[b] - ranges[a]) * (k - a) / (b - a)
+                    filled[k] = True
+            i = j
+        valid = filled
 
     def cut_after(i: int) -> bool:
         j = (i + 1) % n

@@ -13,7 +13,8 @@ from companion.planning.reference_loop import plan_scan_loop
 from companion.planning.safety_zone import SafetyZone, ZoneParams, ZoneParamsError, plan_scan, zone_heading_ccw_deg
 
 SHARED_LIDAR = Path(__file__).resolve().parents[3] / "shared" / "data" / "lidar"
-PAPER_RULES = ObstacleParams(split_spread_failures=False)
+PAPER_RULES = ObstacleParams(split_spread_failures=False, fill_gap_beams=0)
+PAPER_ZONES = ZoneParams(planner="paper")
 
 
 def circle(n=360):
@@ -173,7 +174,7 @@ def _zone_0_to_90_scan():
 @pytest.mark.parametrize("weighting, bearing", [("text", -81.0), ("printed", -9.0)])
 def test_eq11_variants_from_a_scan(weighting, bearing):
     a, r = _zone_0_to_90_scan()
-    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(detection_range_m=10.0, heading_weighting=weighting))
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(detection_range_m=10.0, heading_weighting=weighting, planner="paper"))
     chosen = plan.zones[plan.chosen_zone]
     assert (chosen.start_ccw_deg % 360.0, chosen.end_ccw_deg % 360.0) == (0.0, 90.0)
     assert (chosen.start_range_m, chosen.end_range_m) == (1.0, 9.0)
@@ -279,8 +280,10 @@ def _random_scan(rng):
         eta2_m=float(rng.uniform(0.05, 0.5)),
         split_spread_failures=bool(rng.random() < 0.5),
         mask_sectors_ccw_deg=((170.0, 190.0),) if rng.random() < 0.3 else (),
+        fill_gap_beams=int(rng.integers(0, 4)),
     )
-    zp = ZoneParams(detection_range_m=float(rng.uniform(1.0, 10.0)), heading_weighting=str(rng.choice(["text", "printed"])))
+    zp = ZoneParams(detection_range_m=float(rng.uniform(1.0, 10.0)), heading_weighting=str(rng.choice(["text", "printed"])),
+                    planner="paper")
     return a, r, op, zp
 
 

@@ -1,0 +1,651 @@
+"""The companion's one loop: read the adapters, step the cores, write the adapters.
+
+::
+
+    flight controller (MAVLink) ──► heartbeat, attitude, GPS, IMU, RC ──┐
+    serial LiDAR / GPS / IMU (threads) ─────────────────────────────────┤
+                                                                        ▼
+        estimation (LPF + EKF) → planner (zones) → autopilot_step (PID, mixer)
+                                                                        │
+    flight controller ◄── RC overrides / DO_SET_SERVO, STATUSTEXT, ◄────┘
+                          NAMED_VALUE_FLOAT, OBSTACLE_DISTANCE, heartbeat
+
+The loop is paced by the data: one step per new LiDAR scan, or per new ATTITUDE when there
+is no LiDAR (and also while the LiDAR is silent, so its failsafe acts).  All the cores'
+times are the flight controller's clock (``time_boot_ms``), so the loop runs as fast as a
+``--speedup`` SITL feeds it; the host's monotonic clock is used only to measure latency
+and to notice a silent link.
+"""
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
+from companion.control.actuation import ActuationCommand, ActuationParams, actuation_command, neutral_command
+from companion.control.engagement import EngageInputs, Engagement, engagement_event, evaluate_engagement, mode_name
+from companion.estimation.lpf import PositionLpf
+from companion.frames import LocalNedFrame
+from companion.io.mavlink_codec import (
+    decode_attitude,
+    decode_gps_raw_int,
+    decode_heartbeat,
+    decode_scaled_imu,
+    obstacle_distance_sectors,
+)
+from companion.io.mavlink_link import CommandError, FcLink, LinkError
+from companion.io.mission_io import GeoMission, download_mission
+from companion.io.param_server import ParamServer
+from companion.io.params import CompanionParams
+from companion.io.sensor_threads import LidarThread, NmeaGpsThread, WitImuThread
+from companion.planning.guidance import Mission, Waypoint
+from companion.planning.safety_zone import ScanPlan
+from companion.types import FailsafeParams
+
+mavlink = mavutil.mavlink
+logger = logging.getLogger(__name__)
+
+STREAMS_HZ = {
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    mavlink.MAVLINK_MSG_ID_SCALED_IMU: 50.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 10.0,
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+}
+LOG_COLUMNS = (
+    "t_s", "engaged", "mode", "lat_deg", "lon_deg", "north_raw_m", "east_raw_m", "north_lpf_m", "east_lpf_m",
+    "north_kf_m", "east_kf_m", "north_m", "east_m", "speed_m_s", "heading_deg", "desired_heading_deg",
+    "heading_error_deg", "n0_pct", "n_pct", "port_pct", "stbd_pct", "nearest_obstacle_m", "zone_bearing_deg",
+    "n_obstacles", "n_zones", "waypoint", "distance_to_waypoint_m", "latency_ms",
+)
+
+
+class StartupError(RuntimeError):
+    """The companion cannot start (a clear message for the user, exit status 2)."""
+
+
+@dataclass
+class RunOptions:
+    fc_url: str
+    params: CompanionParams
+    params_path: Path | None = None
+    lidar: str | None = None  # device path, or None for no LiDAR
+    gps: str | None = None  # serial NMEA GPS instead of the flight controller's GPS
+    imu: str | None = None  # serial AHRS instead of the flight controller's attitude
+    mission: GeoMission | None = None  # from a file; None: download from the flight controller
+    log_dir: Path | None = None
+    signing_key: bytes | None = None
+    exit_when_done: bool = False
+    max_runtime_s: float | None = None  # wall seconds
+    connect_timeout_s: float = 30.0
+
+
+@dataclass
+class LoopStats:
+    steps: int = 0
+    commands_sent: int = 0
+    latencies_ms: list[float] = field(default_factory=list)
+    arrived: list[int] = field(default_factory=list)
+    mission_complete: bool = False
+    statustexts: list[str] = field(default_factory=list)
+
+
+class _Clock:
+    """The flight controller's clock, from the newest ``time_boot_ms`` seen."""
+
+    def __init__(self) -> None:
+        self.t_s: float | None = None
+        self.resets = 0
+
+    def observe(self, time_boot_ms: int) -> bool:
+        """Take a new time; True when the flight controller rebooted (time jumped back)."""
+        t = time_boot_ms / 1000.0
+        if self.t_s is not None and t < self.t_s - 1.0:
+            self.t_s = t
+            self.resets += 1
+            return True
+        if self.t_s is None or t > self.t_s:
+            self.t_s = t
+        return False
+
+
+class Companion:
+    """The running companion.  ``run()`` blocks until stopped, done or out of time."""
+
+    def __init__(self, options: RunOptions) -> None:
+        self.opt = options
+        self.params = options.params
+        self.stats = LoopStats()
+        self.stop_event = threading.Event()
+        self.link: FcLink | None = None
+        self.clock = _Clock()
+        self._reset_state()
+        self.threads: list[Any] = []
+        self.gcs_sysid = 255
+        self.csv_file = None
+        self.csv_writer: Any = None
+        self.frame: LocalNedFrame | None = None
+        self.geo_mission: GeoMission | None = options.mission
+        self.mission: Mission | None = None
+        self.param_server: ParamServer | None = None
+        self.engagement: Engagement | None = None
+        self.last_cmd: ActuationCommand | None = None
+        self.last_send_wall = 0.0
+        self.last_send_fc = -math.inf
+        self.last_heartbeat_wall = 0.0
+        self.last_named_wall = 0.0
+        self.last_obstacle_wall = 0.0
+        self.mission_total: int | None = None
+        self.mission_id: int | None = None
+        self._remission = False
+        self.tlog_path: Path | None = None
+        self.csv_path: Path | None = None
+        self.dead_zones: dict[int, int] = {}
+
+    # -- state -----------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        self.hb = None
+        self.hb_wall = -math.inf
+        self.heading_deg: float | None = None
+        self.yaw_rate_deg_s: float | None = None
+        self.att_new = False
+        self.gps_fix: tuple[float, float, float] | None = None  # (t_s, lat, lon)
+        self.pos_raw: tuple[float, float] | None = None
+        self.pos_lpf: tuple[float, float] | None = None
+        self.lpf = PositionLpf(self.params.gps_filter.alpha)
+        self.kf = self._make_kf()
+        self.accel_frd: tuple[float, float] | None = None
+        self.rc_channels: list[int] = []
+        self.plan: ScanPlan | None = None
+        self.scan_t: float | None = None
+        self.scan_arrival: float | None = None
+        self.scan_item = None
+        self.ap_state = AutopilotState()
+        self.last_out: AutopilotOutput | None = None
+        self.speed_m_s = 0.0
+
+    def _make_kf(self) -> Any:
+        try:
+            from companion.estimation.kf import NavFilter
+        except ImportError:  # pragma: no cover - the filter ships with the package
+            return None
+        return NavFilter()
+
+    @property
+    def actuation(self) -> ActuationParams:
+        act = self.params.actuation.params
+        if act.method == "rc-mixed" and self.dead_zones:
+            act = replace(act, steering=replace(act.steering, dead_zone_us=self.dead_zones.get(act.steering.channel, 0)),
+                          throttle=replace(act.throttle, dead_zone_us=self.dead_zones.get(act.throttle.channel, 0)))
+        return act
+
+    @property
+    def failsafe(self) -> FailsafeParams:
+        return replace(self.params.failsafe, use_lidar=self.opt.lidar is not None)
+
+    def set_params(self, new: CompanionParams) -> None:
+        """Apply parameters live (from the ground station)."""
+        old = self.params
+        self.params = new
+        if new.gps_filter.alpha != old.gps_filter.alpha:
+            self.lpf.alpha = new.gps_filter.alpha
+
+    # -- start-up --------------------------------------------------------------------------
+    def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        (logger.warning if severity <= mavlink.MAV_SEVERITY_WARNING else logger.info)("%s", text)
+        self.stats.statustexts.append(text)
+        if self.link is not None:
+            try:
+                self.link.statustext(text, severity)
+            except OSError:
+                pass
+
+    def _open_logs(self) -> None:
+        if self.opt.log_dir is None:
+            return
+        self.opt.log_dir.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.tlog_path = self.opt.log_dir / f"companion-{stamp}.tlog"
+        self.csv_path = self.opt.log_dir / f"companion-{stamp}.csv"
+        self.csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in shutdown
+        self.csv_writer = csv.writer(self.csv_file)
+        self.csv_writer.writerow(LOG_COLUMNS)
+
+    def connect(self) -> None:
+        self._open_logs()
+        try:
+            self.link = FcLink(self.opt.fc_url, self.tlog_path, self.opt.signing_key)
+        except (LinkError, ValueError) as exc:
+            raise StartupError(str(exc)) from None
+        logger.info("waiting for a flight controller heartbeat on %s", self.opt.fc_url)
+        try:
+            hb = self.link.wait_heartbeat(self.opt.connect_timeout_s)
+        except LinkError as exc:
+            raise StartupError(str(exc)) from None
+        self._on_message(hb)
+        self.link.heartbeat()
+        logger.info("flight controller: system %d, %s", self.link.fc_sysid, mode_name(self.hb.custom_mode if self.hb else None))
+        self._read_fc_params()
+        self._request_streams()
+        self.param_server = ParamServer(self.link, lambda: self.params, self.set_params, self.opt.params_path)
+        self._load_mission()
+        self._start_threads()
+        self._announce()
+
+    def _read_fc_params(self) -> None:
+        link = self.link
+        assert link is not None
+        gcs = link.read_param("MAV_GCS_SYSID", on_other=self._on_message)
+        if gcs is None:
+            gcs = link.read_param("SYSID_MYGCS", on_other=self._on_message)
+        if gcs is None:
+            logger.warning("neither MAV_GCS_SYSID nor SYSID_MYGCS could be read: sending overrides as system 255")
+            gcs = 255.0
+        self.gcs_sysid = int(gcs)
+        method = self.actuation.method
+        if method in ("rc-mixed", "rc-direct"):
+            timeout = link.read_param("RC_OVERRIDE_TIME", on_other=self._on_message)
+            if timeout is not None and timeout == 0:
+                raise StartupError("RC_OVERRIDE_TIME is 0 on the flight controller: it ignores RC overrides; "
+                                   "set it to 3 (or choose actuation.method = \"servo\")")
+            if timeout is not None and timeout < 0:
+                self._say("RC_OVERRIDE_TIME=-1: overrides never time out on the FC", mavlink.MAV_SEVERITY_WARNING)
+        if method == "rc-mixed":
+            act = self.params.actuation.params
+            for ch in (act.steering.channel, act.throttle.channel):
+                dz = link.read_param(f"RC{ch}_DZ", on_other=self._on_message)
+                if dz is not None and dz > 0:
+                    self.dead_zones[ch] = int(dz)
+            if self.dead_zones:
+                logger.info("RC dead zones %s us: commands start outside them", self.dead_zones)
+        if method == "rc-direct":
+            for ch in (self.actuation.port.channel, self.actuation.stbd.channel):
+                func = link.read_param(f"SERVO{ch}_FUNCTION", on_other=self._on_message)
+                if func is not None and int(func) != 50 + ch:
+                    self._say(f"SERVO{ch}_FUNCTION={int(func)}, rc-direct needs {50 + ch} (RCIN{ch})",
+                              mavlink.MAV_SEVERITY_WARNING)
+        logger.info("RC overrides go out as system %d (the flight controller's MAV_GCS_SYSID)", self.gcs_sysid)
+
+    def _request_streams(self) -> None:
+        assert self.link is not None
+        for msg_id, hz in STREAMS_HZ.items():
+            try:
+                self.link.set_message_interval(msg_id, hz, timeout_s=0.5, retries=3, on_other=self._on_message)
+            except CommandError as exc:
+                logger.warning("flight controller refused a rate for message %d: %s", msg_id, exc)
+
+    def _load_mission(self) -> None:
+        assert self.link is not None
+        if self.geo_mission is None:
+            try:
+                self.geo_mission = download_mission(self.link, on_other=self._on_message)
+            except (IOError, ValueError) as exc:
+                raise StartupError(f"no mission: {exc}; upload one from the ground station or pass --mission FILE") from None
+            logger.info("downloaded a mission of %d waypoints", len(self.geo_mission.waypoints))
+        self._set_mission(self.geo_mission)
+
+    def _set_mission(self, geo: GeoMission) -> None:
+        home = geo.home if geo.home is not None else geo.waypoints[0]
+        if self.frame is None or (geo.home is not None and (self.frame.origin_lat_deg, self.frame.origin_lon_deg) != (home.lat_deg, home.lon_deg)):
+            self.frame = LocalNedFrame(home.lat_deg, home.lon_deg, self.params.guidance.projection)  # type: ignore[arg-type]
+            self.lpf.reset()
+            self.kf = self._make_kf()
+        wps = []
+        for w in geo.waypoints:
+            n, e = self.frame.to_ned(w.lat_deg, w.lon_deg)
+            wps.append(Waypoint(float(n), float(e), w.radius_m))
+        self.mission = Mission(tuple(wps))
+        self.ap_state = replace(self.ap_state, progress=type(self.ap_state.progress)())
+        self.stats.mission_complete = False
+
+    def _start_threads(self) -> None:
+        if self.opt.lidar is not None:
+            t = LidarThread(self.opt.lidar)
+            t.start()
+            self.lidar_thread: LidarThread | None = t
+            self.threads.append(t)
+        else:
+            self.lidar_thread = None
+        self.gps_thread = NmeaGpsThread(self.opt.gps) if self.opt.gps else None
+        self.imu_thread = WitImuThread(self.opt.imu) if self.opt.imu else None
+        for t in (self.gps_thread, self.imu_thread):
+            if t is not None:
+                t.start()
+                self.threads.append(t)
+
+    def _announce(self) -> None:
+        n = len(self.mission.waypoints) if self.mission else 0
+        self._say(f"Companion ready: {n} waypoints, {self.actuation.method}")
+        if self.opt.lidar is None:
+            self._say("No LiDAR: waypoints only, NOTHING IS AVOIDED", mavlink.MAV_SEVERITY_WARNING)
+        if self.actuation.method == "servo":
+            self._say("servo mode: a companion crash leaves the last thrust", mavlink.MAV_SEVERITY_WARNING)
+            try:
+                self._send_servo(neutral_command(self.actuation), wait_ack=True)
+            except CommandError as exc:
+                raise StartupError(f"the flight controller refused DO_SET_SERVO ({exc}); servo actuation needs "
+                                   f"SERVO{self.actuation.port.channel}_FUNCTION and SERVO{self.actuation.stbd.channel}_FUNCTION "
+                                   "set to 0 (disabled), 1 (passthrough) or RCINn") from None
+
+    # -- messages ---------------------------------------------------------------------------------
+    def _on_message(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        t_boot = getattr(msg, "time_boot_ms", None)
+        src_is_fc = self.link is not None and msg.get_srcSystem() == (self.link.fc_sysid or 1) and msg.get_srcComponent() == 1
+        if src_is_fc and t_boot is not None and self.clock.observe(int(t_boot)):
+            self._say("Flight controller restarted: estimates reset", mavlink.MAV_SEVERITY_WARNING)
+            self._reset_state()
+        if self.param_server is not None and self.param_server.handle(msg):
+            return
+        if not src_is_fc:
+            return
+        if kind == "HEARTBEAT":
+            self.hb = decode_heartbeat(msg)
+            self.hb_wall = time.monotonic()
+        elif kind == "ATTITUDE" and self.opt.imu is None:
+            att = decode_attitude(msg)
+            self.heading_deg = math.degrees(att.heading_rad) % 360.0
+            self.yaw_rate_deg_s = math.degrees(att.yaw_rate_rad_s)
+            self.att_new = True
+            if self.kf is not None and self.kf.initialised:
+                self.kf.update_heading(att.t_s, att.heading_rad)
+                self.kf.update_yaw_rate(att.t_s, att.yaw_rate_rad_s)
+        elif kind == "SCALED_IMU" and self.opt.imu is None:
+            imu = decode_scaled_imu(msg)
+            self.accel_frd = imu.accel_frd_m_s2[:2]
+            if self.kf is not None and self.kf.initialised:
+                self.kf.predict_to(max(imu.t_s, self.kf_time()), self.accel_frd)
+        elif kind == "GPS_RAW_INT" and self.opt.gps is None:
+            t = self.clock.t_s
+            if t is not None:
+                fix = decode_gps_raw_int(msg, t)
+                if fix.has_fix:
+                    self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
+        elif kind == "RC_CHANNELS":
+            self.rc_channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
+        elif kind == "MISSION_CURRENT":
+            self._check_mission_change(msg)
+        elif kind == "STATUSTEXT":
+            logger.info("flight controller: %s", msg.text)
+        elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO and msg.result != mavlink.MAV_RESULT_ACCEPTED:
+            logger.error("DO_SET_SERVO refused by the flight controller (result %d)", msg.result)
+
+    def kf_time(self) -> float:
+        est = self.kf.estimate() if self.kf is not None and self.kf.initialised else None
+        return est.t_s if est is not None else -math.inf
+
+    def _on_gps(self, t_s: float, lat: float, lon: float, speed: float | None, course: float | None) -> None:
+        if self.frame is None:
+            return
+        n, e = self.frame.to_ned(lat, lon)
+        self.gps_fix = (t_s, lat, lon)
+        self.pos_raw = (float(n), float(e))
+        self.pos_lpf = self.lpf.update(float(n), float(e))
+        if speed is not None:
+            self.speed_m_s = speed
+        if self.kf is not None:
+            self.kf.update_gps(t_s, float(n), float(e))
+            if self.heading_deg is not None and not self.kf.initialised:
+                self.kf.update_heading(t_s, math.radians(self.heading_deg))
+
+    def _check_mission_change(self, msg: Any) -> None:
+        total = getattr(msg, "total", None)
+        mission_id = getattr(msg, "mission_id", None)
+        changed = False
+        if mission_id:
+            changed = self.mission_id is not None and mission_id != self.mission_id
+            self.mission_id = mission_id
+        elif total is not None and total != 65535:
+            changed = self.mission_total is not None and total != self.mission_total
+            self.mission_total = total
+        if changed and self.opt.mission is None:
+            self._remission = True
+
+    def _drain_sensor_threads(self) -> bool:
+        new_scan = False
+        t = self.clock.t_s
+        if self.lidar_thread is not None and t is not None:
+            items = self.lidar_thread.drain()
+            if items:
+                item = items[-1]
+                self.scan_t, self.scan_arrival, self.scan_item = t, item.arrival_s, item
+                new_scan = True
+        if self.gps_thread is not None and t is not None:
+            for _, fix in self.gps_thread.drain():
+                if fix.fix_valid and fix.lat_deg is not None and fix.lon_deg is not None:
+                    self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
+        if self.imu_thread is not None and t is not None:
+            for _, sample in self.imu_thread.drain():
+                self.heading_deg = math.degrees(sample.heading_rad) % 360.0
+                if sample.gyro_frd_rad_s is not None:
+                    self.yaw_rate_deg_s = math.degrees(sample.gyro_frd_rad_s[2])
+                self.att_new = True
+        return new_scan
+
+    # -- the loop ------------------------------------------------------------------------------------
+    def position(self) -> tuple[float, float] | None:
+        src = self.params.estimation.position_source
+        if src == "kf" and self.kf is not None and self.kf.initialised:
+            est = self.kf.estimate()
+            return est.north_m, est.east_m
+        if src in ("kf", "lpf") and self.pos_lpf is not None:
+            return self.pos_lpf
+        return self.pos_raw
+
+    def step(self, arrival_s: float) -> None:
+        """One autopilot step at the flight controller's newest time."""
+        t = self.clock.t_s
+        if t is None or self.heading_deg is None or self.mission is None:
+            return
+        pos = self.position()
+        gps_age = None if self.gps_fix is None else max(0.0, t - self.gps_fix[0])
+        lidar_age = None if self.scan_t is None else max(0.0, t - self.scan_t)
+        scan = (self.scan_item.angles_ccw_deg, self.scan_item.ranges_m) if self.scan_item is not None else None
+        inputs = AutopilotInputs(t, pos[0] if pos else None, pos[1] if pos else None, self.heading_deg,
+                                 self.yaw_rate_deg_s, scan, lidar_age, gps_age)
+        self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
+        if out.plan is not None:
+            self.plan = out.plan
+        prev_mode = self.last_out.mode if self.last_out is not None else None
+        self.last_out = out
+        self.stats.steps += 1
+        if out.arrived_at is not None:
+            self.stats.arrived.append(out.arrived_at)
+            self._say(f"Waypoint {out.arrived_at + 1} of {len(self.mission.waypoints)} reached")
+        if out.mode != prev_mode and out.mode in ("no-gps", "lidar-stale", "blocked", "done"):
+            texts = {"no-gps": "No GPS fix: stopped", "lidar-stale": "LiDAR silent: no forward thrust",
+                     "blocked": "Boxed in: no safety zone, stopped", "done": "Mission complete: stopped"}
+            self._say(texts[out.mode], mavlink.MAV_SEVERITY_WARNING if out.mode != "done" else mavlink.MAV_SEVERITY_INFO)
+        elif prev_mode in ("no-gps", "lidar-stale", "blocked") and out.mode != prev_mode:
+            self._say(f"Resumed: {out.mode}")
+        if out.mode == "done":
+            self.stats.mission_complete = True
+        engaged = self.engagement is not None and self.engagement.engaged
+        cmd = actuation_command(out.thrust, self.actuation)
+        latency = None
+        if engaged:
+            self._send_command(cmd)
+            latency = (time.monotonic() - arrival_s) * 1000.0
+            self.stats.latencies_ms.append(latency)
+        self._log_row(t, out, engaged, latency)
+
+    def _send_command(self, cmd: ActuationCommand) -> None:
+        assert self.link is not None
+        if cmd.method == "servo":
+            self._send_servo(cmd)
+        else:
+            self.link.rc_override(self.gcs_sysid, cmd.pwm_us)
+        self.last_cmd = cmd
+        self.last_send_wall = time.monotonic()
+        self.last_send_fc = self.clock.t_s if self.clock.t_s is not None else -math.inf
+        self.stats.commands_sent += 1
+
+    def _send_servo(self, cmd: ActuationCommand, wait_ack: bool = False) -> None:
+        assert self.link is not None
+        for output, pwm in cmd.pwm_us.items():
+            if wait_ack:
+                self.link.command_long(mavlink.MAV_CMD_DO_SET_SERVO, [output, pwm], on_other=self._on_message)
+            else:
+                self.link.send(self.link.master.mav.command_long_encode(
+                    self.link.fc_sysid or 1, 1, mavlink.MAV_CMD_DO_SET_SERVO, 0, output, pwm, 0, 0, 0, 0, 0))
+
+    def release(self, reason: str = "") -> None:
+        """Give the thrusters back: release overrides (0) or set servos to neutral."""
+        if self.link is None:
+            return
+        act = self.actuation
+        try:
+            if act.method == "servo":
+                self._send_servo(neutral_command(act))
+            else:
+                channels = (act.steering.channel, act.throttle.channel) if act.method == "rc-mixed" else (act.port.channel, act.stbd.channel)
+                for _ in range(3):
+                    self.link.rc_override(self.gcs_sysid, {}, release=channels)
+        except OSError as exc:
+            logger.warning("could not release the thrusters%s: %s", f" ({reason})" if reason else "", exc)
+        self.last_cmd = None
+
+    def _update_engagement(self) -> None:
+        link_alive = (time.monotonic() - self.hb_wall) <= self.params.failsafe.fc_heartbeat_timeout_s
+        rc = None
+        ch = self.params.engage.rc_channel
+        if ch and len(self.rc_channels) >= ch and self.rc_channels[ch - 1] not in (0, 65535):
+            rc = self.rc_channels[ch - 1]
+        new = evaluate_engagement(EngageInputs(link_alive, self.hb.armed if self.hb else None,
+                                               self.hb.custom_mode if self.hb else None, rc), self.params.engage)
+        event = engagement_event(self.engagement, new)
+        was_engaged = self.engagement is not None and self.engagement.engaged
+        self.engagement = new
+        if event:
+            self._say(event, mavlink.MAV_SEVERITY_NOTICE if new.engaged else mavlink.MAV_SEVERITY_WARNING)
+        if was_engaged and not new.engaged:
+            if link_alive:
+                self.release(new.reason)
+            # with the link lost, nothing is sent until heartbeats return
+
+    def _periodic(self) -> None:
+        assert self.link is not None
+        now = time.monotonic()
+        if now - self.last_heartbeat_wall >= 1.0:
+            self.last_heartbeat_wall = now
+            self.link.heartbeat()
+        engaged = self.engagement is not None and self.engagement.engaged
+        period = 1.0 / self.actuation.resend_hz
+        t = self.clock.t_s if self.clock.t_s is not None else -math.inf
+        if engaged and self.last_cmd is not None and (now - self.last_send_wall >= period or t - self.last_send_fc >= period):
+            self._send_command(self.last_cmd)
+        out = self.last_out
+        if out is not None and now - self.last_named_wall >= 0.2:
+            self.last_named_wall = now
+            tb = int((self.clock.t_s or 0.0) * 1000)
+            for name, value in (("DES_HDG", out.desired_heading_deg), ("HDG_ERR", out.heading_error_deg),
+                                ("N0", out.n0_pct), ("ZONE_BRG", out.zone_bearing_deg)):
+                if value is not None:
+                    self.link.named_value_float(tb, name, value)
+        if self.scan_item is not None and now - self.last_obstacle_wall >= 0.1:
+            self.last_obstacle_wall = now
+            p = self.params.obstacles
+            od = obstacle_distance_sectors(self.scan_item.angles_ccw_deg, self.scan_item.ranges_m, max(p.range_min_m, 0.01), p.range_max_m)
+            self.link.send(self.link.master.mav.obstacle_distance_encode(
+                int((self.clock.t_s or 0.0) * 1e6), mavlink.MAV_DISTANCE_SENSOR_LASER, od.distances_cm, 0,
+                od.min_distance_cm, od.max_distance_cm, od.increment_deg, od.angle_offset_deg, mavlink.MAV_FRAME_BODY_FRD))
+
+    def _log_row(self, t: float, out: AutopilotOutput, engaged: bool, latency: float | None) -> None:
+        if self.csv_writer is None:
+            return
+        kf = self.kf.estimate() if self.kf is not None and self.kf.initialised else None
+        pos = self.position()
+        plan = self.plan
+
+        def f(v: float | None, nd: int = 3) -> str:
+            return "" if v is None else f"{v:.{nd}f}"
+
+        self.csv_writer.writerow([
+            f"{t:.3f}", int(engaged), out.mode,
+            f(self.gps_fix[1] if self.gps_fix else None, 8), f(self.gps_fix[2] if self.gps_fix else None, 8),
+            f(self.pos_raw[0] if self.pos_raw else None), f(self.pos_raw[1] if self.pos_raw else None),
+            f(self.pos_lpf[0] if self.pos_lpf else None), f(self.pos_lpf[1] if self.pos_lpf else None),
+            f(kf.north_m if kf else None), f(kf.east_m if kf else None),
+            f(pos[0] if pos else None), f(pos[1] if pos else None), f(kf.speed_m_s if kf else self.speed_m_s),
+            f(self.heading_deg, 2), f(out.desired_heading_deg, 2), f(out.heading_error_deg, 2),
+            f(out.n0_pct, 1), f(out.n_pct, 2), f(out.thrust.port_pct, 2), f(out.thrust.stbd_pct, 2),
+            f(out.nearest_obstacle_m), f(out.zone_bearing_deg, 2),
+            len(plan.recognition.range_m) if plan else "", len(plan.zones) if plan else "",
+            out.waypoint_index, f(out.distance_to_waypoint_m), f(latency, 3),
+        ])
+
+    def run(self) -> LoopStats:
+        """Connect, then run the loop until stopped; always releases on the way out."""
+        started = time.monotonic()
+        try:
+            self.connect()
+            assert self.link is not None
+            while not self.stop_event.is_set():
+                msg = self.link.recv(0.001)
+                arrival = time.monotonic()
+                trigger = False
+                count = 0
+                while msg is not None:
+                    self._on_message(msg)
+                    count += 1
+                    if count > 200:
+                        break
+                    msg = self.link.recv(0.0)
+                if self._drain_sensor_threads():
+                    trigger = True
+                    arrival = self.scan_arrival or arrival
+                elif self.att_new:
+                    lidar_stale = self.opt.lidar is not None and (
+                        self.scan_t is None or (self.clock.t_s or 0.0) - self.scan_t > self.params.failsafe.lidar_timeout_s)
+                    trigger = self.opt.lidar is None or lidar_stale
+                self.att_new = False
+                self._update_engagement()
+                if self._remission:
+                    self._remission = False
+                    self._say("Mission changed on the flight controller: downloading")
+                    try:
+                        self.geo_mission = download_mission(self.link, on_other=self._on_message)
+                        self._set_mission(self.geo_mission)
+                        self._say(f"New mission: {len(self.geo_mission.waypoints)} waypoints")
+                    except (IOError, ValueError) as exc:
+                        self._say(f"Mission download failed: {exc}"[:50], mavlink.MAV_SEVERITY_WARNING)
+                if trigger:
+                    self.step(arrival)
+                self._periodic()
+                if self.opt.exit_when_done and self.stats.mission_complete:
+                    break
+                if self.opt.max_runtime_s is not None and time.monotonic() - started > self.opt.max_runtime_s:
+                    logger.info("run time limit reached")
+                    break
+        finally:
+            self.shutdown()
+        return self.stats
+
+    def shutdown(self) -> None:
+        if self.engagement is not None and self.engagement.engaged or self.last_cmd is not None or self.actuation.method == "servo":
+            self.release("shutting down")
+            if self.link is not None:
+                self._say("Companion stopped: thrusters released")
+        for t in self.threads:
+            t.stop()
+        for t in self.threads:
+            t.join(timeout=2.0)
+        if self.csv_file is not None:
+            self.csv_file.close()
+            self.csv_file = None
+        if self.link is not None:
+            self.link.close()
+            self.link = None

@@ -1,0 +1,709 @@
+"""Navigation filter: an extended Kalman filter fusing GPS with the IMU, in local NED.
+
+The filter runs filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` on the state::
+
+    x = [north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s]
+
+(local NED about home; heading clockwise from north, wrapped to [-π, π)).  Each message
+is one cycle: **predict** from the filter time to the message's time stamp, then
+**update** with the message.
+
+Predict (:func:`transition`, :func:`transition_jacobian`, :func:`process_noise`)
+    The body-frame (FRD) horizontal acceleration ``a = (a_fwd, a_stbd)`` is rotated into
+    NED by the heading at the middle of the step, ``ψm = ψ + r·dt/2``::
+
+        a_ned = R(ψm)·a,   R(ψ) = [[cos ψ, -sin ψ], [sin ψ, cos ψ]]
+        p' = p + v·dt + a_ned·dt²/2
+        v' = v + a_ned·dt
+        ψ' = wrap_pi(ψ + r·dt),  r' = r
+
+    The rotation makes the model nonlinear: its Jacobian couples heading (and yaw rate)
+    uncertainty into velocity and position.  Without an acceleration (none given yet, or
+    the last one older than ``max_predict_dt_s``) the model is constant velocity.
+    Velocity is not tied to heading, so a boat that crabs in a current is modelled.
+    Gaps longer than ``max_predict_dt_s`` are split into equal steps no longer than that.
+
+Update
+    - GPS position (north, east), gated by the chi-square test of its innovation;
+    - GPS velocity (north, east), gated the same way;
+    - compass/AHRS heading, with the innovation wrapped to [-π, π);
+    - gyro yaw rate.
+
+Time comes only from the arguments (message time stamps, seconds, one clock for all
+sensors).  A message older than the filter time is dropped and counted, since links
+reorder; :meth:`NavFilter.predict_to` with an earlier time raises.
+
+The paper's own estimator is the low-pass filter of eq. 6-7 in
+:mod:`companion.estimation.lpf`; ``docs/estimation.md`` compares the two.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from companion.frames import wrap_pi
+
+__all__ = [
+    "KfInputError",
+    "KfNotInitialisedError",
+    "KfParamError",
+    "KfParams",
+    "KfTimeError",
+    "NavEstimate",
+    "NavFilter",
+    "process_noise",
+    "transition",
+    "transition_jacobian",
+]
+
+# Indices into the state vector.
+_N, _E, _VN, _VE, _PSI, _R, _BF, _BS = range(8)
+_DIM_X = 8
+
+
+class KfParamError(ValueError):
+    """A filter parameter out of range (the message names it and its value)."""
+
+
+class KfInputError(ValueError):
+    """A non-finite measurement, sigma or acceleration."""
+
+
+class KfTimeError(ValueError):
+    """``predict_to`` was asked to go back in time."""
+
+
+class KfNotInitialisedError(RuntimeError):
+    """An estimate was asked for before the first GPS fix and heading."""
+
+
+@dataclass(frozen=True, slots=True)
+class KfParams:
+    """Noise levels, gate and timing of the navigation filter.
+
+    The defaults suit PASS Mk. I: GPS at 10 Hz with white noise of about 0.5-1 m plus a
+    slowly wandering bias of 1-2 m, and an IMU/AHRS at 50 Hz.  ``docs/estimation.md``
+    explains how they were chosen.
+
+    Parameters
+    ----------
+    gps_sigma_m : float
+        Standard deviation of a GPS fix, per axis, m (the default for
+        :meth:`NavFilter.update_gps`).
+    heading_sigma_rad : float
+        Standard deviation of the compass/AHRS heading, rad.
+    yaw_rate_sigma_rad_s : float
+        Standard deviation of the gyro yaw rate, rad/s.
+    accel_noise_m_s2 : float
+        Unmodelled horizontal acceleration (accelerometer noise and bias, tilt, waves,
+        thrust changes between samples), per axis, as white noise of spectral density
+        ``accel_noise_m_s2**2 * 1 s``: the velocity random walk is ``accel_noise_m_s2``
+        m/s after one second.
+    yaw_accel_noise_rad_s2 : float
+        Unmodelled yaw acceleration, as white noise of spectral density
+        ``yaw_accel_noise_rad_s2**2 * 1 s``.
+    gate_chi2 : float
+        Innovation gate for GPS position and velocity: a measurement whose squared
+        Mahalanobis distance exceeds this is rejected (13.8 is chi-square with 2 degrees
+        of freedom at 99.9 %).
+    max_predict_dt_s : float
+        Longest single prediction step, s; longer gaps are split.  An acceleration older
+        than this is no longer held (the model falls back to constant velocity).
+    stale_gps_s : float
+        A GPS fix older than this makes :attr:`NavEstimate.gps_stale` true, s.
+    gps_reset_s : float
+        When every fix has failed the gate for this long (s, since the first of them),
+        the next failing fix resets the position to itself instead.  Without it a filter
+        that has drifted (an accelerometer bias, a receiver that jumped) could reject
+        GPS for ever.  A lone outlier, even right after a dropout, never resets.
+    init_vel_sigma_m_s : float
+        Standard deviation of the initial velocity (zero unless a GPS velocity arrived
+        before initialisation), m/s per axis.
+    init_yaw_rate_sigma_rad_s : float
+        Standard deviation of the initial yaw rate when no gyro reading arrived before
+        initialisation, rad/s.
+    accel_bias_sigma_m_s2 : float
+        Standard deviation of the accelerometer's horizontal bias, per body axis, m/s²
+        (tilt left in after gravity removal: 1° is 0.17 m/s²).  It is estimated as a
+        first-order Gauss-Markov process and starts at zero with this uncertainty.
+    accel_bias_tau_s : float
+        Correlation time of that bias, s.
+    """
+
+    gps_sigma_m: float = 1.0
+    heading_sigma_rad: float = math.radians(3.0)
+    yaw_rate_sigma_rad_s: float = math.radians(1.0)
+    accel_noise_m_s2: float = 0.3
+    yaw_accel_noise_rad_s2: float = 0.5
+    gate_chi2: float = 13.8
+    max_predict_dt_s: float = 1.0
+    stale_gps_s: float = 1.0
+    gps_reset_s: float = 5.0
+    init_vel_sigma_m_s: float = 1.0
+    init_yaw_rate_sigma_rad_s: float = 0.5
+    accel_bias_sigma_m_s2: float = 0.2
+    accel_bias_tau_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "gps_sigma_m",
+            "heading_sigma_rad",
+            "yaw_rate_sigma_rad_s",
+            "gate_chi2",
+            "max_predict_dt_s",
+            "stale_gps_s",
+            "gps_reset_s",
+            "init_vel_sigma_m_s",
+            "init_yaw_rate_sigma_rad_s",
+            "accel_bias_sigma_m_s2",
+            "accel_bias_tau_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise KfParamError(f"{name} must be finite and > 0, got {value}")
+        for name in ("accel_noise_m_s2", "yaw_accel_noise_rad_s2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise KfParamError(f"{name} must be finite and >= 0, got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class NavEstimate:
+    """The filter's estimate at ``t_s``, local NED about home.
+
+    Attributes
+    ----------
+    t_s : float
+        Time of the estimate (the filter time), s.
+    north_m, east_m : float
+        Position, m.
+    vel_north_m_s, vel_east_m_s : float
+        Velocity over ground, m/s.
+    heading_rad : float
+        Heading, clockwise from north, in [-π, π).
+    yaw_rate_rad_s : float
+        Yaw rate, clockwise positive, rad/s.
+    pos_sigma_m : float
+        Square root of the larger eigenvalue of the position covariance, m.
+    gps_age_s : float or None
+        Time since the last accepted GPS fix, s (``None`` before the first).
+    gps_rejected : int
+        GPS fixes rejected by the innovation gate so far.
+    gps_stale : bool
+        Whether ``gps_age_s`` exceeds ``KfParams.stale_gps_s`` (or no fix yet).
+    """
+
+    t_s: float
+    north_m: float
+    east_m: float
+    vel_north_m_s: float
+    vel_east_m_s: float
+    heading_rad: float
+    yaw_rate_rad_s: float
+    pos_sigma_m: float
+    gps_age_s: float | None
+    gps_rejected: int
+    gps_stale: bool = False
+
+    @property
+    def speed_m_s(self) -> float:
+        """Speed over ground, m/s."""
+        return math.hypot(self.vel_north_m_s, self.vel_east_m_s)
+
+    @property
+    def course_rad(self) -> float:
+        """Course over ground, clockwise from north in [-π, π) (not the heading)."""
+        return float(wrap_pi(math.atan2(self.vel_east_m_s, self.vel_north_m_s)))
+
+
+# ---------------------------------------------------------------------------
+# Model: pure functions of the state (textbook symbols, mapped in each docstring)
+# ---------------------------------------------------------------------------
+
+
+def _accel_ned(x: np.ndarray, accel_frd_m_s2: tuple[float, float], dt_s: float) -> tuple[float, float, float, float, float, float]:
+    """Bias-corrected NED acceleration at the mid-step heading, and its rotation.
+
+    Returns ``(a_n, a_e, da_n, da_e, c, s)``: the acceleration, its derivative with
+    respect to the mid-step heading (``R'(ψm)·(a - b) = (-a_e, a_n)``) and the cosine and
+    sine of ψm.
+    """
+    psi_mid = float(x[_PSI, 0]) + 0.5 * float(x[_R, 0]) * dt_s
+    c, s = math.cos(psi_mid), math.sin(psi_mid)
+    a_fwd = accel_frd_m_s2[0] - float(x[_BF, 0])
+    a_stbd = accel_frd_m_s2[1] - float(x[_BS, 0])
+    a_n = c * a_fwd - s * a_stbd
+    a_e = s * a_fwd + c * a_stbd
+    return a_n, a_e, -a_e, a_n, c, s
+
+
+def transition(x: np.ndarray, accel_frd_m_s2: tuple[float, float] | None, dt_s: float, params: KfParams) -> np.ndarray:
+    """Propagate the state over ``dt_s`` (the nonlinear model f of the EKF).
+
+    Parameters
+    ----------
+    x : np.ndarray, shape (8, 1)
+        State [north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad,
+        yaw_rate_rad_s, accel_bias_fwd_m_s2, accel_bias_stbd_m_s2].
+    accel_frd_m_s2 : (float, float) or None
+        Measured horizontal acceleration in the body frame (forward, starboard), m/s²,
+        held over the step; ``None`` for none (constant velocity).
+    dt_s : float
+        Step, s (>= 0).
+    params : KfParams
+        For the correlation time of the accelerometer bias.
+
+    Returns
+    -------
+    np.ndarray, shape (8, 1)
+        The predicted state, heading wrapped to [-π, π).
+    """
+    out = np.array(x, dtype=float).reshape(_DIM_X, 1)
+    a_n = a_e = 0.0
+    if accel_frd_m_s2 is not None:
+        a_n, a_e = _accel_ned(out, accel_frd_m_s2, dt_s)[:2]
+    vn, ve = float(out[_VN, 0]), float(out[_VE, 0])
+    out[_N, 0] += vn * dt_s + 0.5 * a_n * dt_s * dt_s
+    out[_E, 0] += ve * dt_s + 0.5 * a_e * dt_s * dt_s
+    out[_VN, 0] = vn + a_n * dt_s
+    out[_VE, 0] = ve + a_e * dt_s
+    out[_PSI, 0] = wrap_pi(float(out[_PSI, 0]) + float(out[_R, 0]) * dt_s)
+    phi = math.exp(-dt_s / params.accel_bias_tau_s)
+    out[_BF, 0] *= phi
+    out[_BS, 0] *= phi
+    return out
+
+
+def transition_jacobian(
+    x: np.ndarray, accel_frd_m_s2: tuple[float, float] | None, dt_s: float, params: KfParams
+) -> np.ndarray:
+    """Jacobian F = ∂f/∂x of :func:`transition` at the state ``x``.
+
+    With ψm the mid-step heading, ``a'_ned = R'(ψm)·(a - b)`` and ``R = R(ψm)``, the
+    non-trivial entries are::
+
+        ∂p/∂v = dt·I        ∂p/∂ψ = a'_ned·dt²/2     ∂p/∂r = a'_ned·dt³/4    ∂p/∂b = -R·dt²/2
+        ∂ψ/∂r = dt          ∂v/∂ψ = a'_ned·dt        ∂v/∂r = a'_ned·dt²/2    ∂v/∂b = -R·dt
+        ∂b/∂b = exp(-dt/τ_b)·I
+
+    The heading terms are the EKF's reason to be: they carry heading uncertainty into
+    velocity and position in proportion to the acceleration.
+
+    Parameters
+    ----------
+    x : np.ndarray, shape (8, 1)
+        State, as in :func:`transition`.
+    accel_frd_m_s2 : (float, float) or None
+        Measured body-frame horizontal acceleration, m/s², or ``None``.
+    dt_s : float
+        Step, s.
+    params : KfParams
+        For the correlation time τ_b of the accelerometer bias.
+
+    Returns
+    -------
+    F : np.ndarray, shape (8, 8)
+    """
+    F = np.eye(_DIM_X)
+    F[_N, _VN] = F[_E, _VE] = dt_s
+    F[_PSI, _R] = dt_s
+    F[_BF, _BF] = F[_BS, _BS] = math.exp(-dt_s / params.accel_bias_tau_s)
+    if accel_frd_m_s2 is not None:
+        _, _, da_n, da_e, c, s = _accel_ned(np.asarray(x, dtype=float).reshape(_DIM_X, 1), accel_frd_m_s2, dt_s)
+        dt2 = dt_s * dt_s
+        F[_N, _PSI], F[_E, _PSI] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        F[_N, _R], F[_E, _R] = 0.25 * da_n * dt2 * dt_s, 0.25 * da_e * dt2 * dt_s
+        F[_VN, _PSI], F[_VE, _PSI] = da_n * dt_s, da_e * dt_s
+        F[_VN, _R], F[_VE, _R] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        # a_ned = R·(a - b): ∂a_ned/∂b = -R = -[[c, -s], [s, c]]
+        for row, scale in ((_N, 0.5 * dt2), (_VN, dt_s)):
+            F[row, _BF], F[row, _BS] = -c * scale, s * scale
+            F[row + 1, _BF], F[row + 1, _BS] = -s * scale, -c * scale
+    return F
+
+
+def process_noise(dt_s: float, params: KfParams) -> np.ndarray:
+    """Process noise Q over ``dt_s``.
+
+    Each of (north, vel_north), (east, vel_east) and (heading, yaw_rate) is a position
+    and a rate driven by white noise of spectral density q, discretised exactly::
+
+        Q_pair = q·[[dt³/3, dt²/2], [dt²/2, dt]]
+
+    with ``q = accel_noise_m_s2² · 1 s`` for the positions and
+    ``q = yaw_accel_noise_rad_s2² · 1 s`` for the heading.  The accelerometer biases are
+    first-order Gauss-Markov processes of standard deviation σ_b =
+    ``accel_bias_sigma_m_s2`` and correlation time τ_b = ``accel_bias_tau_s``:
+    ``Q_b = σ_b²·(1 - exp(-2·dt/τ_b))``.
+
+    Returns
+    -------
+    Q : np.ndarray, shape (8, 8)
+    """
+    dt2 = dt_s * dt_s
+    q_pos, q_cross, q_rate = dt2 * dt_s / 3.0, dt2 / 2.0, dt_s
+    Q = np.zeros((_DIM_X, _DIM_X))
+    for (i, j), q in (
+        ((_N, _VN), params.accel_noise_m_s2**2),
+        ((_E, _VE), params.accel_noise_m_s2**2),
+        ((_PSI, _R), params.yaw_accel_noise_rad_s2**2),
+    ):
+        Q[i, i], Q[i, j], Q[j, i], Q[j, j] = q * q_pos, q * q_cross, q * q_cross, q * q_rate
+    Q[_BF, _BF] = Q[_BS, _BS] = params.accel_bias_sigma_m_s2**2 * -math.expm1(-2.0 * dt_s / params.accel_bias_tau_s)
+    return Q
+
+
+class _BoatEkf(ExtendedKalmanFilter):
+    """filterpy's EKF with the boat's nonlinear prediction (:func:`transition`)."""
+
+    def __init__(self, params: KfParams) -> None:
+        super().__init__(dim_x=_DIM_X, dim_z=2)
+        self.params = params
+        self.dt_s = 0.0
+        self.accel_frd_m_s2: tuple[float, float] | None = None
+
+    def predict_x(self, u: object = 0) -> None:
+        # filterpy's predict() calls this, then P = F·P·Fᵀ + Q with the F set beforehand.
+        self.x = transition(self.x, self.accel_frd_m_s2, self.dt_s, self.params)
+
+
+def _heading_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+    return np.asarray(wrap_pi(z - hx), dtype=float)
+
+
+def _check_finite(what: str, *values: float) -> None:
+    for value in values:
+        if not math.isfinite(value):
+            raise KfInputError(f"{what} must be finite, got {values}")
+
+
+def _check_sigma(what: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise KfInputError(f"{what} must be finite and > 0, got {value}")
+
+
+_H_POS = np.zeros((2, _DIM_X))
+_H_POS[0, _N] = _H_POS[1, _E] = 1.0
+_H_VEL = np.zeros((2, _DIM_X))
+_H_VEL[0, _VN] = _H_VEL[1, _VE] = 1.0
+_H_PSI = np.zeros((1, _DIM_X))
+_H_PSI[0, _PSI] = 1.0
+_H_R = np.zeros((1, _DIM_X))
+_H_R[0, _R] = 1.0
+
+
+class NavFilter:
+    """GPS + IMU navigation filter for the boat (see the module docstring).
+
+    Every update first predicts to its own time stamp.  Before the filter is
+    initialised (the first GPS fix *and* the first heading), measurements are held;
+    the state is then built from the latest of each, at the later of their times.
+
+    Parameters
+    ----------
+    params : KfParams
+        Noise levels, gate and timing.
+
+    Attributes
+    ----------
+    initialised : bool
+        Whether the filter has had a GPS fix and a heading.
+    out_of_order_dropped : int
+        Messages of any kind dropped because they were older than the filter time.
+    gps_velocity_rejected : int
+        GPS velocities rejected by the innovation gate.
+    gps_resets : int
+        Position resets to GPS after ``gps_reset_s`` of rejected fixes.
+    """
+
+    def __init__(self, params: KfParams = KfParams()) -> None:
+        self.params = params
+        self.initialised = False
+        self.out_of_order_dropped = 0
+        self.gps_velocity_rejected = 0
+        self._gps_rejected = 0
+        self.gps_resets = 0
+        self._first_rejected_t_s: float | None = None  # start of the current run of rejections
+        self._ekf = _BoatEkf(params)
+        self._t_s: float | None = None
+        self._accel: tuple[float, float] | None = None
+        self._accel_t_s: float | None = None
+        self._last_gps_t_s: float | None = None
+        # Held until initialisation: (value..., sigma) of the latest of each.
+        self._pending_gps: tuple[float, float, float] | None = None
+        self._pending_heading: float | None = None
+        self._pending_yaw_rate: float | None = None
+        self._pending_vel: tuple[float, float, float] | None = None
+
+    # -- time -------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float | None:
+        """The filter time, s (``None`` before the first message)."""
+        return self._t_s
+
+    def predict_to(self, t_s: float, accel_frd_m_s2: tuple[float, float] | None = None) -> None:
+        """Propagate the estimate to ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            Target time, s; equal to the filter time is a no-op (apart from storing the
+            acceleration).
+        accel_frd_m_s2 : (float, float), optional
+            Horizontal acceleration in the body frame, forward and starboard, m/s²,
+            without gravity.  It is used over this interval and held for later
+            predictions until a newer one arrives or it is older than
+            ``max_predict_dt_s``.
+
+        Raises
+        ------
+        KfTimeError
+            If ``t_s`` is earlier than the filter time.
+        KfInputError
+            If ``t_s`` or the acceleration is not finite.
+        """
+        _check_finite("t_s", t_s)
+        if accel_frd_m_s2 is not None:
+            a_fwd, a_stbd = (float(a) for a in accel_frd_m_s2)
+            _check_finite("accel_frd_m_s2", a_fwd, a_stbd)
+        if self._t_s is not None and t_s < self._t_s:
+            raise KfTimeError(f"t_s = {t_s} s is earlier than the filter time {self._t_s} s")
+        if accel_frd_m_s2 is not None:
+            self._accel = (a_fwd, a_stbd)
+            self._accel_t_s = float(t_s)
+        self._advance(float(t_s))
+
+    def _advance(self, t_s: float) -> None:
+        if self._t_s is None or not self.initialised:
+            self._t_s = t_s
+            return
+        gap_s = t_s - self._t_s
+        if gap_s <= 0.0:
+            return
+        n_steps = max(1, math.ceil(gap_s / self.params.max_predict_dt_s))
+        dt_s = gap_s / n_steps
+        ekf = self._ekf
+        for k in range(n_steps):
+            step_end_s = self._t_s + (k + 1) * dt_s
+            accel = self._accel
+            if accel is not None and self._accel_t_s is not None:
+                if step_end_s - self._accel_t_s > self.params.max_predict_dt_s:
+                    accel = None
+            ekf.dt_s = dt_s
+            ekf.accel_frd_m_s2 = accel
+            ekf.F = transition_jacobian(ekf.x, accel, dt_s, self.params)
+            ekf.Q = process_noise(dt_s, self.params)
+            ekf.predict()
+            ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        self._t_s = t_s
+
+    def _accept_time(self, t_s: float) -> bool:
+        """Predict to a measurement's time, or count it as out of order."""
+        _check_finite("t_s", t_s)
+        if self._t_s is not None and t_s < self._t_s:
+            self.out_of_order_dropped += 1
+            return False
+        self._advance(float(t_s))
+        return True
+
+    # -- updates ----------------------------------------------------------
+
+    def update_gps(self, t_s: float, north_m: float, east_m: float, sigma_m: float | None = None) -> bool:
+        """Fuse a GPS position fix in local NED.
+
+        Parameters
+        ----------
+        t_s : float
+            Time of the fix, s.
+        north_m, east_m : float
+            Position, m.
+        sigma_m : float, optional
+            Standard deviation per axis, m (default ``params.gps_sigma_m``), e.g. from
+            the receiver's HDOP or ``h_acc``.
+
+        Returns
+        -------
+        bool
+            ``False`` when the fix was rejected by the gate or dropped as out of order;
+            ``True`` when it was fused or, before initialisation, held.
+        """
+        _check_finite("GPS position", north_m, east_m)
+        sigma = self.params.gps_sigma_m if sigma_m is None else float(sigma_m)
+        _check_sigma("sigma_m", sigma)
+        if not self._accept_time(t_s):
+            return False
+        if not self.initialised:
+            self._pending_gps = (float(north_m), float(east_m), sigma)
+            self._last_gps_t_s = float(t_s)
+            self._try_initialise()
+            return True
+        z = np.array([[north_m], [east_m]], dtype=float)
+        if self._gated_update(z, _H_POS, sigma):
+            self._first_rejected_t_s = None
+        elif self._first_rejected_t_s is not None and t_s - self._first_rejected_t_s >= self.params.gps_reset_s:
+            self._reset_position(z, sigma)
+            self._first_rejected_t_s = None
+        else:
+            if self._first_rejected_t_s is None:
+                self._first_rejected_t_s = float(t_s)
+            self._gps_rejected += 1
+            return False
+        self._last_gps_t_s = float(t_s)
+        return True
+
+    def update_gps_velocity(self, t_s: float, vel_north_m_s: float, vel_east_m_s: float, sigma_m_s: float = 0.3) -> bool:
+        """Fuse a GPS velocity over ground (from speed and course), local NED.
+
+        The caller converts speed U and course χ as ``(U·cos χ, U·sin χ)``; at low speed
+        the course is noise but these components stay well-behaved.
+
+        Returns
+        -------
+        bool
+            ``False`` when rejected by the gate or dropped as out of order.
+        """
+        _check_finite("GPS velocity", vel_north_m_s, vel_east_m_s)
+        _check_sigma("sigma_m_s", sigma_m_s)
+        if not self._accept_time(t_s):
+            return False
+        if not self.initialised:
+            self._pending_vel = (float(vel_north_m_s), float(vel_east_m_s), float(sigma_m_s))
+            return True
+        z = np.array([[vel_north_m_s], [vel_east_m_s]], dtype=float)
+        if not self._gated_update(z, _H_VEL, float(sigma_m_s)):
+            self.gps_velocity_rejected += 1
+            return False
+        return True
+
+    def update_heading(self, t_s: float, heading_rad: float) -> None:
+        """Fuse a compass/AHRS heading (clockwise from north, rad; wrapped here)."""
+        _check_finite("heading_rad", heading_rad)
+        if not self._accept_time(t_s):
+            return
+        psi = float(wrap_pi(float(heading_rad)))
+        if not self.initialised:
+            self._pending_heading = psi
+            self._try_initialise()
+            return
+        R = np.array([[self.params.heading_sigma_rad**2]])
+        self._ekf.update(np.array([[psi]]), lambda x: _H_PSI, lambda x: _H_PSI @ x, R=R, residual=_heading_residual)
+        self._after_update()
+
+    def update_yaw_rate(self, t_s: float, yaw_rate_rad_s: float) -> None:
+        """Fuse a gyro yaw rate (clockwise positive, rad/s)."""
+        _check_finite("yaw_rate_rad_s", yaw_rate_rad_s)
+        if not self._accept_time(t_s):
+            return
+        if not self.initialised:
+            self._pending_yaw_rate = float(yaw_rate_rad_s)
+            return
+        R = np.array([[self.params.yaw_rate_sigma_rad_s**2]])
+        self._ekf.update(np.array([[float(yaw_rate_rad_s)]]), lambda x: _H_R, lambda x: _H_R @ x, R=R)
+        self._after_update()
+
+    def _gated_update(self, z: np.ndarray, H: np.ndarray, sigma: float) -> bool:
+        """A linear 2-D update, unless its squared Mahalanobis distance exceeds the gate."""
+        ekf = self._ekf
+        R = np.eye(2) * sigma**2
+        y = z - H @ ekf.x
+        S = H @ ekf.P @ H.T + R
+        d2 = (y.T @ np.linalg.solve(S, y)).item()
+        if not d2 <= self.params.gate_chi2:
+            return False
+        ekf.update(z, lambda x: H, lambda x: H @ x, R=R)
+        self._after_update()
+        return True
+
+    def _reset_position(self, z: np.ndarray, sigma: float) -> None:
+        """Put the position on the fix; forget position and velocity correlations."""
+        ekf = self._ekf
+        pv = [_N, _E, _VN, _VE]
+        vel_var = max(float(ekf.P[_VN, _VN]), float(ekf.P[_VE, _VE]), self.params.init_vel_sigma_m_s**2)
+        ekf.P[pv, :] = 0.0
+        ekf.P[:, pv] = 0.0
+        ekf.P[_N, _N] = ekf.P[_E, _E] = sigma**2
+        ekf.P[_VN, _VN] = ekf.P[_VE, _VE] = vel_var
+        ekf.x[_N, 0], ekf.x[_E, 0] = float(z[0, 0]), float(z[1, 0])
+        self.gps_resets += 1
+        self._after_update()
+
+    def _after_update(self) -> None:
+        ekf = self._ekf
+        ekf.x[_PSI, 0] = wrap_pi(float(ekf.x[_PSI, 0]))
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        ekf.x_post = ekf.x.copy()
+        ekf.P_post = ekf.P.copy()
+
+    def _try_initialise(self) -> None:
+        if self._pending_gps is None or self._pending_heading is None:
+            return
+        p = self.params
+        north_m, east_m, gps_sigma = self._pending_gps
+        x = np.zeros((_DIM_X, 1))
+        P = np.zeros((_DIM_X, _DIM_X))
+        x[_N, 0], x[_E, 0] = north_m, east_m
+        P[_N, _N] = P[_E, _E] = gps_sigma**2
+        if self._pending_vel is not None:
+            x[_VN, 0], x[_VE, 0], vel_sigma = self._pending_vel
+        else:
+            vel_sigma = p.init_vel_sigma_m_s
+        P[_VN, _VN] = P[_VE, _VE] = vel_sigma**2
+        x[_PSI, 0] = self._pending_heading
+        P[_PSI, _PSI] = p.heading_sigma_rad**2
+        if self._pending_yaw_rate is not None:
+            x[_R, 0] = self._pending_yaw_rate
+            P[_R, _R] = p.yaw_rate_sigma_rad_s**2
+        else:
+            P[_R, _R] = p.init_yaw_rate_sigma_rad_s**2
+        P[_BF, _BF] = P[_BS, _BS] = p.accel_bias_sigma_m_s2**2
+        ekf = self._ekf
+        ekf.x, ekf.P = x, P
+        ekf.x_post, ekf.P_post = x.copy(), P.copy()
+        self._pending_gps = self._pending_vel = None
+        self._pending_heading = self._pending_yaw_rate = None
+        self.initialised = True
+
+    # -- output -----------------------------------------------------------
+
+    @property
+    def accel_bias_frd_m_s2(self) -> tuple[float, float]:
+        """The estimated accelerometer bias (forward, starboard), m/s²."""
+        return float(self._ekf.x[_BF, 0]), float(self._ekf.x[_BS, 0])
+
+    @property
+    def gps_rejected(self) -> int:
+        """GPS fixes rejected by the innovation gate so far."""
+        return self._gps_rejected
+
+    def estimate(self) -> NavEstimate:
+        """The current estimate (at the filter time; call :meth:`predict_to` first for now).
+
+        Raises
+        ------
+        KfNotInitialisedError
+            Before the first GPS fix and heading.
+        """
+        if not self.initialised or self._t_s is None:
+            raise KfNotInitialisedError("no estimate before the first GPS fix and heading")
+        x, P = self._ekf.x, self._ekf.P
+        pos_cov = P[np.ix_((_N, _E), (_N, _E))]
+        pos_sigma_m = math.sqrt(max(0.0, float(np.linalg.eigvalsh(pos_cov)[-1])))
+        gps_age_s = None if self._last_gps_t_s is None else self._t_s - self._last_gps_t_s
+        stale = gps_age_s is None or gps_age_s > self.params.stale_gps_s
+        return NavEstimate(
+            t_s=self._t_s,
+            north_m=float(x[_N, 0]),
+            east_m=float(x[_E, 0]),
+            vel_north_m_s=float(x[_VN, 0]),
+            vel_east_m_s=float(x[_VE, 0]),
+            heading_rad=float(x[_PSI, 0]),
+            yaw_rate_rad_s=float(x[_R, 0]),
+            pos_sigma_m=pos_sigma_m,
+            gps_age_s=gps_age_s,
+            gps_rejected=self._gps_rejected,
+            gps_stale=stale,
+        )

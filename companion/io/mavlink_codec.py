@@ -1,0 +1,118 @@
+"""Decoding MAVLink's scaled integers once, and encoding OBSTACLE_DISTANCE.
+
+Everything here is pure: it takes pymavlink message objects (or numbers) and returns
+SI values.  ``UINT16_MAX`` and other "unknown" markers become ``None``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.frames import ccw_to_cw_bearings_deg
+
+UINT16_MAX = 65535
+INT16_MAX = 32767
+GRAVITY_M_S2 = 9.80665
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    sysid: int
+    compid: int
+    mav_type: int
+    autopilot: int
+    custom_mode: int
+    armed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class GpsSample:
+    t_s: float  # from the flight controller's clock
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    fix_type: int
+    has_fix: bool
+    hdop: float | None
+    speed_m_s: float | None
+    course_deg: float | None  # course over ground, not heading
+    satellites: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSample:
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    heading_rad: float  # yaw, clockwise from north, [-pi, pi)
+    yaw_rate_rad_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    t_s: float
+    accel_frd_m_s2: tuple[float, float, float]
+    gyro_frd_rad_s: tuple[float, float, float]
+
+
+def decode_heartbeat(msg) -> Heartbeat:
+    return Heartbeat(msg.get_srcSystem(), msg.get_srcComponent(), int(msg.type), int(msg.autopilot),
+                     int(msg.custom_mode), bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
+
+
+def decode_gps_raw_int(msg, t_s: float) -> GpsSample:
+    """GPS_RAW_INT: degE7, mm, cm/s, cdeg; eph in cm (UINT16_MAX unknown)."""
+    vel = None if msg.vel == UINT16_MAX else msg.vel / 100.0
+    cog = None if msg.cog == UINT16_MAX else msg.cog / 100.0
+    hdop = None if msg.eph == UINT16_MAX else msg.eph / 100.0
+    sats = None if msg.satellites_visible == 255 else int(msg.satellites_visible)
+    return GpsSample(t_s, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0, int(msg.fix_type), msg.fix_type >= 3,
+                     hdop, vel, cog, sats)
+
+
+def decode_attitude(msg) -> AttitudeSample:
+    """ATTITUDE: radians, yaw clockwise from north (NED), time_boot_ms."""
+    heading = (msg.yaw + math.pi) % (2.0 * math.pi) - math.pi
+    return AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, heading, msg.yawspeed)
+
+
+def decode_scaled_imu(msg) -> ImuSample:
+    """SCALED_IMU: acceleration in mG, rates in mrad/s (FRD body frame)."""
+    g = GRAVITY_M_S2 / 1000.0
+    return ImuSample(msg.time_boot_ms / 1000.0, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
+                     (msg.xgyro / 1000.0, msg.ygyro / 1000.0, msg.zgyro / 1000.0))
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleDistance:
+    """The fields of OBSTACLE_DISTANCE (330) for a 72-sector proximity radar."""
+
+    distances_cm: list[int]
+    increment_deg: float
+    angle_offset_deg: float
+    min_distance_cm: int
+    max_distance_cm: int
+
+
+def obstacle_distance_sectors(angles_ccw_deg, ranges_m, range_min_m: float, range_max_m: float, n_sectors: int = 72) -> ObstacleDistance:
+    """Fold a scan into OBSTACLE_DISTANCE sectors (MAV_FRAME_BODY_FRD, clockwise).
+
+    Sector k covers bearings [k·5° - 2.5°, k·5° + 2.5°) clockwise from the bow
+    (``angle_offset = -2.5``); its value is the nearest return inside it in cm, or
+    ``max_distance + 1`` when it saw nothing (ArduPilot drops 0 and 65535, which would
+    mean "unknown").
+    """
+    inc = 360.0 / n_sectors
+    angles = np.asarray(angles_ccw_deg, dtype=float)
+    ranges = np.asarray(ranges_m, dtype=float)
+    bearing_cw = ccw_to_cw_bearings_deg(angles)
+    sector = np.floor(((bearing_cw + 0.5 * inc) % 360.0) / inc).astype(int) % n_sectors
+    ok = np.isfinite(ranges) & (ranges >= range_min_m) & (ranges <= range_max_m)
+    min_cm, max_cm = int(round(range_min_m * 100)), int(round(range_max_m * 100))
+    nearest = np.full(n_sectors, np.inf)
+    np.minimum.at(nearest, sector[ok], ranges[ok])
+    out = np.where(np.isfinite(nearest), np.clip(np.round(nearest * 100.0), min_cm, max_cm), max_cm + 1).astype(int)
+    return ObstacleDistance(out.tolist(), inc, -0.5 * inc, min_cm, max_cm)

@@ -1,0 +1,138 @@
+"""Serial sensors read in background threads, handed to the control loop through queues.
+
+The serial drivers (``drivers/``) block on their ports; each runs in its own thread and
+puts what it decodes in a queue with the host's monotonic arrival time.  The control
+loop stamps each item with the flight controller's clock when it takes it, so the cores
+see one time base.  The LiDAR's clockwise device angles become the paper's
+counter-clockwise convention here, once, with :func:`companion.frames.cw_bearings_to_ccw_deg`.
+A thread that loses its device keeps retrying; the loop's failsafes see the silence.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from companion.frames import cw_bearings_to_ccw_deg
+from companion.perception.obstacles import sort_beams
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ScanItem:
+    arrival_s: float  # host monotonic time, for latency figures
+    angles_ccw_deg: np.ndarray
+    ranges_m: np.ndarray
+
+
+class _SensorThread(threading.Thread):
+    name_prefix = "sensor"
+
+    def __init__(self, path: str, maxsize: int = 8) -> None:
+        super().__init__(name=f"{self.name_prefix}:{path}", daemon=True)
+        self.path = path
+        self.items: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
+        self._stop_event = threading.Event()
+        self.errors = 0
+        self.last_error: str | None = None
+
+    def stop(self) -> None:
+        self._stop_event.set()
+
+    def _put(self, item: Any) -> None:
+        try:
+            self.items.put_nowait(item)
+        except queue.Full:  # the loop fell behind: keep the newest
+            try:
+                self.items.get_nowait()
+            except queue.Empty:
+                pass
+            self.items.put_nowait(item)
+
+    def drain(self) -> list[Any]:
+        out = []
+        while True:
+            try:
+                out.append(self.items.get_nowait())
+            except queue.Empty:
+                return out
+
+    def run(self) -> None:
+        while not self._stop_event.is_set():
+            try:
+                self._serve()
+            except Exception as exc:  # a device error must never kill the thread
+                self.errors += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                logger.warning("%s: %s; retrying", self.name, self.last_error)
+                self._stop_event.wait(0.5)
+
+    def _serve(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+class LidarThread(_SensorThread):
+    """An RPLidar-protocol scanner; each revolution becomes a :class:`ScanItem`."""
+
+    name_prefix = "lidar"
+
+    def _serve(self) -> None:
+        from drivers.rplidar import RplidarClient, RplidarTimeoutError
+
+        with RplidarClient(self.path, timeout_s=1.0) as client:
+            health = client.get_health()
+            logger.info("LiDAR %s health: %s", self.path, health)
+            client.start_scan()
+            try:
+                while not self._stop_event.is_set():
+                    try:
+                        for scan in client.iter_scans(max_scans=1):
+                            self._push(scan.angle_cw_deg, scan.range_m)
+                    except RplidarTimeoutError:
+                        continue  # silence: the loop's failsafe acts; keep listening
+            finally:
+                try:
+                    client.stop()
+                except Exception:  # the port may be gone already
+                    pass
+
+    def _push(self, angle_cw_deg: np.ndarray, range_m: np.ndarray) -> None:
+        if angle_cw_deg.size < 3:
+            return
+        angles, ranges, _, _ = sort_beams(cw_bearings_to_ccw_deg(angle_cw_deg), range_m)
+        if angles.size >= 3:
+            self._put(ScanItem(time.monotonic(), angles, ranges))
+
+
+class NmeaGpsThread(_SensorThread):
+    """An NMEA 0183 GPS; each GGA fix becomes a ``drivers.nmea_gps.GpsFix``."""
+
+    name_prefix = "gps"
+
+    def _serve(self) -> None:
+        from drivers.nmea_gps import NmeaGpsReader
+
+        with NmeaGpsReader(self.path) as reader:
+            while not self._stop_event.is_set():
+                for fix in reader.read_fixes(0.2):
+                    self._put((time.monotonic(), fix))
+
+
+class WitImuThread(_SensorThread):
+    """A WitMotion serial AHRS; each complete sample becomes a ``drivers.wit_imu.ImuSample``."""
+
+    name_prefix = "imu"
+
+    def _serve(self) -> None:
+        from drivers.wit_imu import WitImuReader
+
+        with WitImuReader(self.path) as reader:
+            while not self._stop_event.is_set():
+                for sample in reader.read_samples(0.2):
+                    self._put((time.monotonic(), sample))
