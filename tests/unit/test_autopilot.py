@@ -1,0 +1,169 @@
+"""The pure autopilot step (Fig. 10 end to end), the 'ours' planner, and the MAVLink encodings."""
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from companion.autopilot import AutopilotInputs, AutopilotState, autopilot_step
+from companion.io.mavlink_codec import obstacle_distance_sectors
+from companion.io.params import load_params
+from companion.perception.obstacles import ObstacleParams, corridor_clearance_m, recognise_obstacles
+from companion.planning.guidance import Mission
+from companion.planning.safety_zone import SafetyZone, ZoneParams, plan_scan, usable_interval
+from companion.types import FailsafeParams
+
+PARAMS = load_params()
+MISSION = Mission.from_points([(0.0, 30.0)])  # 30 m east
+
+
+def circle(n=360):
+    return np.arange(n) * 360.0 / n, np.full(n, np.nan)
+
+
+def inputs(**kw):
+    base = dict(t_s=10.0, north_m=0.0, east_m=0.0, heading_deg=90.0, yaw_rate_deg_s=0.0, scan=circle(), lidar_age_s=0.05, gps_age_s=0.05)
+    base.update(kw)
+    return AutopilotInputs(**base)
+
+
+def test_open_water_cruise_toward_the_waypoint():
+    _, out = autopilot_step(AutopilotState(), inputs(), MISSION, PARAMS)
+    assert out.mode == "waypoint"
+    assert out.desired_heading_deg == pytest.approx(90.0)
+    assert out.n0_pct == 60.0  # nothing ahead: cruise, 1.5 m/s by Table 5
+    assert (out.thrust.port_pct, out.thrust.stbd_pct) == (60.0, 60.0)
+
+
+def test_heading_error_turns_clockwise_and_slows():
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=60.0), MISSION, PARAMS)
+    assert out.heading_error_deg == pytest.approx(30.0)
+    assert out.n_pct == pytest.approx(0.45 * 30.0)  # first step: P only
+    assert out.n0_pct == pytest.approx(60.0 * (1.0 - 30.0 / 90.0))  # turn slow-down
+    assert out.thrust.port_pct > out.thrust.stbd_pct
+
+
+def test_obstacle_ahead_slows_then_stops():
+    a, r = circle()
+    r[355:] = 3.0
+    r[:6] = 3.0  # a buoy 3 m dead ahead
+    _, out = autopilot_step(AutopilotState(), inputs(scan=(a, r)), MISSION, PARAMS)
+    assert out.mode == "avoid" and out.nearest_obstacle_m == pytest.approx(3.0)
+    assert out.desired_heading_deg != pytest.approx(90.0)  # steers round it
+    r[355:] = 0.8
+    r[:6] = 0.8
+    _, out = autopilot_step(AutopilotState(), inputs(scan=(a, r)), MISSION, PARAMS)
+    assert out.n0_pct == 0.0  # inside the 1 m stop distance
+
+
+def test_lidar_silence_cuts_forward_thrust():
+    _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=0.8), MISSION, PARAMS)
+    assert out.mode == "lidar-stale" and out.n0_pct == 0.0
+    _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=None, scan=None), MISSION, PARAMS)
+    assert out.mode == "lidar-stale"
+    no_lidar = FailsafeParams(use_lidar=False)
+    _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=None, scan=None), MISSION, PARAMS, no_lidar)
+    assert out.mode == "waypoint" and out.n0_pct == 60.0
+
+
+def test_no_gps_stops():
+    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0), MISSION, PARAMS)
+    assert out.mode == "no-gps" and (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0)
+    _, out = autopilot_step(AutopilotState(), inputs(north_m=None, gps_age_s=None), MISSION, PARAMS)
+    assert out.mode == "no-gps"
+
+
+def test_arrival_completes_and_stops():
+    state, out = autopilot_step(AutopilotState(), inputs(north_m=0.5, east_m=28.5), MISSION, PARAMS)
+    assert out.arrived_at == 0 and out.mode == "done" and out.thrust.port_pct == 0.0
+    _, out = autopilot_step(state, inputs(t_s=11.0, north_m=0.0, east_m=0.0), MISSION, PARAMS)
+    assert out.mode == "done"
+
+
+def test_pid_time_comes_from_the_inputs():
+    state, _ = autopilot_step(AutopilotState(), inputs(heading_deg=80.0, t_s=5.0), MISSION, PARAMS)
+    state, out = autopilot_step(state, inputs(heading_deg=80.0, t_s=5.5), MISSION, PARAMS)
+    assert out.pid.i_pct == pytest.approx(0.01 * 10.0 * 0.5)
+
+
+# --- the 'ours' planner ------------------------------------------------------------------------------
+
+def test_usable_interval_moves_edges_in_by_the_hull():
+    zone = SafetyZone(0.0, 90.0, 2.0, 1.0, 2.0, 1.0)
+    lo, hi = usable_interval(zone, 0.5, 5.0)
+    assert lo == pytest.approx(math.degrees(math.asin(0.25)))  # 14.48°
+    assert hi == pytest.approx(90.0 - 30.0)  # asin(0.5) = 30°
+
+
+def test_gap_too_narrow_for_the_hull_is_no_zone():
+    a, r = circle()
+    r[300:355] = 2.0
+    r[5:60] = 2.0  # a 10° gap ahead at 2 m: 0.35 m wide, the hull needs 0.94 m
+    paper = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="paper"))
+    ours = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="ours"), goal_ccw_deg=0.0)
+    ahead = [z for z in ours.zones if z.start_ccw_deg % 360 == 354.0]
+    assert ahead, "the gap is a zone of the paper's method"
+    assert ours.chosen_zone != ours.zones.index(ahead[0])
+    assert paper.chosen_zone is not None
+
+
+def test_ours_picks_the_zone_nearest_the_goal_and_aims_at_it():
+    a, r = circle()
+    r[20:41] = 3.0
+    r[100:301] = 4.0  # zones 40..100 (60°) and 300..380 (80°, the widest)
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="ours"), goal_ccw_deg=70.0)
+    chosen = plan.zones[plan.chosen_zone]
+    assert chosen.start_ccw_deg == 40.0  # not the widest: the one the goal lies in
+    assert plan.desired_ccw_deg == pytest.approx(70.0)
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="ours"), goal_ccw_deg=45.0)
+    lo, _ = usable_interval(plan.zones[plan.chosen_zone], 0.47, 5.0)
+    assert plan.desired_ccw_deg == pytest.approx(lo)  # clamped away from the obstacle edge
+
+
+def test_hysteresis_keeps_the_previous_zone():
+    a, r = circle()
+    r[20:41] = 3.0
+    r[100:301] = 4.0
+    # Goal at 15° CCW sits in the 300..380 zone; the 40..100 zone is 25°+ away.
+    fresh = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=15.0)
+    assert fresh.zones[fresh.chosen_zone].start_ccw_deg % 360.0 == 300.0
+    sticky = plan_scan(a, r, ObstacleParams(), ZoneParams(hysteresis_deg=60.0), goal_ccw_deg=15.0, prefer_ccw_deg=60.0)
+    assert sticky.zones[sticky.chosen_zone].start_ccw_deg == 40.0
+
+
+def test_dropouts_inside_a_wall_are_filled():
+    a, r = circle()
+    r[60:120] = 2.0
+    r[90] = np.nan  # one lost beam
+    assert len(recognise_obstacles(a, r).obstacles) == 1
+    paper = recognise_obstacles(a, r, ObstacleParams(fill_gap_beams=0))
+    assert len(paper.obstacles) == 2
+    zones = plan_scan(a, r, ObstacleParams(fill_gap_beams=0), ZoneParams(planner="paper")).zones
+    assert any(z.width_deg == 2.0 for z in zones)  # the paper's method sees a 2° "zone" in the wall
+    r[88:93] = np.nan  # five lost beams: a real gap, not filled
+    assert len(recognise_obstacles(a, r).obstacles) == 2
+
+
+def test_corridor_clearance_ignores_walls_alongside():
+    a, r = circle()
+    th = np.radians(a)
+    side = (a > 20) & (a < 160)
+    r[side] = 1.2 / np.sin(th[side])  # a wall 1.2 m to port, parallel to the course
+    rec = recognise_obstacles(a, r)
+    assert corridor_clearance_m(rec, 0.47) is None
+    r[357:] = 2.5
+    r[:4] = 2.5  # and a buoy 2.5 m ahead
+    assert corridor_clearance_m(recognise_obstacles(a, r), 0.47) == pytest.approx(2.5 * math.cos(math.radians(3.0)), abs=0.01)
+
+
+def test_obstacle_distance_sectors_clockwise_from_the_bow():
+    a, r = circle()
+    r[0] = 2.0  # dead ahead
+    r[270] = 1.0  # 270° CCW = 90° clockwise: starboard
+    r[90] = 3.0  # port
+    r[357] = 1.5  # 3° to starboard: sector 1
+    od = obstacle_distance_sectors(a, r, 0.2, 12.0)
+    assert len(od.distances_cm) == 72 and od.increment_deg == 5.0 and od.angle_offset_deg == -2.5
+    assert od.distances_cm[0] == 200 and od.distances_cm[1] == 150
+    assert od.distances_cm[18] == 100 and od.distances_cm[54] == 300
+    assert od.distances_cm[36] == 1201  # nothing there: max_distance + 1, never 0 or 65535
