@@ -118,7 +118,8 @@ def autopilot_step(
         prefer = None
         if state.last_desired_deg is not None:
             prefer = -float(wrap_180_deg(state.last_desired_deg - inputs.heading_deg))
-        plan = plan_scan(inputs.scan[0], inputs.scan[1], params.obstacles, params.safety_zone, goal, prefer)
+        plan = plan_scan(inputs.scan[0], inputs.scan[1], params.obstacles, params.safety_zone, goal, prefer,
+                         guide.distance_to_waypoint_m)
     zone_bearing = plan.desired_bearing_deg if plan is not None else None
     nearest = plan.nearest_obstacle_m if plan is not None else None
     decision = select_heading(plan, inputs.heading_deg, guide.desired_heading_deg)

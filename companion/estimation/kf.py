@@ -145,7 +145,7 @@ class KfParams:
     init_vel_sigma_m_s: float = 1.0
     init_yaw_rate_sigma_rad_s: float = 0.5
     accel_bias_sigma_m_s2: float = 0.2
-    accel_bias_tau_s: float = 600.0
+    accel_bias_tau_s: float = 3600.0
 
     def __post_init__(self) -> None:
         for name in (

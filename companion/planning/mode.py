@@ -36,6 +36,8 @@ def select_heading(plan: ScanPlan | None, heading_deg: float, waypoint_heading_d
     waypoint_heading_deg : float or None
         Heading to the current waypoint (eq. 5); None when the mission is complete.
     """
+    if waypoint_heading_deg is None:  # the mission is complete: stop, whatever is around
+        return HeadingDecision("done", None, plan.nearest_obstacle_m if plan is not None else None)
     if plan is not None and plan.obstacle_in_range:
         if plan.desired_bearing_deg is None:
             return HeadingDecision("blocked", float(wrap_360_deg(heading_deg)), plan.nearest_obstacle_m)
@@ -43,6 +45,4 @@ def select_heading(plan: ScanPlan | None, heading_deg: float, waypoint_heading_d
             "avoid", float(wrap_360_deg(heading_deg + plan.desired_bearing_deg)), plan.nearest_obstacle_m
         )
     nearest = plan.nearest_obstacle_m if plan is not None else None
-    if waypoint_heading_deg is None:
-        return HeadingDecision("done", None, nearest)
     return HeadingDecision("waypoint", float(wrap_360_deg(waypoint_heading_deg)), nearest)

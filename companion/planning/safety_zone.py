@@ -225,6 +225,7 @@ def plan_scan(
     zone_params: ZoneParams = ZoneParams(),
     goal_ccw_deg: float | None = None,
     prefer_ccw_deg: float | None = None,
+    goal_distance_m: float | None = None,
 ) -> ScanPlan:
     """Recognition, safety zones, the chosen zone and its heading, for one scan.
 
@@ -236,9 +237,16 @@ def plan_scan(
     prefer_ccw_deg : float, optional
         The previous step's desired direction (for hysteresis), counter-clockwise from
         the bow.
+    goal_distance_m : float, optional
+        Distance to the goal (``ours``): obstacles beyond the goal (plus the clearance)
+        do not bound zones, so a wall behind the last waypoint does not turn the boat
+        away from it.
     """
     rec = recognise_obstacles(angles_ccw_deg, ranges_m, obstacle_params)
-    zones, in_range = safety_zones(rec, zone_params.detection_range_m)
+    detect = zone_params.detection_range_m
+    if zone_params.planner == "ours" and goal_distance_m is not None:
+        detect = min(detect, goal_distance_m + zone_params.clearance_m)
+    zones, in_range = safety_zones(rec, detect)
     nearest = float(rec.min_range_m[in_range].min()) if in_range.size else None
     if not zones:
         return ScanPlan(rec, in_range, zones, None, None, None, nearest)
@@ -251,7 +259,7 @@ def plan_scan(
     best: tuple[float, float, int, float] | None = None  # (cost, -width, index, heading)
     keep: tuple[float, int, float] | None = None
     for i, z in enumerate(zones):
-        lo, hi = usable_interval(z, zone_params.clearance_m, zone_params.detection_range_m)
+        lo, hi = usable_interval(z, zone_params.clearance_m, detect)
         if lo > hi:
             continue  # the hull does not fit through
         if goal_ccw_deg is None:
