@@ -135,6 +135,8 @@ class Companion:
         self.gcs_sysid = 255
         self.csv_file = None
         self.csv_writer: Any = None
+        self.obstacle_file = None
+        self.obstacle_writer: Any = None
         self.frame: LocalNedFrame | None = None
         self.geo_mission: GeoMission | None = options.mission
         self.mission: Mission | None = None
@@ -221,6 +223,9 @@ class Companion:
         self.csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in shutdown
         self.csv_writer = csv.writer(self.csv_file)
         self.csv_writer.writerow(LOG_COLUMNS)
+        self.obstacle_file = open(self.csv_path.with_suffix(".obstacles.csv"), "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self.obstacle_writer = csv.writer(self.obstacle_file)
+        self.obstacle_writer.writerow(("t_s", "north_m", "east_m", "range_m"))
 
     def connect(self) -> None:
         self._open_logs()
@@ -586,6 +591,12 @@ class Companion:
             len(plan.recognition.range_m) if plan else "", len(plan.zones) if plan else "",
             out.waypoint_index, f(out.distance_to_waypoint_m), f(latency, 3),
         ])
+        if plan is not None and pos is not None and self.heading_deg is not None and self.obstacle_writer is not None:
+            for o in plan.in_range:
+                centre_ccw = 0.5 * (o.start_ccw_deg + o.end_ccw_deg)
+                b = math.radians(self.heading_deg - centre_ccw)  # clockwise bearing in the world
+                self.obstacle_writer.writerow((f"{t:.3f}", f"{pos[0] + o.min_range_m * math.cos(b):.3f}",
+                                               f"{pos[1] + o.min_range_m * math.sin(b):.3f}", f"{o.min_range_m:.3f}"))
 
     def run(self) -> LoopStats:
         """Connect, then run the loop until stopped; always releases on the way out."""
@@ -643,9 +654,10 @@ class Companion:
             t.stop()
         for t in self.threads:
             t.join(timeout=2.0)
-        if self.csv_file is not None:
-            self.csv_file.close()
-            self.csv_file = None
+        for fh in (self.csv_file, self.obstacle_file):
+            if fh is not None:
+                fh.close()
+        self.csv_file = self.obstacle_file = None
         if self.link is not None:
             self.link.close()
             self.link = None

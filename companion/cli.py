@@ -260,7 +260,31 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-runtime", type=float, metavar="S", help="stop after S wall seconds")
     run.add_argument("--connect-timeout", type=float, default=30.0, metavar="S", help="wait this long for the flight controller")
     run.set_defaults(func=_cmd_run)
+
+    plot = sub.add_parser("plot", help="draw Fig. 12/13-style panels from a companion loop log (CSV)")
+    plot.add_argument("log", help="the companion-*.csv written by `companion run --log DIR`")
+    plot.add_argument("-o", "--out", help="PNG to write (default: next to the log)")
+    plot.set_defaults(func=_cmd_plot)
     return parser
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from companion.viz import plot_run
+
+    log = Path(args.log)
+    if not log.is_file():
+        print(f"companion plot: error: {log}: no such file", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(args.out) if args.out else log.with_suffix(".png")
+    try:
+        path = plot_run(log, out)
+    except (ValueError, KeyError, IndexError) as exc:
+        print(f"companion plot: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"plot: {path}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -80,3 +80,78 @@ def plot_scan(plan: ScanPlan, angles_ccw_deg, ranges_m, out_path: str | Path, ti
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError(f"{path}: empty log")
+    head, body = rows[0], rows[1:]
+    cols: dict[str, np.ndarray] = {}
+    for j, name in enumerate(head):
+        values = [r[j] if j < len(r) else "" for r in body]
+        try:
+            cols[name] = np.array([float(v) if v != "" else np.nan for v in values])
+        except ValueError:
+            cols[name] = np.array(values, dtype=object)
+    return cols
+
+
+def plot_run(log_csv: str | Path, out_path: str | Path, title: str = "") -> Path:
+    """Fig. 12/13-style panels from a companion loop log: trajectory with the obstacles it
+    saw, ψ and ψd, heading error, speed, and port/starboard thrust."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    log_csv = Path(log_csv)
+    d = _read_csv(log_csv)
+    if "t_s" not in d or d["t_s"].size == 0:
+        raise ValueError(f"{log_csv}: not a companion loop log (no t_s column or no rows)")
+    t = d["t_s"] - d["t_s"][0]
+    fig = plt.figure(figsize=(11, 10))
+    grid = fig.add_gridspec(4, 2, height_ratios=[1.6, 1, 1, 1])
+    ax = fig.add_subplot(grid[0, :])
+    obstacles = log_csv.with_suffix(".obstacles.csv")
+    if obstacles.exists():
+        o = _read_csv(obstacles)
+        if o.get("north_m") is not None and o["north_m"].size:
+            ax.scatter(o["east_m"], o["north_m"], s=3, c="tab:red", alpha=0.25, label="obstacles seen (LiDAR)")
+    for key, style, label in (("north_raw_m", ".", "GPS fixes"), ("north_lpf_m", "-", "LPF (eq. 6-7)"), ("north_kf_m", "-", "EKF")):
+        east = d.get(key.replace("north", "east"))
+        if east is not None and np.isfinite(d[key]).any():
+            ax.plot(east, d[key], style, markersize=1.5, linewidth=1.0, label=label, alpha=0.8)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title(title or f"companion log {log_csv.name}")
+    panels = [
+        (grid[1, 0], [("heading_deg", "ψ"), ("desired_heading_deg", "ψd")], "heading (deg)"),
+        (grid[1, 1], [("heading_error_deg", "e")], "heading error (deg)"),
+        (grid[2, 0], [("speed_m_s", "U")], "speed (m/s)"),
+        (grid[2, 1], [("port_pct", "port"), ("stbd_pct", "starboard")], "thrust (%)"),
+        (grid[3, 0], [("n0_pct", "n0")], "base thrust n0 (%)"),
+        (grid[3, 1], [("nearest_obstacle_m", "nearest obstacle")], "distance (m)"),
+    ]
+    for spec, series, ylabel in panels:
+        a = fig.add_subplot(spec)
+        for key, label in series:
+            if key in d:
+                a.plot(t, d[key], linewidth=1.0, label=label)
+        a.set_ylabel(ylabel)
+        a.set_xlabel("time (s)")
+        a.grid(True, alpha=0.3)
+        if len(series) > 1:
+            a.legend(fontsize=8)
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
