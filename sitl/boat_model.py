@@ -1,0 +1,490 @@
+"""3-DOF manoeuvring model of the PASS Mk. I catamaran (surge, sway, yaw).
+
+The cycle: each call of :func:`boat_step` takes the boat's state, the two thrust commands
+(percent, -100..100 per side) and the step ``dt_s``, and returns the state ``dt_s`` later.
+Nothing is stored between calls and nothing reads a clock, so the same inputs always give
+the same state.  Inside a call the step is cut into equal sub-steps of at most
+``BoatParams.max_step_s`` (0.02 s); each sub-step
+
+1. passes each command through saturation and the ESC dead band, then through the
+   thruster's first-order lag (solved exactly over the sub-step, thrust held during it);
+2. integrates the rigid body with classical fourth-order Runge-Kutta.
+
+Equations (Fossen 2011, ch. 6, with a diagonal mass matrix; body frame FRD, world NED)::
+
+    m11·u' =  X_T + m22·v·r - (Xu + Xuu·|u_r|)·u_r          surge
+    m22·v' =      - m11·u·r - (Yv + Yvv·|v_r|)·v_r          sway, strongly damped
+    m33·r' =  N_T + N_dist  - (Nr + Nrr·|r|)·r               yaw
+    n' = u·cos ψ - v·sin ψ,   e' = u·sin ψ + v·cos ψ,   ψ' = r
+
+with ``u, v`` the velocity over ground in body axes, ``u_r, v_r`` the velocity through
+the water (``u, v`` minus the current rotated into body axes), ``X_T = F_port + F_stbd``
+and ``N_T = (F_port - F_stbd)·b`` for thrusters ``b`` either side of the centre line.
+More port thrust than starboard therefore turns the boat clockwise (r > 0, heading grows).
+The Munk moment ``(m22 - m11)·u·v`` is left out on purpose: without the hull's lift
+derivatives (N_v, N_r at speed), which nobody has measured for this hull, it would make
+the model unstable in yaw; the yaw damping stands in for the net effect.
+
+Thrust: ``F = max_thrust_n · p / 100`` ahead and ``reverse_thrust_ratio`` times that
+astern, where ``p`` is the effective thrust percent (after dead band and lag).  The dead
+band is that of a hobby ESC: commands within ±``dead_band_pct`` give no thrust, and
+outside it the thrust starts from zero and reaches 100 % at a 100 % command.
+
+``wave_attitude`` gives a sinusoidal roll and pitch as a function of time, for tilting a
+2D LiDAR's scan plane; it does not feed back into the horizontal motion.
+
+The coefficients come from the fit described in ``docs/boat-model.md`` (Table 4 and
+Table 5 of the paper); ``python -m sitl.calibration`` reprints the comparison.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+__all__ = [
+    "BoatModelError",
+    "BoatParams",
+    "BoatState",
+    "WaveParams",
+    "boat_step",
+    "effective_thrust_pct",
+    "wave_attitude",
+    "wrap_pi",
+]
+
+_TWO_PI = 2.0 * math.pi
+
+
+class BoatModelError(ValueError):
+    """A parameter or input of the boat model is out of range or not finite."""
+
+
+def _is_finite_number(value: object) -> bool:
+    if isinstance(value, (bool, str, bytes)):
+        return False
+    try:
+        return math.isfinite(value)  # type: ignore[arg-type]
+    except TypeError:
+        return False
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not _is_finite_number(value):
+        raise BoatModelError(f"{name} must be a finite number, got {value!r}")
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi).
+
+    Parameters
+    ----------
+    angle_rad : float
+        Any finite angle, radians.
+
+    Returns
+    -------
+    float
+        The same direction in [-pi, pi).
+    """
+    wrapped = (angle_rad + math.pi) % _TWO_PI - math.pi
+    # The modulo can round up to exactly pi for tiny negative inputs.
+    return -math.pi if wrapped >= math.pi else wrapped
+
+
+@dataclass(frozen=True, slots=True)
+class BoatParams:
+    """Physical and calibrated coefficients of the PASS Mk. I (Table 1 of the paper).
+
+    Masses and inertias include the added mass of the water moved with the hull.  Drag
+    coefficients give force (N) or moment (N·m) against velocity through the water.
+
+    Attributes
+    ----------
+    length_m, width_m : float
+        Hull length and beam (Table 1: 1.2 m × 0.64 m).
+    mass_kg : float
+        Rigid-body mass with batteries and sensors.
+    surge_added_mass_kg, sway_added_mass_kg : float
+        Added mass along body x and body y.
+    yaw_inertia_kg_m2, yaw_added_inertia_kg_m2 : float
+        Rigid-body and added moment of inertia about the vertical axis.
+    thruster_half_spacing_m : float
+        Lateral distance of each thruster from the centre line (the yaw lever arm).
+    max_thrust_n : float
+        Thrust of one thruster at +100 %, N.
+    reverse_thrust_ratio : float
+        Astern thrust at -100 % as a fraction of ``max_thrust_n`` (1.0: symmetric).
+    thrust_limit_pct : float
+        Commands saturate at ±this value.
+    dead_band_pct : float
+        ESC dead band: commands within ±this value give no thrust.
+    thruster_time_constant_s : float
+        First-order lag of the thrust behind the command; 0 for none.
+    surge_linear_drag_n_s_m, surge_quadratic_drag_n_s2_m2 : float
+        Surge drag ``(Xu + Xuu·|u_r|)·u_r``.
+    sway_linear_drag_n_s_m, sway_quadratic_drag_n_s2_m2 : float
+        Sway drag ``(Yv + Yvv·|v_r|)·v_r`` (a hull moving sideways: strong).
+    yaw_linear_drag_n_m_s_rad, yaw_quadratic_drag_n_m_s2_rad2 : float
+        Yaw damping ``(Nr + Nrr·|r|)·r``.
+    max_step_s : float
+        Longest integration sub-step, s (at most 0.02).
+    """
+
+    length_m: float = 1.2  # Table 1
+    width_m: float = 0.64  # Table 1
+    mass_kg: float = 12.0  # estimate: displacement of two 1.2 m hulls at 0.08 m draft
+    surge_added_mass_kg: float = 0.6  # estimate, 5 % of mass (slender hulls)
+    sway_added_mass_kg: float = 6.0  # estimate, 50 % of mass
+    yaw_inertia_kg_m2: float = 1.6  # estimate, mass concentrated amidships
+    yaw_added_inertia_kg_m2: float = 0.4  # estimate
+    thruster_half_spacing_m: float = 0.24  # hull centres, 0.64 m beam less half a hull
+    max_thrust_n: float = 11.0  # fitted to Table 4
+    reverse_thrust_ratio: float = 1.0
+    thrust_limit_pct: float = 100.0
+    dead_band_pct: float = 0.5  # chosen; >= 1 % spoils Table 4 (docs/boat-model.md)
+    thruster_time_constant_s: float = 0.2  # chosen: spin-up of a small thruster
+    surge_linear_drag_n_s_m: float = 2.31  # fitted to Table 5
+    surge_quadratic_drag_n_s2_m2: float = 4.2  # fitted to Table 5
+    sway_linear_drag_n_s_m: float = 20.0  # estimate: hull lift at cruising speed
+    sway_quadratic_drag_n_s2_m2: float = 100.0  # estimate: cross-flow, Cd 1 on 2 x 1.2 x 0.08 m
+    yaw_linear_drag_n_m_s_rad: float = 0.45  # fitted to Table 4
+    yaw_quadratic_drag_n_m_s2_rad2: float = 1.25  # fitted to Table 4
+    max_step_s: float = 0.02  # integration sub-step limit
+
+    def __post_init__(self) -> None:
+        for field in fields(self):
+            name = field.name
+            value = getattr(self, name)
+            if not _is_finite_number(value):
+                raise BoatModelError(f"BoatParams.{name} must be finite, got {value}")
+        for name in (
+            "length_m",
+            "width_m",
+            "mass_kg",
+            "yaw_inertia_kg_m2",
+            "thruster_half_spacing_m",
+            "max_thrust_n",
+            "thrust_limit_pct",
+            "max_step_s",
+        ):
+            value = getattr(self, name)
+            if value <= 0.0:
+                raise BoatModelError(f"BoatParams.{name} must be > 0, got {value}")
+        for name in (
+            "surge_added_mass_kg",
+            "sway_added_mass_kg",
+            "yaw_added_inertia_kg_m2",
+            "thruster_time_constant_s",
+            "surge_linear_drag_n_s_m",
+            "surge_quadratic_drag_n_s2_m2",
+            "sway_linear_drag_n_s_m",
+            "sway_quadratic_drag_n_s2_m2",
+            "yaw_linear_drag_n_m_s_rad",
+            "yaw_quadratic_drag_n_m_s2_rad2",
+        ):
+            value = getattr(self, name)
+            if value < 0.0:
+                raise BoatModelError(f"BoatParams.{name} must be >= 0, got {value}")
+        if not 0.0 < self.reverse_thrust_ratio <= 1.0:
+            raise BoatModelError(f"BoatParams.reverse_thrust_ratio must be in (0, 1], got {self.reverse_thrust_ratio}")
+        if not 0.0 <= self.dead_band_pct < self.thrust_limit_pct:
+            raise BoatModelError(
+                f"BoatParams.dead_band_pct must be in [0, thrust_limit_pct={self.thrust_limit_pct}), "
+                f"got {self.dead_band_pct}"
+            )
+        if self.max_step_s > 0.02:
+            raise BoatModelError(f"BoatParams.max_step_s must be <= 0.02 s, got {self.max_step_s}")
+        if self.thruster_half_spacing_m > self.width_m / 2.0:
+            raise BoatModelError(
+                f"BoatParams.thruster_half_spacing_m={self.thruster_half_spacing_m} puts the thrusters "
+                f"outside the beam of {self.width_m} m"
+            )
+        if self.surge_linear_drag_n_s_m + self.surge_quadratic_drag_n_s2_m2 <= 0.0:
+            raise BoatModelError("BoatParams needs some surge drag (linear or quadratic > 0)")
+        if self.sway_linear_drag_n_s_m + self.sway_quadratic_drag_n_s2_m2 <= 0.0:
+            raise BoatModelError("BoatParams needs some sway drag (linear or quadratic > 0)")
+        if self.yaw_linear_drag_n_m_s_rad + self.yaw_quadratic_drag_n_m_s2_rad2 <= 0.0:
+            raise BoatModelError("BoatParams needs some yaw damping (linear or quadratic > 0)")
+
+    @property
+    def surge_mass_kg(self) -> float:
+        """m11: rigid-body plus added mass in surge, kg."""
+        return self.mass_kg + self.surge_added_mass_kg
+
+    @property
+    def sway_mass_kg(self) -> float:
+        """m22: rigid-body plus added mass in sway, kg."""
+        return self.mass_kg + self.sway_added_mass_kg
+
+    @property
+    def yaw_total_inertia_kg_m2(self) -> float:
+        """m33: rigid-body plus added moment of inertia in yaw, kg·m²."""
+        return self.yaw_inertia_kg_m2 + self.yaw_added_inertia_kg_m2
+
+
+@dataclass(frozen=True, slots=True)
+class BoatState:
+    """Pose, velocity and thrust of the boat.
+
+    Attributes
+    ----------
+    north_m, east_m : float
+        Position in local NED, m.
+    heading_rad : float
+        Heading, clockwise from north, wrapped to [-pi, pi).
+    surge_m_s, sway_m_s : float
+        Velocity over ground along body x (forward) and body y (starboard), m/s.
+    yaw_rate_rad_s : float
+        Yaw rate, clockwise positive, rad/s.
+    surge_accel_m_s2, sway_accel_m_s2 : float
+        Mean inertial acceleration over the last step, along body x and y (what a level
+        accelerometer reads, gravity excluded; includes the centripetal part in a turn).
+    thrust_port_pct, thrust_stbd_pct : float
+        Thrust each thruster actually gives, percent of ``max_thrust_n`` (after
+        saturation, dead band and lag; astern thrust is further scaled by
+        ``reverse_thrust_ratio`` when turned into newtons).
+    """
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    heading_rad: float = 0.0
+    surge_m_s: float = 0.0
+    sway_m_s: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    surge_accel_m_s2: float = 0.0
+    sway_accel_m_s2: float = 0.0
+    thrust_port_pct: float = 0.0
+    thrust_stbd_pct: float = 0.0
+
+
+def effective_thrust_pct(cmd_pct: float, params: BoatParams) -> float:
+    """Steady thrust percent for a command: saturation, then the ESC dead band.
+
+    Parameters
+    ----------
+    cmd_pct : float
+        Commanded thrust, percent (positive ahead).
+    params : BoatParams
+
+    Returns
+    -------
+    float
+        0 inside ±``dead_band_pct``; outside, rising linearly from 0 at the edge of the
+        dead band to ±``thrust_limit_pct`` at saturation.
+    """
+    limit = params.thrust_limit_pct
+    cmd = limit if cmd_pct > limit else (-limit if cmd_pct < -limit else cmd_pct)
+    band = params.dead_band_pct
+    if band == 0.0:
+        return cmd
+    if -band <= cmd <= band:
+        return 0.0
+    span = limit - band
+    return (cmd - band) * limit / span if cmd > 0.0 else (cmd + band) * limit / span
+
+
+
+
+def boat_step(
+    state: BoatState,
+    cmd_port_pct: float,
+    cmd_stbd_pct: float,
+    params: BoatParams,
+    dt_s: float,
+    current_ned_m_s: tuple[float, float] = (0.0, 0.0),
+    disturbance_yaw_moment_n_m: float = 0.0,
+) -> BoatState:
+    """Advance the boat by ``dt_s`` with the thrust commands held.
+
+    Parameters
+    ----------
+    state : BoatState
+        State at the start of the step.
+    cmd_port_pct, cmd_stbd_pct : float
+        Thrust commands, percent, positive ahead; saturated at ±``thrust_limit_pct``.
+    params : BoatParams
+    dt_s : float
+        Step, s (> 0).  Steps longer than ``params.max_step_s`` are cut into equal
+        sub-steps, so any ``dt_s`` integrates at ≤ 0.02 s.
+    current_ned_m_s : (float, float)
+        Velocity of the water (north, east), m/s, constant over the step.
+    disturbance_yaw_moment_n_m : float
+        Extra yaw moment (wind, a tow line), N·m, clockwise positive.
+
+    Returns
+    -------
+    BoatState
+        State at the end of the step.
+
+    Raises
+    ------
+    BoatModelError
+        If ``dt_s`` is not a finite positive number, or a command, the current or the
+        disturbance is not finite.
+    """
+    _check_finite("dt_s", dt_s)
+    if dt_s <= 0.0:
+        raise BoatModelError(f"dt_s must be > 0, got {dt_s!r}")
+    _check_finite("cmd_port_pct", cmd_port_pct)
+    _check_finite("cmd_stbd_pct", cmd_stbd_pct)
+    current_n_m_s, current_e_m_s = current_ned_m_s
+    _check_finite("current_ned_m_s[0]", current_n_m_s)
+    _check_finite("current_ned_m_s[1]", current_e_m_s)
+    _check_finite("disturbance_yaw_moment_n_m", disturbance_yaw_moment_n_m)
+    dt_s = float(dt_s)
+
+    steps = max(1, math.ceil(dt_s / params.max_step_s - 1e-9))
+    h = dt_s / steps
+    half_h = 0.5 * h
+    sixth_h = h / 6.0
+
+    target_port = effective_thrust_pct(float(cmd_port_pct), params)
+    target_stbd = effective_thrust_pct(float(cmd_stbd_pct), params)
+    tau = params.thruster_time_constant_s
+    keep = math.exp(-h / tau) if tau > 0.0 else 0.0
+
+    m11 = params.surge_mass_kg
+    m22 = params.sway_mass_kg
+    inv_m11 = 1.0 / m11
+    inv_m22 = 1.0 / m22
+    inv_m33 = 1.0 / params.yaw_total_inertia_kg_m2
+    xu = params.surge_linear_drag_n_s_m
+    xuu = params.surge_quadratic_drag_n_s2_m2
+    yv = params.sway_linear_drag_n_s_m
+    yvv = params.sway_quadratic_drag_n_s2_m2
+    nr = params.yaw_linear_drag_n_m_s_rad
+    nrr = params.yaw_quadratic_drag_n_m_s2_rad2
+    ahead_n_per_pct = params.max_thrust_n / 100.0
+    astern_n_per_pct = ahead_n_per_pct * params.reverse_thrust_ratio
+    lever_m = params.thruster_half_spacing_m
+    cur_n = float(current_n_m_s)
+    cur_e = float(current_e_m_s)
+    dist = float(disturbance_yaw_moment_n_m)
+
+    def deriv(psi: float, u: float, v: float, r: float, x_t: float, n_t: float) -> tuple[float, ...]:
+        c = math.cos(psi)
+        s = math.sin(psi)
+        ur = u - (cur_n * c + cur_e * s)
+        vr = v - (-cur_n * s + cur_e * c)
+        du = (x_t + m22 * v * r - (xu + xuu * abs(ur)) * ur) * inv_m11
+        dv = (-m11 * u * r - (yv + yvv * abs(vr)) * vr) * inv_m22
+        dr = (n_t - (nr + nrr * abs(r)) * r) * inv_m33
+        return (u * c - v * s, u * s + v * c, r, du, dv, dr)
+
+    north = state.north_m
+    east = state.east_m
+    psi = state.heading_rad
+    u = state.surge_m_s
+    v = state.sway_m_s
+    r = state.yaw_rate_rad_s
+    tp = state.thrust_port_pct
+    ts = state.thrust_stbd_pct
+    c0 = math.cos(psi)
+    s0 = math.sin(psi)
+    vel_n0 = u * c0 - v * s0
+    vel_e0 = u * s0 + v * c0
+    psi0 = psi
+
+    for _ in range(steps):
+        tp = target_port + (tp - target_port) * keep
+        ts = target_stbd + (ts - target_stbd) * keep
+        f_port = tp * (ahead_n_per_pct if tp >= 0.0 else astern_n_per_pct)
+        f_stbd = ts * (ahead_n_per_pct if ts >= 0.0 else astern_n_per_pct)
+        x_t = f_port + f_stbd
+        n_t = (f_port - f_stbd) * lever_m + dist
+
+        k1 = deriv(psi, u, v, r, x_t, n_t)
+        k2 = deriv(psi + half_h * k1[2], u + half_h * k1[3], v + half_h * k1[4], r + half_h * k1[5], x_t, n_t)
+        k3 = deriv(psi + half_h * k2[2], u + half_h * k2[3], v + half_h * k2[4], r + half_h * k2[5], x_t, n_t)
+        k4 = deriv(psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5], x_t, n_t)
+        north += sixth_h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        east += sixth_h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        psi += sixth_h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        u += sixth_h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+        v += sixth_h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+        r += sixth_h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+
+    # Mean inertial acceleration over the step, in body axes at the mid-step heading.
+    c1 = math.cos(psi)
+    s1 = math.sin(psi)
+    acc_n = (u * c1 - v * s1 - vel_n0) / dt_s
+    acc_e = (u * s1 + v * c1 - vel_e0) / dt_s
+    psi_mid = 0.5 * (psi0 + psi)
+    cm = math.cos(psi_mid)
+    sm = math.sin(psi_mid)
+    return BoatState(
+        north_m=north,
+        east_m=east,
+        heading_rad=wrap_pi(psi),
+        surge_m_s=u,
+        sway_m_s=v,
+        yaw_rate_rad_s=r,
+        surge_accel_m_s2=acc_n * cm + acc_e * sm,
+        sway_accel_m_s2=-acc_n * sm + acc_e * cm,
+        thrust_port_pct=tp,
+        thrust_stbd_pct=ts,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class WaveParams:
+    """Sinusoidal wave-induced roll and pitch (for LiDAR tilt studies).
+
+    Attributes
+    ----------
+    roll_amplitude_deg, pitch_amplitude_deg : float
+        Amplitudes, degrees (>= 0; roll positive starboard down, pitch positive bow up).
+    period_s : float
+        Encounter period, s (> 0).
+    roll_phase_rad, pitch_phase_rad : float
+        Phases at t = 0, rad.  Pitch lags roll by a quarter period by default, as in
+        oblique seas, so the scan plane tilts in a circle rather than along a line.
+    """
+
+    roll_amplitude_deg: float = 0.0
+    pitch_amplitude_deg: float = 0.0
+    period_s: float = 2.0
+    roll_phase_rad: float = 0.0
+    pitch_phase_rad: float = -math.pi / 2.0
+
+    def __post_init__(self) -> None:
+        for field in fields(self):
+            name = field.name
+            value = getattr(self, name)
+            if not _is_finite_number(value):
+                raise BoatModelError(f"WaveParams.{name} must be finite, got {value}")
+        for name in ("roll_amplitude_deg", "pitch_amplitude_deg"):
+            value = getattr(self, name)
+            if not 0.0 <= value < 90.0:
+                raise BoatModelError(f"WaveParams.{name} must be in [0, 90), got {value}")
+        if self.period_s <= 0.0:
+            raise BoatModelError(f"WaveParams.period_s must be > 0, got {self.period_s}")
+
+
+def wave_attitude(t_s: float, params: WaveParams) -> tuple[float, float]:
+    """Roll and pitch of the hull in waves at time ``t_s``.
+
+    ``roll = A_roll·sin(2π·t/T + φ_roll)``, ``pitch = A_pitch·sin(2π·t/T + φ_pitch)``.
+
+    Parameters
+    ----------
+    t_s : float
+        Simulation time, s.
+    params : WaveParams
+
+    Returns
+    -------
+    (float, float)
+        ``(roll_rad, pitch_rad)``; roll positive starboard down, pitch positive bow up
+        (FRD body axes).
+
+    Raises
+    ------
+    BoatModelError
+        If ``t_s`` is not finite.
+    """
+    _check_finite("t_s", t_s)
+    omega_t = _TWO_PI * t_s / params.period_s
+    roll_rad = math.radians(params.roll_amplitude_deg) * math.sin(omega_t + params.roll_phase_rad)
+    pitch_rad = math.radians(params.pitch_amplitude_deg) * math.sin(omega_t + params.pitch_phase_rad)
+    return roll_rad, pitch_rad

@@ -1,0 +1,212 @@
+"""``boat-sitl``: run the boat simulation with its emulated ArduPilot Rover.
+
+Plain form (runs until Ctrl-C, SIGTERM or ``--duration``)::
+
+    boat-sitl --scenario towing-tank-1 --mavlink tcpin:127.0.0.1:5760 \\
+              --mavlink udpout:127.0.0.1:14550 --speedup 1 [--seed N] [--duration S] \\
+              [--log FILE] [--params FILE.parm] [--signing-key FILE] \\
+              [--lidar-link PATH] [--gps-link PATH] [--imu-link PATH] [--lidar-beams N]
+
+Subcommands: ``boat-sitl NAME ...`` runs the subcommand registered under ``NAME`` in
+:data:`SUBCOMMANDS` (a function ``argv -> exit status``); ``boat-sitl run ...`` is the
+plain form spelled out.  Any first argument that is not a registered name is parsed as
+the plain form, so adding subcommands never breaks it.
+
+A bad argument, scenario, parameter file, key file or endpoint prints one line on stderr
+and exits with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import NoReturn
+
+from sitl.mavlink_server import load_signing_key, validate_endpoint
+from sitl.serial_devices import DEVICE_NAMES
+from sitl.sim import SimConfig, Simulation
+
+__all__ = ["SUBCOMMANDS", "build_parser", "main", "run_main"]
+
+logger = logging.getLogger(__name__)
+
+PROG = "boat-sitl"
+DEFAULT_ENDPOINT = "tcpin:127.0.0.1:5760"
+
+
+class _UsageError(Exception):
+    """argparse found a bad argument (reported in one line, status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(message)
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+def _nonneg_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _endpoint(text: str) -> str:
+    try:
+        return validate_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _serial_list(text: str) -> tuple[str, ...]:
+    if text.strip().lower() == "none":
+        return ()
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in DEVICE_NAMES]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown device(s) {', '.join(bad)}; choose from {', '.join(DEVICE_NAMES)} or none")
+    return names
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Parser of the plain form (also used by ``boat-sitl run``)."""
+    p = _Parser(prog=PROG, description="Boat SITL: emulated ArduPilot Rover (boat, skid steering) over MAVLink 2.")
+    p.add_argument("--scenario", default="towing-tank-1", help="scenario name or TOML path (default towing-tank-1)")
+    p.add_argument(
+        "--mavlink",
+        action="append",
+        type=_endpoint,
+        metavar="ENDPOINT",
+        help=f"MAVLink endpoint, repeatable: tcpin:H:P, tcp:H:P, udpin:H:P, udpout:H:P (default {DEFAULT_ENDPOINT})",
+    )
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=_nonneg_float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
+    pace.add_argument("--fast", action="store_true", help="as fast as possible (same as --speedup 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("--log", metavar="FILE", help="write ground truth as CSV")
+    p.add_argument("--params", metavar="FILE", help=".parm applied over the boat's defaults")
+    p.add_argument("--param-save", metavar="FILE", help="where PREFLIGHT_STORAGE and PARAM_SET save the parameters")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key: 32 bytes, 64 hex digits or a passphrase")
+    p.add_argument("--lidar-link", metavar="PATH", help="symlink to the LiDAR pty")
+    p.add_argument("--gps-link", metavar="PATH", help="symlink to the GPS pty")
+    p.add_argument("--imu-link", metavar="PATH", help="symlink to the IMU pty")
+    p.add_argument("--lidar-beams", type=int, default=360, metavar="N", help="beams per LiDAR revolution (default 360)")
+    p.add_argument(
+        "--serial",
+        type=_serial_list,
+        default=DEVICE_NAMES,
+        metavar="LIST",
+        help="serial devices to emulate: comma list of gps,imu,lidar, or none (default all)",
+    )
+    p.add_argument("--gps-fix-delay", type=_nonneg_float, default=1.0, metavar="S", help="time to first GPS fix (default 1)")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    return p
+
+
+def _config(args: argparse.Namespace) -> SimConfig:
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    return SimConfig(
+        scenario=args.scenario,
+        endpoints=tuple(args.mavlink or (DEFAULT_ENDPOINT,)),
+        speedup=0.0 if args.fast else args.speedup,
+        seed=args.seed,
+        duration_s=args.duration,
+        log_path=args.log,
+        params_path=args.params,
+        param_save_path=args.param_save,
+        signing_key=key,
+        serial=args.serial,
+        lidar_link=args.lidar_link,
+        gps_link=args.gps_link,
+        imu_link=args.imu_link,
+        lidar_beams=args.lidar_beams,
+        gps_fix_delay_s=args.gps_fix_delay,
+    )
+
+
+def _fail(message: str) -> int:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def run_main(argv: Sequence[str]) -> int:
+    """The plain form: build the simulation, print what it serves, run it."""
+    try:
+        args = build_parser().parse_args(list(argv))
+    except _UsageError as exc:
+        return _fail(str(exc))
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        config = _config(args)
+        sim = Simulation(config)
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc))
+    previous: dict[int, object] = {}
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        del frame
+        logger.info("signal %d: stopping", signum)
+        sim.request_stop()
+
+    try:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, _on_signal)
+        pace = "as fast as possible" if config.speedup == 0 else f"speedup {config.speedup:g}"
+        print(f"{PROG}: scenario {sim.scenario.name}, seed {config.seed}, {pace}", flush=True)
+        for endpoint in config.endpoints:
+            print(f"{PROG}: MAVLink {endpoint} (sysid {sim.fc.sysid}, compid 1)", flush=True)
+        links = {"gps": config.gps_link, "imu": config.imu_link, "lidar": config.lidar_link}
+        for name, path in sim.serial_paths.items():
+            link = f" (link {links[name]})" if links.get(name) else ""
+            print(f"{PROG}: {name} on {path}{link}", flush=True)
+        if config.log_path:
+            print(f"{PROG}: logging ground truth to {config.log_path}", flush=True)
+        summary = sim.run()
+    except KeyboardInterrupt:
+        summary = None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+        sim.close()
+    if summary is not None:
+        print(
+            f"{PROG}: stopped at t = {summary.sim_time_s:.1f} s after {summary.wall_time_s:.1f} s wall "
+            f"(x{summary.realtime_factor:.1f})",
+            flush=True,
+        )
+    return 0
+
+
+#: Subcommand name -> function(argv) -> exit status.  ``run`` is the plain form.
+SUBCOMMANDS: dict[str, Callable[[Sequence[str]], int]] = {"run": run_main}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``boat-sitl``; returns the exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    command = SUBCOMMANDS.get(args[0]) if args else None
+    try:
+        if command is not None:
+            return command(args[1:])
+        return run_main(args)
+    except SystemExit as exc:  # --help and friends
+        return exc.code if isinstance(exc.code, int) else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
