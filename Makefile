@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 
 demo: $(VENV)/.installed
 	@mkdir -p $(OUT)
-	$(VENV)/bin/companion scan examples/scans/room-360deg-154beams.csv --plot $(OUT)/demo-scan.png
+	$(PY) -m experiments.demo --scenario towing-tank-1 --out $(OUT)
 
 test: $(VENV)/.installed
 	$(PY) -m pytest

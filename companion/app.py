@@ -153,7 +153,7 @@ class Companion:
         self._remission = False
         self.tlog_path: Path | None = None
         self.csv_path: Path | None = None
-        self.dead_zones: dict[int, int] = {}
+        self.fc_ranges: dict[int, dict[str, int]] = {}  # channel -> PwmChannel fields read from the FC
 
     # -- state -----------------------------------------------------------------------
     def _reset_state(self) -> None:
@@ -186,11 +186,18 @@ class Companion:
 
     @property
     def actuation(self) -> ActuationParams:
+        """The actuation parameters, with the PWM ranges read from the flight controller."""
         act = self.params.actuation.params
-        if act.method == "rc-mixed" and self.dead_zones:
-            act = replace(act, steering=replace(act.steering, dead_zone_us=self.dead_zones.get(act.steering.channel, 0)),
-                          throttle=replace(act.throttle, dead_zone_us=self.dead_zones.get(act.throttle.channel, 0)))
-        return act
+        if not self.fc_ranges:
+            return act
+
+        def fc(ch):
+            values = self.fc_ranges.get(ch.channel)
+            return ch if values is None else replace(ch, **values)
+
+        if act.method == "rc-mixed":
+            return replace(act, steering=fc(act.steering), throttle=fc(act.throttle))
+        return replace(act, port=fc(act.port), stbd=fc(act.stbd))
 
     @property
     def failsafe(self) -> FailsafeParams:
@@ -266,14 +273,7 @@ class Companion:
                                    "set it to 3 (or choose actuation.method = \"servo\")")
             if timeout is not None and timeout < 0:
                 self._say("RC_OVERRIDE_TIME=-1: overrides never time out on the FC", mavlink.MAV_SEVERITY_WARNING)
-        if method == "rc-mixed":
-            act = self.params.actuation.params
-            for ch in (act.steering.channel, act.throttle.channel):
-                dz = link.read_param(f"RC{ch}_DZ", on_other=self._on_message)
-                if dz is not None and dz > 0:
-                    self.dead_zones[ch] = int(dz)
-            if self.dead_zones:
-                logger.info("RC dead zones %s us: commands start outside them", self.dead_zones)
+        self._read_pwm_ranges(method)
         if method == "rc-direct":
             for ch in (self.actuation.port.channel, self.actuation.stbd.channel):
                 func = link.read_param(f"SERVO{ch}_FUNCTION", on_other=self._on_message)
@@ -281,6 +281,39 @@ class Companion:
                     self._say(f"SERVO{ch}_FUNCTION={int(func)}, rc-direct needs {50 + ch} (RCIN{ch})",
                               mavlink.MAV_SEVERITY_WARNING)
         logger.info("RC overrides go out as system %d (the flight controller's MAV_GCS_SYSID)", self.gcs_sysid)
+
+    def _read_pwm_ranges(self, method: str) -> None:
+        """Use the flight controller's own RCn_/SERVOn_ MIN, TRIM, MAX (and RCn_DZ for the mixer).
+
+        Overrides are read back through the RC input calibration (RCn_*); DO_SET_SERVO
+        values go straight to the outputs (SERVOn_*).  What cannot be read keeps the
+        values of the params file.
+        """
+        link = self.link
+        assert link is not None
+        act = self.params.actuation.params
+        channels = (act.steering.channel, act.throttle.channel) if method == "rc-mixed" else (act.port.channel, act.stbd.channel)
+        prefix = "SERVO" if method == "servo" else "RC"
+        for ch in channels:
+            values: dict[str, int] = {}
+            for suffix, field_name in (("MIN", "min_us"), ("TRIM", "trim_us"), ("MAX", "max_us")):
+                v = link.read_param(f"{prefix}{ch}_{suffix}", timeout_s=0.5, on_other=self._on_message)
+                if v is not None:
+                    values[field_name] = int(round(v))
+            if method == "rc-mixed":
+                dz = link.read_param(f"RC{ch}_DZ", timeout_s=0.5, on_other=self._on_message)
+                if dz is not None:
+                    values["dead_zone_us"] = int(round(dz))
+            if values:
+                try:
+                    base = next(c for c in (act.steering, act.throttle, act.port, act.stbd) if c.channel == ch)
+                    replace(base, **values)  # validates
+                except ValueError as exc:
+                    self._say(f"{prefix}{ch} range unusable ({exc}); using params", mavlink.MAV_SEVERITY_WARNING)
+                    continue
+                self.fc_ranges[ch] = values
+        if self.fc_ranges:
+            logger.info("PWM ranges from the flight controller (%s): %s", prefix, self.fc_ranges)
 
     def _request_streams(self) -> None:
         assert self.link is not None
@@ -459,8 +492,9 @@ class Companion:
         gps_age = None if self.gps_fix is None else max(0.0, t - self.gps_fix[0])
         lidar_age = None if self.scan_t is None else max(0.0, t - self.scan_t)
         scan = (self.scan_item.angles_ccw_deg, self.scan_item.ranges_m) if self.scan_item is not None else None
+        speed = self.kf.estimate().speed_m_s if self.kf is not None and self.kf.initialised else self.speed_m_s
         inputs = AutopilotInputs(t, pos[0] if pos else None, pos[1] if pos else None, self.heading_deg,
-                                 self.yaw_rate_deg_s, scan, lidar_age, gps_age)
+                                 self.yaw_rate_deg_s, scan, lidar_age, gps_age, speed)
         self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
         if out.plan is not None:
             self.plan = out.plan

@@ -11,7 +11,8 @@ Failsafes decided here, from data (a stale sensor is data):
   heading is still held) until scans come back;
 - no usable position (no GPS fix, or older than ``gps_timeout_s``) → both thrusters
   neutral (stop);
-- mission complete → both thrusters neutral;
+- mission complete → brake astern while the boat still moves (when its speed is known),
+  then both thrusters neutral; the last waypoint is approached at reduced n0;
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held.
 
 Beyond the paper, n0 shrinks with the heading error (``thrust.turn_slowdown_deg``): the
@@ -56,6 +57,7 @@ class AutopilotInputs:
     scan: tuple[Any, Any] | None = None
     lidar_age_s: float | None = None
     gps_age_s: float | None = None
+    speed_m_s: float | None = None  # speed through the water or over ground, for braking
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,6 +85,11 @@ class AutopilotOutput:
 
 
 STOP = ThrustCommand(0.0, 0.0)
+BRAKE_UNTIL_M_S = 0.15  # once the mission is done, brake astern until this slow
+BRAKE_PCT_PER_M_S = 30.0
+BRAKE_MAX_PCT = 40.0
+APPROACH_RAMP_M = 4.0  # n0 ramps down over the last 4 m before the final arrival circle
+APPROACH_MIN_FRACTION = 0.3
 
 
 def autopilot_step(
@@ -125,7 +132,11 @@ def autopilot_step(
     decision = select_heading(plan, inputs.heading_deg, guide.desired_heading_deg)
 
     if decision.mode == "done" or decision.desired_heading_deg is None:
-        out = AutopilotOutput("done", STOP, None, None, 0.0, 0.0, None, nearest, zone_bearing,
+        thrust, n0 = STOP, 0.0
+        if inputs.speed_m_s is not None and inputs.speed_m_s > BRAKE_UNTIL_M_S:
+            n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * inputs.speed_m_s)  # brake: astern on both sides
+            thrust = mix_thrust(n0, 0.0, params.thrust.limits)
+        out = AutopilotOutput("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
                               progress.index, None, guide.arrived_at, plan)
         return AutopilotState(progress, PidState()), out
 
@@ -144,6 +155,10 @@ def autopilot_step(
         slow = params.thrust.turn_slowdown_deg
         if slow > 0.0:
             n0 *= max(0.0, 1.0 - abs(pid_out.error_deg) / slow)
+        if progress.index == len(mission) - 1 and guide.distance_to_waypoint_m is not None:
+            # Approach the last waypoint slowly enough to stop inside its circle.
+            radius = mission.waypoints[-1].radius_m or params.guidance.arrival_radius_m
+            n0 *= min(1.0, max(APPROACH_MIN_FRACTION, (guide.distance_to_waypoint_m - radius) / APPROACH_RAMP_M + APPROACH_MIN_FRACTION))
     n = pid_out.output_pct
     if mode == "blocked":
         n = 0.0

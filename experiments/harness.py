@@ -122,6 +122,7 @@ def run_scenario(
     in_collision = False
     max_err = 0.0
     reached = False
+    done_t = math.inf
     path = 0.0
     rec: dict[str, list] = {k: [] for k in ("t", "n", "e", "h", "d", "err", "u", "p", "s", "en", "ee")}
     modes: list[str] = []
@@ -169,8 +170,9 @@ def run_scenario(
                 pos = pos_lpf
             else:
                 pos = pos_raw
+            speed = kf.estimate().speed_m_s if kf is not None and kf.initialised else None
             inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),
-                                     scan, t - scan_t, t - gps_t)
+                                     scan, t - scan_t, t - gps_t, speed)
             ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
             cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
             if out.heading_error_deg is not None:
@@ -188,9 +190,11 @@ def run_scenario(
                 rec["en"].append(pos[0])
                 rec["ee"].append(pos[1])
                 modes.append(out.mode)
-            if out.mode == "done":
+            if out.mode == "done" and not reached:
                 goal = sc.mission_ned_m[-1]
                 reached = math.hypot(state.north_m - goal[0], state.east_m - goal[1]) < (sc.arrival_radius_m or 2.5) + 1.0
+                done_t = t
+            if reached and t - done_t > 5.0:  # keep simulating while it brakes and settles
                 break
     arr = {k: np.asarray(v) for k, v in rec.items()}
     return RunResult(sc.name, reached, collisions, float(min_clear), t, max_err, path,

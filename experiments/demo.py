@@ -1,0 +1,232 @@
+"""The main job: the SITL and the companion together, over real MAVLink and a real pty.
+
+``python -m experiments.demo [--scenario towing-tank-1] [--speedup 10] [--out out]``
+
+1. starts ``boat-sitl`` on the scenario (a MAVLink TCP port for the companion, one for
+   this script acting as the ground station, and the RPLidar on a pseudo-terminal);
+2. as the ground station: waits for the GPS fix, uploads the scenario's mission with the
+   MAVLink mission protocol, sets MANUAL and arms;
+3. starts ``companion run`` against it, which downloads the mission, engages, follows it
+   with the LiDAR and stops when it is done;
+4. stops the SITL and reads its ground truth: reached, collisions, minimum clearance
+   between the hull and any wall or obstacle, time; prints them and draws the picture.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+from companion.frames import LocalNedFrame
+from sitl.world import load_scenario
+
+mavlink = mavutil.mavlink
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _gcs_heartbeat(m) -> None:
+    m.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+
+
+def connect_gcs(port: int, timeout_s: float = 20.0):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255, source_component=190)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    if m.wait_heartbeat(timeout=timeout_s) is None:
+        raise RuntimeError("no heartbeat from the SITL")
+    return m
+
+
+def wait_ready(m, timeout_s: float = 60.0) -> None:
+    """Until the vehicle leaves INITIALISING (GPS fix, home set)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        _gcs_heartbeat(m)
+        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if hb is not None and hb.get_srcComponent() == 1 and hb.custom_mode != 16:
+            return
+    raise RuntimeError("the SITL stayed in INITIALISING")
+
+
+def upload_mission(m, home: tuple[float, float], points: list[tuple[float, float]], timeout_s: float = 10.0) -> None:
+    """MISSION_COUNT → MISSION_REQUEST_INT … → MISSION_ACK, item 0 = home."""
+    items = [home] + points
+    m.mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = m.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                raise RuntimeError(f"mission refused: {msg.type}")
+            return
+        lat, lon = items[msg.seq]
+        frame = mavlink.MAV_FRAME_GLOBAL if msg.seq == 0 else mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        m.mav.mission_item_int_send(1, 1, msg.seq, frame, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                    int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, mavlink.MAV_MISSION_TYPE_MISSION)
+    raise RuntimeError("mission upload timed out")
+
+
+def command(m, cmd: int, *params: float, timeout_s: float = 3.0) -> None:
+    p = (list(params) + [0.0] * 7)[:7]
+    m.mav.command_long_send(1, 1, cmd, 0, *p)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+        if ack is not None and ack.command == cmd:
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise RuntimeError(f"command {cmd} refused: {ack.result}")
+            return
+    raise RuntimeError(f"command {cmd} not acknowledged")
+
+
+def evaluate(truth_csv: Path, goal_ne: tuple[float, float], radius_m: float) -> dict:
+    """Outcome from the SITL's ground truth while armed."""
+    rows = list(csv.DictReader(open(truth_csv, newline="", encoding="utf-8")))
+    armed = [r for r in rows if r.get("armed") in ("1", "True", "true")]
+    if not armed:
+        return {"reached": False, "collisions": 0, "min_clearance_m": None, "time_s": 0.0}
+    clear = [float(r["min_hull_clearance_m"]) for r in armed]
+    collisions = sum(1 for a, b in zip([1.0] + clear, clear) if a > 0.0 >= b)
+    dist = [math.hypot(float(r["north_m"]) - goal_ne[0], float(r["east_m"]) - goal_ne[1]) for r in armed]
+    moving = [r for r in armed if abs(float(r["thrust_port_pct"])) + abs(float(r["thrust_stbd_pct"])) > 0.5]
+    t0 = float(moving[0]["t_s"]) if moving else float(armed[0]["t_s"])
+    t_reach = next((float(r["t_s"]) for r, d in zip(armed, dist) if d < radius_m), None)
+    return {
+        "reached": t_reach is not None,
+        "collisions": collisions,
+        "min_clearance_m": round(min(clear), 3),
+        "time_s": round((t_reach if t_reach is not None else float(armed[-1]["t_s"])) - t0, 2),
+        "closest_to_goal_m": round(min(dist), 2),
+    }
+
+
+def plot_demo(scenario, truth_csv: Path, out_png: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = list(csv.DictReader(open(truth_csv, newline="", encoding="utf-8")))
+    n = np.array([float(r["north_m"]) for r in rows])
+    e = np.array([float(r["east_m"]) for r in rows])
+    fig, ax = plt.subplots(figsize=(12, 3.6))
+    for wall in scenario.world.walls:
+        w = np.array(wall)
+        ax.plot(w[:, 1], w[:, 0], "k-", linewidth=2)
+    for poly in scenario.world.polygons:
+        v = np.array(poly.vertices_ned_m + (poly.vertices_ned_m[0],))
+        ax.fill(v[:, 1], v[:, 0], color="tab:red", alpha=0.6)
+    for c in scenario.world.circles:
+        ax.add_patch(plt.Circle((c.center_ned_m[1], c.center_ned_m[0]), c.radius_m, color="tab:orange"))
+    ax.plot(e, n, "tab:blue", linewidth=1.5, label="boat (ground truth)")
+    for k, (wn, we) in enumerate(scenario.mission_ned_m):
+        ax.add_patch(plt.Circle((we, wn), scenario.arrival_radius_m, fill=False, linestyle="--", color="tab:green"))
+        ax.plot(we, wn, "g*", markersize=10, label="waypoint" if k == 0 else None)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"{scenario.name}: companion + SITL over MAVLink")
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+    return out_png
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="towing-tank-1")
+    ap.add_argument("--speedup", type=float, default=10.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="out")
+    ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds for the companion")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = load_scenario(args.scenario)
+    bindir = Path(sys.executable).parent
+    work = Path(tempfile.mkdtemp(prefix="pass-demo-"))
+    fc_port, gcs_port = free_port(), free_port()
+    lidar_link = work / "lidar"
+    truth = out / f"demo-{scenario.name}-truth.csv"
+    sitl_cmd = [str(bindir / "boat-sitl"), "--scenario", scenario.name, "--seed", str(args.seed),
+                "--mavlink", f"tcpin:127.0.0.1:{fc_port}", "--mavlink", f"tcpin:127.0.0.1:{gcs_port}",
+                "--speedup", str(args.speedup), "--duration", "3600", "--lidar-link", str(lidar_link), "--log", str(truth)]
+    print(f"demo: starting the SITL on {scenario.name} at x{args.speedup:g} ({scenario.description})")
+    sitl = subprocess.Popen(sitl_cmd, stdout=open(work / "sitl.log", "w"), stderr=subprocess.STDOUT)
+    companion = None
+    try:
+        gcs = connect_gcs(gcs_port)
+        wait_ready(gcs)
+        frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
+        points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
+        upload_mission(gcs, (scenario.home_lat_deg, scenario.home_lon_deg), points)
+        print(f"demo: ground station uploaded {len(points)} waypoint(s); MANUAL, arming")
+        command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
+        command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        logdir = out / "companion-log"
+        companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}", "--lidar", str(lidar_link),
+                         "--log", str(logdir), "--exit-when-done", "--max-runtime", str(args.timeout)]
+        companion = subprocess.Popen(companion_cmd, stdout=subprocess.PIPE, stderr=open(work / "companion.log", "w"), text=True)
+        deadline = time.monotonic() + args.timeout + 30.0
+        while companion.poll() is None and time.monotonic() < deadline:
+            _gcs_heartbeat(gcs)
+            msg = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+            if msg is not None and msg.get_srcComponent() == mavlink.MAV_COMP_ID_ONBOARD_COMPUTER:
+                print(f"  GCS <- companion: {msg.text}")
+        if companion.poll() is None:
+            companion.send_signal(signal.SIGINT)
+        companion_out = companion.communicate(timeout=15)[0]
+    finally:
+        if companion is not None and companion.poll() is None:
+            companion.kill()
+        sitl.send_signal(signal.SIGINT)
+        try:
+            sitl.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            sitl.kill()
+    result = evaluate(truth, scenario.mission_ned_m[-1], scenario.arrival_radius_m)
+    logs = sorted(p for p in (out / "companion-log").glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
+    picture = plot_demo(scenario, truth, out / f"demo-{scenario.name}.png")
+    panels = None
+    if logs:
+        from companion.viz import plot_run
+
+        panels = plot_run(logs[-1], out / f"demo-{scenario.name}-panels.png", f"{scenario.name}: companion log")
+    print(companion_out.strip())
+    print(f"demo: {scenario.name}: reached={result['reached']} collisions={result['collisions']} "
+          f"min_clearance={result['min_clearance_m']} m time={result['time_s']} s")
+    print(f"demo: plot {picture}" + (f" and {panels}" if panels else ""))
+    (out / f"demo-{scenario.name}.json").write_text(json.dumps(result, indent=1))
+    return 0 if result["reached"] and result["collisions"] == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
