@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import pynmea2
 import serial
 
+from drivers.serial_reader import SerialReader
+
 __all__ = [
     "GpsFix",
     "NmeaGpsParser",
@@ -384,7 +386,7 @@ class NmeaGpsParser:
         )
 
 
-class NmeaGpsReader:
+class NmeaGpsReader(SerialReader):
     """A GPS on a serial port (or any pyserial URL), read into :class:`GpsFix`.
 
     Parameters
@@ -406,48 +408,8 @@ class NmeaGpsReader:
         *,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if isinstance(port_or_url, serial.SerialBase):
-            self.port = port_or_url
-        else:
-            self.port = serial.serial_for_url(port_or_url, baudrate=baud, timeout=0.05)
-            self.port.reset_input_buffer()  # bytes that queued up before we opened are stale
-        self._owns_port = not isinstance(port_or_url, serial.SerialBase)
-        self.clock = clock
-        self.parser = NmeaGpsParser()
-
-    def __enter__(self) -> NmeaGpsReader:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        super().__init__(port_or_url, baud, NmeaGpsParser(), clock)
 
     def read_fixes(self, timeout_s: float) -> list[GpsFix]:
-        """Read until at least one fix is complete or ``timeout_s`` has passed.
-
-        Parameters
-        ----------
-        timeout_s : float
-            Longest wait, s (>= 0).
-
-        Returns
-        -------
-        list of GpsFix
-            The fixes completed, in order; empty if none arrived in time.
-        """
-        if not (math.isfinite(timeout_s) and timeout_s >= 0.0):
-            raise ValueError(f"timeout_s must be finite and >= 0, got {timeout_s!r}")
-        deadline = time.monotonic() + timeout_s
-        fixes: list[GpsFix] = []
-        while True:
-            remaining = deadline - time.monotonic()
-            self.port.timeout = max(0.0, min(0.05, remaining))
-            data = self.port.read(max(1, self.port.in_waiting))
-            if data:
-                fixes += self.parser.feed(data, self.clock())
-            if fixes or remaining <= 0.0:
-                return fixes
-
-    def close(self) -> None:
-        """Close the port if this reader opened it."""
-        if self._owns_port:
-            self.port.close()
+        """Read until at least one GpsFix is complete or ``timeout_s`` has passed (empty if none)."""
+        return self._read_items(timeout_s)

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import serial
 
+from drivers.serial_reader import SerialReader
+
 __all__ = [
     "ImuSample",
     "WitImuParser",
@@ -263,7 +265,7 @@ class WitImuParser:
         return samples
 
 
-class WitImuReader:
+class WitImuReader(SerialReader):
     """A WT901 on a serial port (or any pyserial URL), read into :class:`ImuSample`.
 
     Parameters
@@ -283,48 +285,8 @@ class WitImuReader:
         *,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if isinstance(port_or_url, serial.SerialBase):
-            self.port = port_or_url
-        else:
-            self.port = serial.serial_for_url(port_or_url, baudrate=baud, timeout=0.05)
-            self.port.reset_input_buffer()  # bytes that queued up before we opened are stale
-        self._owns_port = not isinstance(port_or_url, serial.SerialBase)
-        self.clock = clock
-        self.parser = WitImuParser()
-
-    def __enter__(self) -> WitImuReader:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        super().__init__(port_or_url, baud, WitImuParser(), clock)
 
     def read_samples(self, timeout_s: float) -> list[ImuSample]:
-        """Read until at least one sample is complete or ``timeout_s`` has passed.
-
-        Parameters
-        ----------
-        timeout_s : float
-            Longest wait, s (>= 0).
-
-        Returns
-        -------
-        list of ImuSample
-            Possibly empty if nothing arrived in time.
-        """
-        if not (math.isfinite(timeout_s) and timeout_s >= 0.0):
-            raise ValueError(f"timeout_s must be finite and >= 0, got {timeout_s!r}")
-        deadline = time.monotonic() + timeout_s
-        samples: list[ImuSample] = []
-        while True:
-            remaining = deadline - time.monotonic()
-            self.port.timeout = max(0.0, min(0.05, remaining))
-            data = self.port.read(max(1, self.port.in_waiting))
-            if data:
-                samples += self.parser.feed(data, self.clock())
-            if samples or remaining <= 0.0:
-                return samples
-
-    def close(self) -> None:
-        """Close the port if this reader opened it."""
-        if self._owns_port:
-            self.port.close()
+        """Read until at least one ImuSample is complete or ``timeout_s`` has passed (empty if none)."""
+        return self._read_items(timeout_s)

@@ -425,4 +425,7 @@ def test_scan_bytes_from_the_sitl_survive_a_noisy_line() -> None:
     port.close()
     assert [s.range_m.size for s in scans] == [360, 360]
     assert_allclose(scans[1].angle_cw_deg, np.arange(360.0))
-    assert isinstance(lidar.parser, RplidarNodeParser) and lidar.parser.nodes_bad == 6
+    # Every corrupt byte in the two revolutions read was caught (how much of the third
+    # revolution was parsed before the iterator stopped depends on the reads' timing).
+    assert isinstance(lidar.parser, RplidarNodeParser)
+    assert lidar.parser.nodes_bad >= sum(1 for i in hit if i < 720)
