@@ -2,20 +2,23 @@
 
 The filter runs filterpy's :class:`~filterpy.kalman.ExtendedKalmanFilter` on the state::
 
-    x = [north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s]
+    x = [north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s,
+         accel_bias_fwd_m_s2, accel_bias_stbd_m_s2]
 
-(local NED about home; heading clockwise from north, wrapped to [-π, π)).  Each message
-is one cycle: **predict** from the filter time to the message's time stamp, then
-**update** with the message.
+(local NED about home; heading clockwise from north, wrapped to [-π, π); the last two
+are the accelerometer's horizontal bias in the body frame FRD).  Each message is one
+cycle: **predict** from the filter time to the message's time stamp, then **update**
+with the message.
 
 Predict (:func:`transition`, :func:`transition_jacobian`, :func:`process_noise`)
-    The body-frame (FRD) horizontal acceleration ``a = (a_fwd, a_stbd)`` is rotated into
-    NED by the heading at the middle of the step, ``ψm = ψ + r·dt/2``::
+    The measured body-frame horizontal acceleration ``a = (a_fwd, a_stbd)``, less the
+    estimated bias ``b``, is rotated into NED by the heading at the middle of the step,
+    ``ψm = ψ + r·dt/2``::
 
-        a_ned = R(ψm)·a,   R(ψ) = [[cos ψ, -sin ψ], [sin ψ, cos ψ]]
+        a_ned = R(ψm)·(a - b),   R(ψ) = [[cos ψ, -sin ψ], [sin ψ, cos ψ]]
         p' = p + v·dt + a_ned·dt²/2
         v' = v + a_ned·dt
-        ψ' = wrap_pi(ψ + r·dt),  r' = r
+        ψ' = wrap_pi(ψ + r·dt),  r' = r,  b' = exp(-dt/τ_b)·b
 
     The rotation makes the model nonlinear: its Jacobian couples heading (and yaw rate)
     uncertainty into velocity and position.  Without an acceleration (none given yet, or
@@ -24,7 +27,8 @@ Predict (:func:`transition`, :func:`transition_jacobian`, :func:`process_noise`)
     Gaps longer than ``max_predict_dt_s`` are split into equal steps no longer than that.
 
 Update
-    - GPS position (north, east), gated by the chi-square test of its innovation;
+    - GPS position (north, east), gated by the chi-square test of its innovation; after
+      ``gps_reset_s`` of nothing but rejected fixes the position is reset to GPS;
     - GPS velocity (north, east), gated the same way;
     - compass/AHRS heading, with the innovation wrapped to [-π, π);
     - gyro yaw rate.
@@ -399,8 +403,9 @@ class NavFilter:
     """GPS + IMU navigation filter for the boat (see the module docstring).
 
     Every update first predicts to its own time stamp.  Before the filter is
-    initialised (the first GPS fix *and* the first heading), measurements are held;
-    the state is then built from the latest of each, at the later of their times.
+    initialised (a GPS fix *and* a heading, neither older than ``stale_gps_s`` when the
+    other arrives), measurements are held; the state is then built from the latest of
+    each (velocity and yaw rate too, if they came), at the later of their times.
 
     Parameters
     ----------
@@ -432,9 +437,10 @@ class NavFilter:
         self._accel: tuple[float, float] | None = None
         self._accel_t_s: float | None = None
         self._last_gps_t_s: float | None = None
-        # Held until initialisation: (value..., sigma) of the latest of each.
+        # Held until initialisation: the latest of each, with its sigma or time.
         self._pending_gps: tuple[float, float, float] | None = None
         self._pending_heading: float | None = None
+        self._pending_heading_t_s: float | None = None
         self._pending_yaw_rate: float | None = None
         self._pending_vel: tuple[float, float, float] | None = None
 
@@ -587,6 +593,7 @@ class NavFilter:
         psi = float(wrap_pi(float(heading_rad)))
         if not self.initialised:
             self._pending_heading = psi
+            self._pending_heading_t_s = float(t_s)
             self._try_initialise()
             return
         R = np.array([[self.params.heading_sigma_rad**2]])
@@ -639,9 +646,12 @@ class NavFilter:
         ekf.P_post = ekf.P.copy()
 
     def _try_initialise(self) -> None:
-        if self._pending_gps is None or self._pending_heading is None:
+        if self._pending_gps is None or self._pending_heading is None or self._t_s is None:
             return
         p = self.params
+        for held_t_s in (self._last_gps_t_s, self._pending_heading_t_s):
+            if held_t_s is None or self._t_s - held_t_s > p.stale_gps_s:
+                return  # too old to start from: wait for a fresh one
         north_m, east_m, gps_sigma = self._pending_gps
         x = np.zeros((_DIM_X, 1))
         P = np.zeros((_DIM_X, _DIM_X))
