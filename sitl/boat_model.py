@@ -22,7 +22,7 @@ the water (``u, v`` minus the current rotated into body axes), ``X_T = F_port + 
 and ``N_T = (F_port - F_stbd)·b`` for thrusters ``b`` either side of the centre line.
 More port thrust than starboard therefore turns the boat clockwise (r > 0, heading grows).
 The Munk moment ``(m22 - m11)·u·v`` is left out on purpose: without the hull's lift
-derivatives (N_v, N_r at speed), which nobody has measured for this hull, it would make
+derivatives (N_v, N_r at speed), not measured for this hull, it would make
 the model unstable in yaw; the yaw damping stands in for the net effect.
 
 Thrust: ``F = max_thrust_n · p / 100`` ahead and ``reverse_thrust_ratio`` times that
@@ -138,17 +138,17 @@ class BoatParams:
     yaw_inertia_kg_m2: float = 1.6  # estimate, mass concentrated amidships
     yaw_added_inertia_kg_m2: float = 0.4  # estimate
     thruster_half_spacing_m: float = 0.24  # hull centres, 0.64 m beam less half a hull
-    max_thrust_n: float = 11.0  # fitted to Table 4
+    max_thrust_n: float = 10.7  # fitted to Table 4
     reverse_thrust_ratio: float = 1.0
     thrust_limit_pct: float = 100.0
     dead_band_pct: float = 0.5  # chosen; >= 1 % spoils Table 4 (docs/boat-model.md)
     thruster_time_constant_s: float = 0.2  # chosen: spin-up of a small thruster
-    surge_linear_drag_n_s_m: float = 2.31  # fitted to Table 5
-    surge_quadratic_drag_n_s2_m2: float = 4.2  # fitted to Table 5
+    surge_linear_drag_n_s_m: float = 2.24  # fitted to Table 5
+    surge_quadratic_drag_n_s2_m2: float = 4.09  # fitted to Table 5
     sway_linear_drag_n_s_m: float = 20.0  # estimate: hull lift at cruising speed
     sway_quadratic_drag_n_s2_m2: float = 100.0  # estimate: cross-flow, Cd 1 on 2 x 1.2 x 0.08 m
-    yaw_linear_drag_n_m_s_rad: float = 0.45  # fitted to Table 4
-    yaw_quadratic_drag_n_m_s2_rad2: float = 1.25  # fitted to Table 4
+    yaw_linear_drag_n_m_s_rad: float = 0.36  # fitted to Table 4
+    yaw_quadratic_drag_n_m_s2_rad2: float = 1.43  # fitted to Table 4
     max_step_s: float = 0.02  # integration sub-step limit
 
     def __post_init__(self) -> None:

@@ -44,6 +44,7 @@ __all__ = [
     "paper_pid_step",
     "steady_speed_closed_form_m_s",
     "steady_speed_m_s",
+    "settling_margin_pct",
     "step_response_figures",
     "turning_test",
     "turning_trace",
@@ -211,7 +212,9 @@ def turning_trace(
         pid, n_pct = paper_pid_step(pid, error_deg, period_s, gains)  # eq. 2
         cmd_port, cmd_stbd = n_pct, -n_pct  # eq. 3-4 with n0 = 0
         for _ in range(steps_per_sample):
-            state = boat_step(state, cmd_port, cmd_stbd, params, dt_s, disturbance_yaw_moment_n_m=disturbance_yaw_moment_n_m)
+            state = boat_step(
+                state, cmd_port, cmd_stbd, params, dt_s, disturbance_yaw_moment_n_m=disturbance_yaw_moment_n_m
+            )
             step += 1
             new_heading_deg = math.degrees(state.heading_rad)
             change_deg += _wrap_180_deg(new_heading_deg - heading_deg)
@@ -388,16 +391,48 @@ def fit_surge_drag(
 _TURNING_FIT_FIELDS = ("max_thrust_n", "yaw_linear_drag_n_m_s_rad", "yaw_quadratic_drag_n_m_s2_rad2")
 
 
-def fit_turning(params: BoatParams, perturbation: float = 0.08, max_iter: int = 200) -> dict[str, float]:
-    """Fit thrust and yaw damping to Table 4, robustly (needs scipy; takes about a minute).
+def settling_margin_pct(trace: TurningTrace, band_pct: float = 5.0) -> float:
+    """How far the residual oscillation of a turning test stays from the settling band.
+
+    The settling time is set by the last extremum of the heading outside the band.  If
+    that extremum is only just outside, or a later one only just inside, a small change
+    of any coefficient moves the settling time by a whole half-period.  The margin is the
+    smaller of (size of that extremum − band) and (band − size of the largest later
+    extremum), in percent of the step.
+
+    Parameters
+    ----------
+    trace : TurningTrace
+    band_pct : float
+        Half-width of the settling band, percent of the step.
+
+    Returns
+    -------
+    float
+        Margin, percentage points of the step (>= 0; 0 if an extremum sits on the band
+        edge or the response never leaves the band).
+    """
+    y = [100.0 * (value / trace.step_deg - 1.0) for value in trace.heading_change_deg]
+    extrema = [abs(y[i]) for i in range(1, len(y) - 1) if (y[i] - y[i - 1]) * (y[i + 1] - y[i]) < 0.0]
+    outside = [i for i, size in enumerate(extrema) if size > band_pct]
+    if not outside:
+        return 0.0
+    last = outside[-1]
+    later = max(extrema[last + 1 :], default=0.0)
+    return min(extrema[last] - band_pct, band_pct - later)
+
+
+def fit_turning(params: BoatParams, min_margin_pct: float = 1.5, max_iter: int = 300) -> dict[str, float]:
+    """Fit thrust and yaw damping to Table 4 (needs scipy; seconds from the defaults).
 
     Nelder-Mead over ``max_thrust_n``, ``yaw_linear_drag_n_m_s_rad`` and
-    ``yaw_quadratic_drag_n_m_s2_rad2`` from the values in ``params``.  The cost is the
-    largest relative error of the three Table 4 figures over the nominal set and the six
-    sets with one coefficient moved by ±``perturbation``, plus the sum of squared
-    nominal errors.  The settling time jumps by a whole half-period when a peak of the
-    residual oscillation crosses the 5 % band, so a nominal-only fit lands on the edge
-    of such a jump; the worst-case term keeps it away from the edge.
+    ``yaw_quadratic_drag_n_m_s2_rad2`` from the values in ``params``.  The cost is the sum
+    of the squared relative errors of the three Table 4 figures plus
+    ``(max(0, min_margin_pct − margin) / 10)²`` with ``margin`` from
+    :func:`settling_margin_pct`.  The settling time jumps by a whole half-period when a
+    peak of the residual oscillation crosses the 5 % band, and a fit on the figures alone
+    lands right at such an edge, where a few percent change of any coefficient breaks the
+    settling time; the margin term keeps the fit away from the edge.
 
     Returns
     -------
@@ -406,25 +441,21 @@ def fit_turning(params: BoatParams, perturbation: float = 0.08, max_iter: int = 
     """
     from scipy.optimize import minimize  # only the fit needs scipy
 
-    def errors(trial: BoatParams) -> list[float]:
-        figures = turning_test(trial)
-        return [abs(figures[k] - v) / v for k, v in PAPER_TURNING_TEST.items()]
-
     def cost(x: Any) -> float:
         if min(x) <= 0.0:
             return 1e3
-        values = dict(zip(_TURNING_FIT_FIELDS, (float(v) for v in x)))
-        nominal = errors(replace(params, **values))
-        worst = max(nominal)
-        for name in _TURNING_FIT_FIELDS:
-            for factor in (1.0 - perturbation, 1.0 + perturbation):
-                worst = max(worst, *errors(replace(params, **{**values, name: values[name] * factor})))
-        total = worst + sum(e * e for e in nominal)
+        trial = replace(params, **dict(zip(_TURNING_FIT_FIELDS, (float(v) for v in x))))
+        trace = turning_trace(trial)
+        figures = step_response_figures(trace.t_s, trace.heading_change_deg, trace.step_deg)
+        total = sum(((figures[k] - v) / v) ** 2 for k, v in PAPER_TURNING_TEST.items())
+        shortfall = max(0.0, min_margin_pct - settling_margin_pct(trace))
+        total += (shortfall / 10.0) ** 2
         return total if math.isfinite(total) else 1e3
 
     start = [getattr(params, name) for name in _TURNING_FIT_FIELDS]
     logger.info("fitting %s to Table 4 from %s", ", ".join(_TURNING_FIT_FIELDS), start)
-    result = minimize(cost, start, method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-5, "maxiter": max_iter})
+    result = minimize(cost, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-8, "maxiter": max_iter})
+    logger.info("cost at the optimum: %.3g", result.fun)
     return dict(zip(_TURNING_FIT_FIELDS, (float(v) for v in result.x)))
 
 
@@ -471,7 +502,8 @@ def _report(params: BoatParams) -> dict[str, Any]:
                 "error_pct": _relative_error_pct(model_m_s, paper_m_s),
             }
         )
-    turning = turning_test(params)
+    trace = turning_trace(params)
+    turning = step_response_figures(trace.t_s, trace.heading_change_deg, trace.step_deg)
     table4 = [
         {"figure": key, "paper": paper, "model": turning[key], "error_pct": _relative_error_pct(turning[key], paper)}
         for key, paper in PAPER_TURNING_TEST.items()
@@ -491,7 +523,13 @@ def _report(params: BoatParams) -> dict[str, Any]:
                     "error_pct": None if paper is None else _relative_error_pct(model, paper),
                 }
             )
-    return {"table5": table5, "table4": table4, "fig6": fig6, "fig6_skipped": reason or None}
+    return {
+        "table5": table5,
+        "table4": table4,
+        "table4_settling_margin_pct": settling_margin_pct(trace),
+        "fig6": fig6,
+        "fig6_skipped": reason or None,
+    }
 
 
 def _print_table(report: dict[str, Any]) -> None:
@@ -504,6 +542,8 @@ def _print_table(report: dict[str, Any]) -> None:
     print(f"  {'figure':<18}  {'paper':>7}  {'model':>7}  {'error %':>7}")
     for row in report["table4"]:
         print(f"  {row['figure']:<18}  {row['paper']:7.2f}  {row['model']:7.2f}  {row['error_pct']:+7.2f}")
+    margin = report["table4_settling_margin_pct"]
+    print(f"  residual swings stay {margin:.2f} points of the step away from the 5 % band edge")
     print()
     print("Fig. 6 - stationary GPS, 15 min at 10 Hz, LPF alpha 0.8")
     if report["fig6"] is None:

@@ -1,13 +1,16 @@
 """The boat model against the paper's Tables 4 and 5, and its physical properties.
 
-Hand-worked numbers use the shipped ``BoatParams()``: thrust 11 N per side at 100 %,
+Hand-worked numbers use the shipped ``BoatParams()``: thrust 10.7 N per side at 100 %,
 dead band 0.5 % (so 50 % gives 49.5/99.5 = 49.749 % of full thrust), lever 0.24 m,
-m11 = 12.6 kg, yaw damping Nr = 0.45 N·m·s/rad and Nrr = 1.25 N·m·s²/rad².
+m11 = 12.6 kg, surge drag Xu = 2.24 N·s/m and Xuu = 4.09 N·s²/m², yaw damping
+Nr = 0.36 N·m·s/rad and Nrr = 1.43 N·m·s²/rad².
 """
 from __future__ import annotations
 
+import json
 import math
 import random
+import sys
 import time
 from dataclasses import replace
 
@@ -26,10 +29,12 @@ from sitl.boat_model import (
 )
 from sitl.calibration import (
     PAPER_SPEED_M_S_BY_THRUST_PCT,
+    main,
     PAPER_TURNING_TEST,
     PaperPidGains,
     PaperPidState,
     paper_pid_step,
+    settling_margin_pct,
     steady_speed_closed_form_m_s,
     steady_speed_m_s,
     step_response_figures,
@@ -71,8 +76,8 @@ def test_steady_speed_matches_table_5_within_5_pct(thrust_pct: float, paper_m_s:
 
 
 def test_steady_speed_hand_worked_at_30_pct() -> None:
-    # X_T = 2 · 11 N · 29.5/99.5 = 6.5226 N;  2.31·u + 4.2·u² = 6.5226  ->  u = 1.0012 m/s
-    assert steady_speed_closed_form_m_s(30.0, PARAMS) == pytest.approx(1.0012, abs=1e-4)
+    # X_T = 2 · 10.7 N · 29.5/99.5 = 6.3447 N;  2.24·u + 4.09·u² = 6.3447  ->  u = 1.0014 m/s
+    assert steady_speed_closed_form_m_s(30.0, PARAMS) == pytest.approx(1.0014, abs=1e-4)
 
 
 @pytest.fixture(scope="module")
@@ -89,9 +94,15 @@ def test_turning_test_measured_figures(turning_figures: dict[str, float]) -> Non
     # The figures docs/boat-model.md reports for the shipped defaults.
     assert_allclose(
         [turning_figures["overshoot_pct"], turning_figures["rise_time_s"], turning_figures["settling_time_s"]],
-        [25.13, 1.89, 14.57],
+        [25.15, 1.93, 14.82],
         atol=0.01,
     )
+
+
+def test_turning_test_keeps_away_from_a_settling_time_jump() -> None:
+    # Extrema +25.15, -7.48, +7.45, -0.96, +3.54 %: the +7.45 % swing sets the settling
+    # time and the next one stays 1.46 points inside the 5 % band.
+    assert settling_margin_pct(turning_trace(PARAMS)) == pytest.approx(1.458, abs=0.01)
 
 
 def test_turning_trace_turns_clockwise_with_port_ahead() -> None:
@@ -115,7 +126,15 @@ def test_turning_test_across_north() -> None:
 def test_step_response_figures_hand_worked() -> None:
     # Ramp 0 -> 1 over 0..2 s, on to 1.2 at 3 s, back to 1.0 at 4 s, then flat.
     t_s = [i * 0.5 for i in range(21)]
-    y = [min(t / 2.0, 1.0) if t <= 2.0 else (1.0 + 0.2 * (t - 2.0) if t <= 3.0 else max(1.2 - 0.2 * (t - 3.0), 1.0)) for t in t_s]
+
+    def shape(t: float) -> float:
+        if t <= 2.0:
+            return t / 2.0
+        if t <= 3.0:
+            return 1.0 + 0.2 * (t - 2.0)
+        return max(1.2 - 0.2 * (t - 3.0), 1.0)
+
+    y = [shape(t) for t in t_s]
     figures = step_response_figures(t_s, [90.0 * v for v in y], 90.0)
     assert figures["overshoot_pct"] == pytest.approx(20.0)
     assert figures["rise_time_s"] == pytest.approx(1.6)  # 0.2 s -> 1.8 s
@@ -169,16 +188,16 @@ def test_more_port_thrust_turns_clockwise() -> None:
 
 
 def test_turn_in_place_steady_rate_hand_worked() -> None:
-    # N = 2 · 11 N · 0.4975 · 0.24 m = 2.6267 N·m = 0.45·r + 1.25·r²  ->  r = 1.2807 rad/s
+    # N = 2 · 10.7 N · 0.49749 · 0.24 m = 2.5551 N·m = 0.36·r + 1.43·r²  ->  r = 1.2167 rad/s
     state = hold(50.0, -50.0, 20.0)
-    assert state.yaw_rate_rad_s == pytest.approx(1.2807, abs=1e-4)
+    assert state.yaw_rate_rad_s == pytest.approx(1.2167, abs=1e-4)
     assert abs(state.surge_m_s) < 1e-12  # equal and opposite thrust: no net surge force
 
 
 def test_disturbance_moment_turns_the_boat() -> None:
-    # 0.5 N·m = 0.45·r + 1.25·r²  ->  r = 0.4776 rad/s, clockwise
+    # 0.5 N·m = 0.36·r + 1.43·r²  ->  r = 0.4787 rad/s, clockwise
     state = hold(0.0, 0.0, 20.0, disturbance_yaw_moment_n_m=0.5)
-    assert state.yaw_rate_rad_s == pytest.approx(0.4776, abs=1e-4)
+    assert state.yaw_rate_rad_s == pytest.approx(0.4787, abs=1e-4)
 
 
 def test_weaker_astern_thrust_creeps_ahead_in_a_turn_in_place() -> None:
@@ -218,9 +237,9 @@ def test_thruster_lag_is_first_order() -> None:
 
 
 def test_acceleration_from_rest() -> None:
-    # No lag: a = X_T / m11 = 22 N / 12.6 kg = 1.7460 m/s² at the start.
+    # No lag: a = X_T / m11 = 21.4 N / 12.6 kg = 1.6984 m/s² at the start.
     state = boat_step(BoatState(), 100.0, 100.0, replace(PARAMS, thruster_time_constant_s=0.0), 0.001)
-    assert state.surge_accel_m_s2 == pytest.approx(1.7460, abs=2e-3)
+    assert state.surge_accel_m_s2 == pytest.approx(1.6984, abs=2e-3)
     assert state.sway_accel_m_s2 == 0.0
 
 
@@ -291,7 +310,13 @@ def test_heading_stays_wrapped() -> None:
 
 @pytest.mark.parametrize(
     ("angle_rad", "wrapped_rad"),
-    [(0.0, 0.0), (math.pi, -math.pi), (-math.pi, -math.pi), (1.5 * math.pi, -0.5 * math.pi), (7.0, 7.0 - 2.0 * math.pi)],
+    [
+        (0.0, 0.0),
+        (math.pi, -math.pi),
+        (-math.pi, -math.pi),
+        (1.5 * math.pi, -0.5 * math.pi),
+        (7.0, 7.0 - 2.0 * math.pi),
+    ],
 )
 def test_wrap_pi(angle_rad: float, wrapped_rad: float) -> None:
     assert wrap_pi(angle_rad) == pytest.approx(wrapped_rad, abs=1e-12)
@@ -318,7 +343,8 @@ def test_bad_step_raises(dt_s: float) -> None:
 
 
 @pytest.mark.parametrize(
-    ("port", "stbd", "name"), [(math.nan, 0.0, "cmd_port_pct"), (0.0, math.nan, "cmd_stbd_pct"), (math.inf, 0.0, "cmd_port_pct")]
+    ("port", "stbd", "name"),
+    [(math.nan, 0.0, "cmd_port_pct"), (0.0, math.nan, "cmd_stbd_pct"), (math.inf, 0.0, "cmd_port_pct")],
 )
 def test_non_finite_thrust_raises(port: float, stbd: float, name: str) -> None:
     with pytest.raises(BoatModelError, match=name):
@@ -357,3 +383,28 @@ def test_bad_wave_params_raise() -> None:
         WaveParams(roll_amplitude_deg=-1.0)
     with pytest.raises(BoatModelError, match="t_s"):
         wave_attitude(math.nan, WaveParams())
+
+
+# ------------------------------------------------------------------ the calibration script
+def test_calibration_json_lists_our_figures_next_to_the_papers(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "sitl.sensors", None)  # import fails: Fig. 6 skipped
+    assert main(["--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [row["thrust_pct"] for row in report["table5"]] == [30.0, 40.0, 60.0, 80.0]
+    assert all(abs(row["error_pct"]) < 5.0 for row in report["table5"])
+    assert {row["figure"]: row["paper"] for row in report["table4"]} == PAPER_TURNING_TEST
+    assert all(abs(row["error_pct"]) < 20.0 for row in report["table4"])
+    assert report["fig6"] is None
+    assert "sitl.sensors" in report["fig6_skipped"]
+
+
+def test_calibration_table_says_when_fig_6_is_skipped(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "sitl.sensors", None)
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert "Table 5" in out and "Table 4" in out
+    assert "skipped: sitl.sensors does not provide" in out
