@@ -5,7 +5,8 @@ Plain form (runs until Ctrl-C, SIGTERM or ``--duration``)::
     boat-sitl --scenario towing-tank-1 --mavlink tcpin:127.0.0.1:5760 \\
               --mavlink udpout:127.0.0.1:14550 --speedup 1 [--seed N] [--duration S] \\
               [--log FILE] [--params FILE.parm] [--signing-key FILE] \\
-              [--lidar-link PATH] [--gps-link PATH] [--imu-link PATH] [--lidar-beams N]
+              [--lidar-link PATH] [--gps-link PATH] [--imu-link PATH] [--lidar-beams N] \\
+              [--no-mission] [--gps-outage START:DURATION]... [--lidar-outage START:DURATION]...
 
 Subcommands: ``boat-sitl NAME ...`` runs the subcommand registered under ``NAME`` in
 :data:`SUBCOMMANDS` (a function ``argv -> exit status``); ``boat-sitl run ...`` is the
@@ -28,7 +29,7 @@ from typing import NoReturn
 
 from sitl.mavlink_server import load_signing_key, validate_endpoint
 from sitl.serial_devices import DEVICE_NAMES
-from sitl.sim import SimConfig, Simulation
+from sitl.sim import Outage, OutageError, SimConfig, Simulation
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main", "run_main"]
 
@@ -65,6 +66,13 @@ def _endpoint(text: str) -> str:
     try:
         return validate_endpoint(text)
     except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _outage(text: str) -> Outage:
+    try:
+        return Outage.parse(text)
+    except OutageError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
@@ -110,6 +118,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="serial devices to emulate: comma list of gps,imu,lidar, or none (default all)",
     )
     p.add_argument("--gps-fix-delay", type=_nonneg_float, default=1.0, metavar="S", help="time to first GPS fix (default 1)")
+    p.add_argument(
+        "--no-mission",
+        action="store_true",
+        help="start with an empty mission store (default: the scenario's mission, as if uploaded)",
+    )
+    p.add_argument(
+        "--gps-outage",
+        action="append",
+        type=_outage,
+        default=[],
+        metavar="START:DURATION",
+        help="repeatable; no GPS fix from START for DURATION simulated seconds",
+    )
+    p.add_argument(
+        "--lidar-outage",
+        action="append",
+        type=_outage,
+        default=[],
+        metavar="START:DURATION",
+        help="repeatable; the LiDAR is silent from START for DURATION simulated seconds",
+    )
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
 
@@ -132,6 +161,9 @@ def _config(args: argparse.Namespace) -> SimConfig:
         imu_link=args.imu_link,
         lidar_beams=args.lidar_beams,
         gps_fix_delay_s=args.gps_fix_delay,
+        preload_mission=not args.no_mission,
+        gps_outages=tuple(args.gps_outage),
+        lidar_outages=tuple(args.lidar_outage),
     )
 
 
@@ -174,6 +206,11 @@ def run_main(argv: Sequence[str]) -> int:
         for name, path in sim.serial_paths.items():
             link = f" (link {links[name]})" if links.get(name) else ""
             print(f"{PROG}: {name} on {path}{link}", flush=True)
+        if config.preload_mission:
+            print(f"{PROG}: mission of {len(sim.scenario.mission_ned_m)} waypoint(s) loaded (mission_id {sim.fc.mission_id})", flush=True)
+        for name, outages in (("GPS", config.gps_outages), ("LiDAR", config.lidar_outages)):
+            for o in outages:
+                print(f"{PROG}: {name} outage from t = {o.start_s:g} s to {o.end_s:g} s", flush=True)
         if config.log_path:
             print(f"{PROG}: logging ground truth to {config.log_path}", flush=True)
         summary = sim.run()

@@ -35,6 +35,8 @@ from __future__ import annotations
 import enum
 import logging
 import math
+import struct
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -83,6 +85,12 @@ CMD_MISSION_START = 300
 CMD_COMPONENT_ARM_DISARM = 400
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+# MISSION_STATE (MISSION_CURRENT.mission_state)
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
 MAV_SEVERITY_CRITICAL = 2
 MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
@@ -335,6 +343,10 @@ class FlightController:
     def __init__(self, params: ParamStore | None = None, config: FcConfig | None = None) -> None:
         self.params = params if params is not None else ParamStore()
         self.config = config if config is not None else FcConfig()
+        self._cache_version = -1
+        self._pcache: dict[str, float] = {}
+        self._rc_cache: dict[int, tuple[int, int, int, int, bool]] = {}
+        self._servo_cache: dict[int, tuple[int, int, int, bool]] = {}
         self.mode: Mode = Mode.INITIALISING
         self.armed = False
         self.home: Home | None = None
@@ -357,16 +369,31 @@ class FlightController:
         self._mission: list[MissionItem] = [MissionItem(seq=0)]
         self.mission_current = 0
         self._mission_complete = False
+        self._mission_started = False  # AUTO has run this mission (MISSION_STATE_PAUSED)
+        self._mission_id: int | None = None  # cached; None = recompute
         self._guided_target_ne_m: tuple[float, float] | None = None
         self._update_radio_in(0.0)
         self._output_servos()
 
     # ------------------------------------------------------------------ helpers
+    def _fresh_cache(self) -> dict[str, float]:
+        """Parameter values read this version of the store (cleared on any change)."""
+        if self.params.version != self._cache_version:
+            self._cache_version = self.params.version
+            self._pcache.clear()
+            self._rc_cache.clear()
+            self._servo_cache.clear()
+        return self._pcache
+
     def _p(self, name: str) -> float:
-        return self.params.get(name)
+        cache = self._fresh_cache()
+        value = cache.get(name)
+        if value is None:
+            value = cache[name] = self.params.get(name)
+        return value
 
     def _pi(self, name: str) -> int:
-        return int(self.params.get(name))
+        return int(self._p(name))
 
     def _text(self, severity: int, text: str) -> None:
         logger.info("STATUSTEXT %s", text)
@@ -492,6 +519,7 @@ class FlightController:
             if self.mission_current < 1 or self.mission_current >= len(self._mission) or self._mission_complete:
                 self.mission_current = 1
             self._mission_complete = False
+            self._mission_started = True
         if new == Mode.GUIDED:
             self._guided_target_ne_m = None
 
@@ -591,7 +619,9 @@ class FlightController:
     def mission_truncate(self, count: int) -> None:
         """Start of an upload of ``count`` items: ArduPilot truncates (uploads are not atomic)."""
         keep = max(1, min(count, len(self._mission)))
-        del self._mission[keep:]
+        if keep < len(self._mission):
+            del self._mission[keep:]
+            self._mission_changed()
         if self.mission_current >= len(self._mission):
             self.mission_current = 0
 
@@ -603,12 +633,74 @@ class FlightController:
             self._mission.append(item)
         else:
             return False
+        self._mission_changed()
         return True
+
+    def mission_load(self, items: Sequence[MissionItem]) -> None:
+        """Replace the whole plan by ``items`` (seq 1..N; item 0, home, is kept).
+
+        What a complete upload of items 1..N does, in one call: the boat's firmware or
+        a ground station that uploaded the plan before the companion connects.
+        """
+        if len(items) + 1 > self.config.max_mission_items:
+            raise FcError(f"{len(items)} mission items exceed max_mission_items = {self.config.max_mission_items}")
+        for k, item in enumerate(items, start=1):
+            if item.seq != k:
+                raise FcError(f"mission item {k} has seq {item.seq}; items must be numbered 1..N")
+        self._mission = [self._mission[0], *items]
+        self.mission_current = 0
+        self._mission_complete = False
+        self._mission_changed()
 
     def mission_clear(self) -> None:
         self._mission = [self._mission[0]]
         self.mission_current = 0
         self._mission_complete = False
+        self._mission_changed()
+
+    def _mission_changed(self) -> None:
+        self._mission_id = None
+        self._mission_started = False
+
+    @property
+    def mission_id(self) -> int:
+        """Id of the plan on board: a CRC-32 of the item count and of items 1..N.
+
+        MAVLink's ``MISSION_CURRENT.mission_id`` and ``MISSION_COUNT/MISSION_ACK.opaque_id``:
+        it changes whenever the plan changes (an upload, a clear, an item replaced) and is
+        the same for the same items, as PX4 computes it.  Home (item 0) and the current
+        item are not part of the plan.  Never 0 (which would mean "ids not supported"),
+        also for an empty plan, so that a clear is noticed.
+        """
+        if self._mission_id is None:
+            crc = zlib.crc32(struct.pack("<H", len(self._mission) - 1))
+            for item in self._mission[1:]:
+                crc = zlib.crc32(
+                    struct.pack(
+                        "<HHBBffffiif",
+                        item.seq, item.command, item.frame, item.autocontinue,
+                        item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z,
+                    ),
+                    crc,
+                )
+            self._mission_id = crc or 1
+        return self._mission_id
+
+    @property
+    def mission_state(self) -> int:
+        """MISSION_STATE: 1 no mission, 2 not started, 3 active, 4 paused, 5 complete."""
+        if len(self._mission) <= 1:
+            return MISSION_STATE_NO_MISSION
+        if self._mission_complete:
+            return MISSION_STATE_COMPLETE
+        if self.mode == Mode.AUTO:
+            return MISSION_STATE_ACTIVE
+        return MISSION_STATE_PAUSED if self._mission_started else MISSION_STATE_NOT_STARTED
+
+    @property
+    def mission_mode(self) -> int:
+        """MISSION_CURRENT.mission_mode: 1 in a mission mode (AUTO), 2 suspended."""
+        return 1 if self.mode == Mode.AUTO else 2
 
     def mission_set_current(self, seq: int) -> bool:
         if not 0 <= seq < len(self._mission):
@@ -640,7 +732,7 @@ class FlightController:
             if fresh and not ignore:
                 self._radio_in[i] = value
             else:
-                self._radio_in[i] = self._pi(f"RC{i + 1}_TRIM")  # simulated receiver at neutral
+                self._radio_in[i] = self._rc(i + 1)[1]  # simulated receiver at neutral (RCn_TRIM)
 
     def radio_in(self, channel: int) -> int:
         """PWM the controller reads on RC channel ``channel`` (1-based)."""
@@ -651,14 +743,19 @@ class FlightController:
         return tuple(self._radio_in)
 
     def _rc(self, channel: int) -> tuple[int, int, int, int, bool]:
-        n = channel
-        return (
-            self._pi(f"RC{n}_MIN"),
-            self._pi(f"RC{n}_TRIM"),
-            self._pi(f"RC{n}_MAX"),
-            self._pi(f"RC{n}_DZ"),
-            bool(self._pi(f"RC{n}_REVERSED")),
-        )
+        """(RCn_MIN, RCn_TRIM, RCn_MAX, RCn_DZ, RCn_REVERSED), cached per parameter version."""
+        self._fresh_cache()
+        limits = self._rc_cache.get(channel)
+        if limits is None:
+            n = channel
+            limits = self._rc_cache[channel] = (
+                self._pi(f"RC{n}_MIN"),
+                self._pi(f"RC{n}_TRIM"),
+                self._pi(f"RC{n}_MAX"),
+                self._pi(f"RC{n}_DZ"),
+                bool(self._pi(f"RC{n}_REVERSED")),
+            )
+        return limits
 
     def _control_in_angle(self, channel: int, high_in: int) -> int:
         """RC_Channel::pwm_to_angle_dz_trim, integer arithmetic as in C."""
@@ -845,13 +942,18 @@ class FlightController:
         )
 
     def _servo_limits(self, output: int) -> tuple[int, int, int, bool]:
-        n = output
-        return (
-            self._pi(f"SERVO{n}_MIN"),
-            self._pi(f"SERVO{n}_TRIM"),
-            self._pi(f"SERVO{n}_MAX"),
-            bool(self._pi(f"SERVO{n}_REVERSED")),
-        )
+        """(SERVOn_MIN, SERVOn_TRIM, SERVOn_MAX, SERVOn_REVERSED), cached per parameter version."""
+        self._fresh_cache()
+        limits = self._servo_cache.get(output)
+        if limits is None:
+            n = output
+            limits = self._servo_cache[output] = (
+                self._pi(f"SERVO{n}_MIN"),
+                self._pi(f"SERVO{n}_TRIM"),
+                self._pi(f"SERVO{n}_MAX"),
+                bool(self._pi(f"SERVO{n}_REVERSED")),
+            )
+        return limits
 
     def _pwm_from_angle(self, output: int, scaled: float, high_out: float) -> int:
         """SRV_Channel::pwm_from_angle."""
@@ -880,7 +982,7 @@ class FlightController:
                     steering = self._steering_cd if not (armed and self._throttle_pct < 0) else -self._steering_cd
                     ch.pwm = self._pwm_from_angle(output, _constrain(steering, -4500, 4500), 4500.0)
                 elif not armed or (function != FUNC_THROTTLE and not skid):
-                    ch.pwm = 0 if safe_disarm else self._pi(f"SERVO{output}_TRIM")
+                    ch.pwm = 0 if safe_disarm else self._servo_limits(output)[1]
                 elif function == FUNC_THROTTLE:
                     ch.pwm = self._pwm_from_angle(output, self._scaled_throttle(self._throttle_pct), 100.0)
                 else:
@@ -892,7 +994,7 @@ class FlightController:
                 if not ch.ignore_small_rcin_changes:
                     ch.pwm = radio_in
                     ch.previous_radio_in = radio_in
-                elif abs(radio_in - ch.previous_radio_in) > self._pi(f"RC{source}_DZ"):
+                elif abs(radio_in - ch.previous_radio_in) > self._rc(source)[3]:
                     ch.pwm = radio_in
                     ch.ignore_small_rcin_changes = False
                     ch.previous_radio_in = radio_in

@@ -21,6 +21,12 @@ Streams run on simulated time: each message at 1 Hz by default, changed per link
 upload re-requests and abandonment) run on the wall clock, so that a GCS is not timed
 out by a fast simulation.
 
+Missions: the plan's id (``FlightController.mission_id``, a CRC-32 of items 1..N) travels
+in the MAVLink 2 extension fields that the pymavlink dialect in use lacks:
+MISSION_CURRENT ``mission_id`` (with ``total``, ``mission_state``, ``mission_mode``),
+MISSION_COUNT ``opaque_id`` on download and MISSION_ACK ``opaque_id`` when an upload or a
+clear is accepted; the messages are packed here with those fields appended.
+
 Signing: with a key, every link signs what it sends and refuses unsigned or badly signed
 messages except RADIO_STATUS (as ArduPilot's ``accept_unsigned_callback``), so unsigned
 commands, overrides, parameter sets and mission uploads are dropped while telemetry
@@ -32,6 +38,8 @@ import hashlib
 import logging
 import math
 import re
+import select
+import struct
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -197,6 +205,7 @@ class _Link:
     intervals_s: dict[int, float | None]
     next_due_s: dict[int, float]
     param_queue: deque[int]
+    earliest_due_s: float = -math.inf  # min of next_due_s; -inf: recompute on the next update
 
     @property
     def mav(self) -> Any:
@@ -212,6 +221,55 @@ class _Upload:
     request_last: int
     last_receive_wall_s: float
     last_request_wall_s: float
+
+
+class _MissionCurrentExt(MSG.MAVLink_mission_current_message):
+    """MISSION_CURRENT with its MAVLink 2 extensions ``mission_id``, ``fence_id`` and
+    ``rally_points_id`` (common.xml since 2023; the pymavlink dialect here stops at
+    ``mission_mode``).  Extensions follow the base fields in declaration order and are
+    not part of CRC_EXTRA, so any MAVLink 2 parser reads the message; an older one just
+    ignores the extra bytes."""
+
+    def __init__(self, seq: int, total: int, mission_state: int, mission_mode: int, mission_id: int) -> None:
+        super().__init__(seq, total, mission_state, mission_mode)
+        self.mission_id = mission_id
+        self.fence_id = 0
+        self.rally_points_id = 0
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        payload = struct.pack(
+            "<HHBBIII", self.seq, self.total, self.mission_state, self.mission_mode,
+            self.mission_id, self.fence_id, self.rally_points_id,
+        )
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
+class _MissionCountExt(MSG.MAVLink_mission_count_message):
+    """MISSION_COUNT with its MAVLink 2 extension ``opaque_id`` (the plan's id on download)."""
+
+    def __init__(self, target_system: int, target_component: int, count: int, mission_type: int, opaque_id: int) -> None:
+        super().__init__(target_system, target_component, count, mission_type)
+        self.opaque_id = opaque_id
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        payload = struct.pack(
+            "<HBBBI", self.count, self.target_system, self.target_component, self.mission_type, self.opaque_id
+        )
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+
+
+class _MissionAckExt(MSG.MAVLink_mission_ack_message):
+    """MISSION_ACK with its MAVLink 2 extension ``opaque_id`` (the new plan's id on upload)."""
+
+    def __init__(self, target_system: int, target_component: int, type: int, mission_type: int, opaque_id: int) -> None:  # noqa: A002
+        super().__init__(target_system, target_component, type, mission_type)
+        self.opaque_id = opaque_id
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        payload = struct.pack(
+            "<BBBBI", self.target_system, self.target_component, self.type, self.mission_type, self.opaque_id
+        )
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
 def _deg_e7(value_deg: float) -> int:
@@ -335,7 +393,7 @@ class MavlinkServer:
         """Read what every link has; route and handle it. Returns messages handled."""
         self._t_s = t_s
         handled = 0
-        for link in list(self._links):
+        for link in self._links_with_input():
             for _ in range(_MAX_MESSAGES_PER_POLL):
                 try:
                     msg = link.conn.recv_msg()
@@ -352,6 +410,26 @@ class MavlinkServer:
                 self.received_count += 1
                 self._route(link, msg)
         return handled
+
+    def _links_with_input(self) -> list[_Link]:
+        """Links with bytes to read, or a message already buffered by pymavlink's parser.
+
+        One ``select`` for all links: cheaper than a ``recv`` (and, on an idle ``tcpin``,
+        an ``accept``) per link and step.  A link whose descriptor cannot be selected on
+        is always read.
+        """
+        links = list(self._links)
+        fds = [getattr(link.conn, "fd", None) for link in links]
+        selectable = [fd for fd in fds if isinstance(fd, int) and fd >= 0]
+        try:
+            readable = set(select.select(selectable, [], [], 0)[0]) if selectable else set()
+        except (OSError, ValueError):  # a descriptor closed under us: read everything
+            return links
+        return [
+            link
+            for link, fd in zip(links, fds, strict=True)
+            if not (isinstance(fd, int) and fd >= 0) or fd in readable or link.conn.mav.buf_len() > 0
+        ]
 
     def _route(self, link: _Link, msg: Any) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -443,6 +521,7 @@ class MavlinkServer:
         else:
             link.intervals_s[msg_id] = interval_us * 1e-6
         link.next_due_s.pop(msg_id, None)
+        link.earliest_due_s = -math.inf
         logger.info("link %d: message %d interval %s", link.index, msg_id, link.intervals_s[msg_id])
         return MavResult.ACCEPTED
 
@@ -454,6 +533,7 @@ class MavlinkServer:
             else:
                 link.intervals_s[msg_id] = 1.0 / msg.req_message_rate
             link.next_due_s.pop(msg_id, None)
+        link.earliest_due_s = -math.inf
 
     def _storage(self, action: int) -> MavResult:
         if action == 1:  # write parameters
@@ -529,7 +609,9 @@ class MavlinkServer:
 
     # ------------------------------------------------------------------ missions
     def _mission_ack(self, link: _Link, sysid: int, compid: int, result: int, mission_type: int = 0) -> None:
-        link.mav.mission_ack_send(sysid, compid, result, mission_type)
+        # an accepted upload or clear carries the new plan's id (opaque_id), others 0
+        ok = result == MSG.MAV_MISSION_ACCEPTED and mission_type == MSG.MAV_MISSION_TYPE_MISSION
+        link.mav.send(_MissionAckExt(sysid, compid, result, mission_type, self.fc.mission_id if ok else 0))
 
     def _on_mission_count(self, link: _Link, msg: Any) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -619,7 +701,9 @@ class MavlinkServer:
         if self._upload is not None:
             self._mission_ack(link, *src, MSG.MAV_MISSION_DENIED)
             return
-        link.mav.mission_count_send(src[0], src[1], len(self.fc.mission), MSG.MAV_MISSION_TYPE_MISSION)
+        link.mav.send(
+            _MissionCountExt(src[0], src[1], len(self.fc.mission), MSG.MAV_MISSION_TYPE_MISSION, self.fc.mission_id)
+        )
 
     def _on_mission_request_int(self, link: _Link, msg: Any) -> None:
         self._mission_request(link, msg, as_int=True)
@@ -669,15 +753,22 @@ class MavlinkServer:
             self._last_telem = telemetry
         self._flush_statustexts()
         for link in self._links:
-            for msg_id, interval in link.intervals_s.items():
-                if interval is None:
-                    continue
-                due = link.next_due_s.get(msg_id)
-                if due is None or t_s + 1e-9 >= due:
-                    if self._send_one(link, msg_id, self._last_telem):
-                        nxt = (due if due is not None else t_s) + interval
-                        link.next_due_s[msg_id] = nxt if nxt > t_s else t_s + interval
-            self._stream_params(link)
+            if t_s + 1e-9 >= link.earliest_due_s:
+                earliest = math.inf
+                for msg_id, interval in link.intervals_s.items():
+                    if interval is None:
+                        continue
+                    due = link.next_due_s.get(msg_id)
+                    if due is None or t_s + 1e-9 >= due:
+                        if self._send_one(link, msg_id, self._last_telem):
+                            nxt = (due if due is not None else t_s) + interval
+                            due = link.next_due_s[msg_id] = nxt if nxt > t_s else t_s + interval
+                        else:
+                            due = -math.inf  # not sendable yet: try again next step
+                    earliest = min(earliest, due)
+                link.earliest_due_s = earliest
+            if link.param_queue:
+                self._stream_params(link)
         self._mission_timeouts()
 
     def _flush_statustexts(self) -> None:
@@ -717,8 +808,8 @@ class MavlinkServer:
             mav.rc_channels_send(boot_ms, len(fc.rc_in_pwm), *chans, 255)
             return True
         if msg_id == MSG.MAVLINK_MSG_ID_MISSION_CURRENT:
-            total = max(len(fc.mission) - 1, 0)
-            mav.mission_current_send(fc.mission_current, total)
+            total = max(len(fc.mission) - 1, 0)  # home (item 0) excluded, as ArduPilot
+            mav.send(_MissionCurrentExt(fc.mission_current, total, fc.mission_state, fc.mission_mode, fc.mission_id))
             return True
         if msg_id == MSG.MAVLINK_MSG_ID_HOME_POSITION:
             home = fc.home

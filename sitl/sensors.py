@@ -35,6 +35,7 @@ LiDAR
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -56,6 +57,7 @@ __all__ = [
     "imu_measure",
     "lidar_beam_angles_ccw_deg",
     "lidar_scan",
+    "lidar_skip_scan",
     "stationary_gps_figures",
 ]
 
@@ -98,6 +100,7 @@ def _triple(v: np.ndarray) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
+@functools.lru_cache(maxsize=64)
 def _gauss_markov_coeffs(dt_s: float, tau_s: float, sigma: float) -> tuple[float, float]:
     """Return ``(phi, q)`` so that ``b' = phi*b + q*w`` keeps the variance ``sigma**2``."""
     phi = math.exp(-dt_s / tau_s)
@@ -407,37 +410,41 @@ def imu_measure(
         ("sway_accel_m_s2", sway_accel_m_s2),
     ):
         _check_finite(name, value)
-    w = rng.standard_normal(17)
+    w = rng.standard_normal(17).tolist()  # plain floats: the same IEEE arithmetic, faster
     phi_g, q_g = _gauss_markov_coeffs(dt_s, params.gyro_bias_tau_s, params.gyro_bias_sigma_rad_s)
     phi_a, q_a = _gauss_markov_coeffs(dt_s, params.accel_bias_tau_s, params.accel_bias_sigma_m_s2)
     phi_c, q_c = _gauss_markov_coeffs(
         dt_s, params.compass_bias_tau_s, params.compass_bias_sigma_rad
     )
-    gyro_bias = phi_g * np.asarray(state.gyro_bias_frd_rad_s) + q_g * w[0:3]
-    accel_bias = phi_a * np.asarray(state.accel_bias_frd_m_s2) + q_a * w[3:6]
-    compass_bias = phi_c * state.compass_bias_rad + q_c * float(w[6])
+    gb = state.gyro_bias_frd_rad_s
+    ab = state.accel_bias_frd_m_s2
+    gyro_bias = (phi_g * gb[0] + q_g * w[0], phi_g * gb[1] + q_g * w[1], phi_g * gb[2] + q_g * w[2])
+    accel_bias = (phi_a * ab[0] + q_a * w[3], phi_a * ab[1] + q_a * w[4], phi_a * ab[2] + q_a * w[5])
+    compass_bias = phi_c * state.compass_bias_rad + q_c * w[6]
 
     sr, cr = math.sin(roll_rad), math.cos(roll_rad)
     sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
     g = params.gravity_m_s2
-    true_gyro = np.array([-sp, sr * cp, cr * cp]) * yaw_rate_rad_s
-    true_accel = np.array([surge_accel_m_s2 + g * sp, sway_accel_m_s2 - g * sr * cp, -g * cr * cp])
-    gyro = true_gyro + gyro_bias + params.gyro_noise_sigma_rad_s * w[7:10]
-    accel = true_accel + accel_bias + params.accel_noise_sigma_m_s2 * w[10:13]
+    true_gyro = (-sp * yaw_rate_rad_s, sr * cp * yaw_rate_rad_s, cr * cp * yaw_rate_rad_s)
+    true_accel = (surge_accel_m_s2 + g * sp, sway_accel_m_s2 - g * sr * cp, -g * cr * cp)
+    s_g = params.gyro_noise_sigma_rad_s
+    s_a = params.accel_noise_sigma_m_s2
+    gyro = tuple(true_gyro[k] + gyro_bias[k] + s_g * w[7 + k] for k in range(3))
+    accel = tuple(true_accel[k] + accel_bias[k] + s_a * w[10 + k] for k in range(3))
     s_att = params.attitude_noise_sigma_rad
     reading = ImuReading(
-        roll_rad=roll_rad + s_att * float(w[13]),
-        pitch_rad=pitch_rad + s_att * float(w[14]),
-        heading_rad=_wrap_pi(heading_rad + s_att * float(w[15])),
-        gyro_frd_rad_s=_triple(gyro),
-        accel_frd_m_s2=_triple(accel),
+        roll_rad=roll_rad + s_att * w[13],
+        pitch_rad=pitch_rad + s_att * w[14],
+        heading_rad=_wrap_pi(heading_rad + s_att * w[15]),
+        gyro_frd_rad_s=gyro,  # type: ignore[arg-type]
+        accel_frd_m_s2=accel,  # type: ignore[arg-type]
         compass_heading_rad=_wrap_pi(
-            heading_rad + compass_bias + params.compass_noise_sigma_rad * float(w[16])
+            heading_rad + compass_bias + params.compass_noise_sigma_rad * w[16]
         ),
     )
     new_state = ImuState(
-        gyro_bias_frd_rad_s=_triple(gyro_bias),
-        accel_bias_frd_m_s2=_triple(accel_bias),
+        gyro_bias_frd_rad_s=gyro_bias,
+        accel_bias_frd_m_s2=accel_bias,
         compass_bias_rad=compass_bias,
     )
     return new_state, reading
@@ -569,10 +576,7 @@ def lidar_scan(
         pitch_rad=pitch_rad,
         mount_height_m=params.mount_height_m,
     )
-    n = params.n_beams
-    noise = rng.standard_normal(n)
-    u_drop = rng.random(n)
-    u_water = rng.random(n)
+    noise, u_drop, u_water = _lidar_variates(params.n_beams, rng)
     ranges = true_m + params.range_sigma_m * noise
     lost = (
         ~np.isfinite(true_m)
@@ -583,3 +587,18 @@ def lidar_scan(
     )
     ranges[lost] = np.nan
     return angles_deg, ranges
+
+
+def _lidar_variates(n_beams: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The variates of one revolution, in the one order: range noise, dropout, water."""
+    return rng.standard_normal(n_beams), rng.random(n_beams), rng.random(n_beams)
+
+
+def lidar_skip_scan(params: LidarParams, rng: np.random.Generator) -> None:
+    """Advance ``rng`` exactly as :func:`lidar_scan` would, without ray casting.
+
+    For a revolution that nobody reads: the next revolution then draws the same noise
+    as if this one had been computed, so a run does not depend on when a client starts
+    reading the LiDAR.
+    """
+    _lidar_variates(params.n_beams, rng)

@@ -13,7 +13,11 @@ as if it were a USB adapter.  The cycle, driven by the SITL main loop::
 
 Nothing here ever blocks the simulator: output goes to a bounded queue per device that is
 drained with non-blocking writes; when a client does not read and the queue is full, new
-frames are dropped whole and counted in :attr:`SerialDevices.dropped_bytes`.
+frames are dropped whole and counted in :attr:`SerialDevices.dropped_bytes`.  Nothing is
+encoded for a device that no client has open (the pty reports a hang-up) or whose client
+has stopped reading, so idle devices cost the simulator next to nothing
+(:attr:`SerialDevices.skipped_frames`).  :meth:`SerialDevices.set_lidar_outage` fails the
+LiDAR for fault-injection tests.
 
 The pure encoders (:func:`encode_gga`, :func:`encode_rmc`, :func:`encode_vtg`,
 :func:`encode_wit_packets`, :func:`encode_rplidar_nodes`, :func:`encode_express_capsule`)
@@ -38,6 +42,9 @@ import fcntl
 import logging
 import math
 import os
+import select
+import struct
+import termios
 import threading
 import tty
 from collections.abc import Sequence
@@ -416,15 +423,22 @@ def encode_wit_packets(
         _wit_angle_word(-math.degrees(pitch_rad)),
         _wit_angle_word(-math.degrees(heading_rad)),
     )
-    out = (
-        encode_wit_packet(WIT_ACCEL, (*accel, temp_word))
-        + encode_wit_packet(WIT_GYRO, (*gyro, temp_word))
-        + encode_wit_packet(WIT_ANGLE, (*angle, WIT_VERSION))
-    )
+    # the words are int16 by construction: pack directly (encode_wit_packet checks them)
+    out = _wit_packet(WIT_ACCEL, *accel, temp_word) + _wit_packet(WIT_GYRO, *gyro, temp_word)
+    out += _wit_packet(WIT_ANGLE, *angle, WIT_VERSION)
     if mag_frd_raw is not None:
         mx, my, mz = (int(m) for m in mag_frd_raw)
         out += encode_wit_packet(WIT_MAG, (_int16(mx), _int16(-my), _int16(-mz), temp_word))
     return out
+
+
+_WIT_STRUCT = struct.Struct("<BBhhhh")
+
+
+def _wit_packet(kind: int, w0: int, w1: int, w2: int, w3: int) -> bytes:
+    """:func:`encode_wit_packet` without the checks, for words known to fit int16."""
+    body = _WIT_STRUCT.pack(WIT_HEADER, kind, w0, w1, w2, w3)
+    return body + bytes((sum(body) & 0xFF,))
 
 
 # --------------------------------------------------------------------------------------
@@ -687,6 +701,15 @@ class RplidarDevice:
         self._express_angles.clear()
         self._express_dists.clear()
 
+    def interrupt(self) -> None:
+        """The link went dead: a partial request and the held express remainder are lost.
+
+        The mode is kept, so a scan that was running resumes when the link is back.
+        """
+        self._buf.clear()
+        self._express_angles.clear()
+        self._express_dists.clear()
+
     def feed(self, request_bytes: bytes) -> bytes:
         """Take bytes from the host; return the device's answer bytes (may be empty).
 
@@ -849,43 +872,110 @@ class RplidarDevice:
 
 
 class _PtyPort:
-    """One pty: the device writes the master, a client opens the slave (or its symlink)."""
+    """One pty: the device writes the master, a client opens the slave (or its symlink).
+
+    The SITL does not keep the slave open itself, so the master reports a hang-up
+    (``POLLHUP``) whenever no client has the device open: then nothing is encoded or
+    written, as nothing would come out of an unplugged adapter.  When the last client
+    closes, what it left unread is discarded, so the next client starts on fresh data.
+    A client that has the device open but does not read fills the kernel's buffer and
+    then :attr:`pending`; beyond ``max_pending_bytes`` frames are dropped whole, and
+    while the queue stays above half of that, new frames are skipped before they are
+    encoded (:meth:`ready`).
+    """
+
+    _EVENTS = select.POLLIN | select.POLLOUT
 
     def __init__(self, name: str, link: str | None, max_pending_bytes: int) -> None:
         self.name = name
-        self.master_fd, self.slave_fd = os.openpty()
+        self.master_fd, slave_fd = os.openpty()
         try:
-            tty.setraw(self.slave_fd)
+            tty.setraw(slave_fd)  # the line discipline keeps raw mode after the close
             flags = fcntl.fcntl(self.master_fd, fcntl.F_GETFL)
             fcntl.fcntl(self.master_fd, fcntl.F_SETFL, flags | os.O_NONBLOCK)
-            self.slave_name = os.ttyname(self.slave_fd)
+            self.slave_name = os.ttyname(slave_fd)
             self.link = None
             if link is not None:
                 _replace_symlink(link, self.slave_name)
                 self.link = link
         except BaseException:
             os.close(self.master_fd)
-            os.close(self.slave_fd)
+            os.close(slave_fd)
             raise
+        os.close(slave_fd)
+        self._poller = select.poll()
+        self._poller.register(self.master_fd, self._EVENTS)
         self.max_pending_bytes = max_pending_bytes
         self.pending = bytearray()
         self.bytes_written = 0
         self.dropped_bytes = 0
+        self.dropped_frames = 0
+        self.skipped_frames = 0
+        self.client_open = False
+        self.readable = False
+        self._dropping = False
         self.closed = False
 
     @property
     def path(self) -> str:
         return self.link if self.link is not None else self.slave_name
 
+    def refresh(self) -> bool:
+        """Poll the master once: is a client there, has it written?  Returns client_open."""
+        events = self._poller.poll(0)
+        ev = events[0][1] if events else 0
+        was_open = self.client_open
+        self.client_open = not ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL)
+        self.readable = self.client_open and bool(ev & select.POLLIN)
+        if was_open and not self.client_open:
+            self._discard_unread()
+        return self.client_open
+
+    def _discard_unread(self) -> None:
+        """The client went away: drop the queue and what it left unread in the pty."""
+        self.pending.clear()
+        self._dropping = False
+        try:
+            fd = os.open(self.slave_name, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError as exc:  # the client may be reopening it right now
+            _log.debug("%s: could not discard unread bytes: %s", self.name, exc)
+            return
+        try:
+            termios.tcflush(fd, termios.TCIFLUSH)
+        except termios.error as exc:
+            _log.debug("%s: tcflush: %s", self.name, exc)
+        finally:
+            os.close(fd)
+
+    def ready(self) -> bool:
+        """Whether a new frame would be written: a client has the device open and keeps up.
+
+        False skips the frame before it is encoded (counted in :attr:`skipped_frames`).
+        """
+        if self.closed:
+            return False
+        if not self.client_open and not self.refresh():
+            self.skipped_frames += 1
+            return False
+        if self._dropping:
+            self.flush()
+            if len(self.pending) > self.max_pending_bytes // 2:
+                self.skipped_frames += 1
+                return False
+            self._dropping = False
+        return True
+
     def send(self, data: bytes) -> None:
-        if not data:
+        if not data or not self.client_open:
             return
         if len(self.pending) + len(data) > self.max_pending_bytes:
             self.flush()
         if len(self.pending) + len(data) > self.max_pending_bytes:
-            if self.dropped_bytes == 0:
+            if self.dropped_frames == 0:
                 _log.warning("%s: client is not reading, dropping output", self.name)
             self.dropped_bytes += len(data)
+            self.dropped_frames += 1
+            self._dropping = True
             return
         self.pending += data
         self.flush()
@@ -919,12 +1009,14 @@ class _PtyPort:
             if not chunk:
                 break
             chunks.append(chunk)
+        self.readable = False
         return b"".join(chunks)
 
     def close(self) -> None:
         if self.closed:
             return
         self.closed = True
+        self.client_open = False
         if self.link is not None:
             try:
                 if os.path.islink(self.link) and os.readlink(self.link) == self.slave_name:
@@ -932,7 +1024,6 @@ class _PtyPort:
             except OSError as exc:
                 _log.warning("%s: could not remove %s: %s", self.name, self.link, exc)
         os.close(self.master_fd)
-        os.close(self.slave_fd)
 
 
 def _replace_symlink(link: str, target: str) -> None:
@@ -1016,6 +1107,7 @@ class SerialDevices:
         self._gps_gate = _RateGate(gps_rate_hz)
         self._imu_gate = _RateGate(imu_rate_hz)
         self._lock = threading.Lock()
+        self._lidar_outage = False
         self._ports: dict[str, _PtyPort] = {}
         try:
             for name in DEVICE_NAMES:
@@ -1045,6 +1137,51 @@ class SerialDevices:
     def bytes_written(self) -> dict[str, int]:
         """Device name -> bytes written to the pty so far."""
         return {name: port.bytes_written for name, port in self._ports.items()}
+
+    @property
+    def skipped_frames(self) -> dict[str, int]:
+        """Device name -> frames not even encoded: no client had the device open, or the
+        client was not reading (its queue still full after a drop)."""
+        return {name: port.skipped_frames for name, port in self._ports.items()}
+
+    @property
+    def connected(self) -> dict[str, bool]:
+        """Device name -> whether a client has the device open (as of the last poll)."""
+        return {name: port.client_open for name, port in self._ports.items()}
+
+    @property
+    def lidar_outage(self) -> bool:
+        """True while the LiDAR is failed: it writes nothing and ignores every request."""
+        return self._lidar_outage
+
+    def set_lidar_outage(self, active: bool) -> None:
+        """Fail the LiDAR (``True``) or bring it back (``False``).
+
+        While failed the scanner is silent, as one whose data line is cut or whose
+        firmware has hung: no measurement nodes, no answers, and requests sent meanwhile
+        are lost.  When it comes back it carries on in the mode it was in (a scan that was
+        running streams again; an express scan starts a fresh capsule sequence).
+        """
+        with self._lock:
+            active = bool(active)
+            if active and not self._lidar_outage:
+                self.lidar.interrupt()
+                _log.info("lidar: outage begins")
+            elif self._lidar_outage and not active:
+                _log.info("lidar: outage ends")
+            self._lidar_outage = active
+
+    def lidar_wants_scan(self) -> bool:
+        """Whether :meth:`publish_scan` would write a revolution now.
+
+        The simulation asks before ray casting: False when the LiDAR is disabled, failed,
+        not scanning, or nobody is reading it.
+        """
+        port = self._ports.get("lidar")
+        with self._lock:
+            if port is None or port.closed or self._lidar_outage or not self.lidar.scanning:
+                return False
+            return port.client_open or port.refresh()
 
     def publish_gps(
         self,
@@ -1083,6 +1220,9 @@ class SerialDevices:
         port = self._ports.get("gps")
         if port is None or port.closed or not self._gps_gate.due(t_s):
             return
+        with self._lock:
+            if not port.ready():
+                return
         utc_s = self.utc_epoch_s + t_s
         data = (
             encode_rmc(utc_s, lat_deg, lon_deg, speed_m_s, course_deg, fix)
@@ -1117,12 +1257,18 @@ class SerialDevices:
         port = self._ports.get("imu")
         if port is None or port.closed or not self._imu_gate.due(_check_finite("t_s", t_s)):
             return
+        with self._lock:
+            if not port.ready():
+                return
         data = encode_wit_packets(roll_rad, pitch_rad, heading_rad, gyro_frd_rad_s, accel_frd_m_s2)
         with self._lock:
             port.send(data)
 
     def publish_scan(self, t_s: float, angles_ccw_deg: np.ndarray, ranges_m: np.ndarray) -> None:
         """Write one LiDAR revolution, if the client has started a scan.
+
+        Nothing is written (or encoded) while the LiDAR is failed
+        (:meth:`set_lidar_outage`), or when no client has it open or reads it.
 
         Parameters
         ----------
@@ -1138,25 +1284,32 @@ class SerialDevices:
             return
         _check_finite("t_s", t_s)
         with self._lock:
-            incoming = port.read()  # a STOP sent before this revolution must win
-            if incoming:
-                port.send(self.lidar.feed(incoming))
-            port.send(self.lidar.scan_bytes(ccw_to_device_cw_deg(angles_ccw_deg), ranges_m))
+            if self._lidar_outage:
+                return
+            if port.client_open or port.refresh():
+                incoming = port.read()  # a STOP sent before this revolution must win
+                if incoming:
+                    port.send(self.lidar.feed(incoming))
+            if self.lidar.scanning and port.ready():
+                port.send(self.lidar.scan_bytes(ccw_to_device_cw_deg(angles_ccw_deg), ranges_m))
 
     def poll(self) -> None:
         """Answer pending RPLidar requests and flush queued output; never blocks.
 
-        Input to the GPS and IMU (receiver or module configuration) is read and ignored.
-        After :meth:`close` this does nothing.
+        One ``poll(2)`` per device tells whether a client has it open and has written to
+        it.  Input to the GPS and IMU (receiver or module configuration) is read and
+        ignored; input to a failed LiDAR is lost.  After :meth:`close` this does nothing.
         """
         with self._lock:
             for name, port in self._ports.items():
-                if port.closed:
+                if port.closed or not port.refresh():
                     continue
-                incoming = port.read()
-                if name == "lidar" and incoming:
-                    port.send(self.lidar.feed(incoming))
-                port.flush()
+                if port.readable:
+                    incoming = port.read()
+                    if name == "lidar" and incoming and not self._lidar_outage:
+                        port.send(self.lidar.feed(incoming))
+                if port.pending:
+                    port.flush()
 
     def close(self) -> None:
         """Close the ptys and remove the symlinks this object made (idempotent).

@@ -18,7 +18,18 @@ seed gives the same run whatever devices are enabled and however fast it runs (M
 input, of course, arrives when it arrives).
 
 Home is set by the flight controller from the first GPS fix, ``gps_fix_delay_s`` after
-boot (the controller reports INITIALISING until then).
+boot (the controller reports INITIALISING until then).  The scenario's mission is in the
+controller's mission store from boot (``preload_mission``), as if a ground station had
+uploaded it.
+
+Fault injection: ``gps_outages`` and ``lidar_outages`` are :class:`Outage` windows of
+simulated time.  During a GPS outage the receiver has no fix (GPS_RAW_INT fix_type 1, NMEA
+GGA quality 0, RMC status V; the controller keeps the last fixed position); during a LiDAR
+outage the RPLidar is silent (no nodes, no answers).
+
+Cost: a device that no client has open, or whose client does not read, is not encoded;
+a revolution that nobody reads is not ray cast (its random variates are still drawn, so
+the noise of every later revolution is the same whoever reads when).
 """
 from __future__ import annotations
 
@@ -29,14 +40,14 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
 from sitl.boat_model import BoatParams, BoatState, WaveParams, boat_step, wave_attitude
-from sitl.fc import EARTH_RADIUS_M, FlightController, GpsFix
+from sitl.fc import CMD_NAV_WAYPOINT, DEG_E7, EARTH_RADIUS_M, FlightController, GpsFix, MissionItem
 from sitl.fc_params import ParamStore
 from sitl.mavlink_server import MavlinkServer, Telemetry
 from sitl.sensors import (
@@ -49,11 +60,21 @@ from sitl.sensors import (
     gps_stationary_state,
     imu_measure,
     lidar_scan,
+    lidar_skip_scan,
 )
 from sitl.serial_devices import DEVICE_NAMES, SerialDevices
-from sitl.world import Scenario, hull_clearance_m, load_scenario
+from sitl.world import Scenario, hull_clearance_m, load_scenario, point_clearance_m
 
-__all__ = ["LOG_COLUMNS", "SimConfig", "SimError", "SimSummary", "Simulation", "boat_parm_path"]
+__all__ = [
+    "LOG_COLUMNS",
+    "Outage",
+    "OutageError",
+    "SimConfig",
+    "SimError",
+    "SimSummary",
+    "Simulation",
+    "boat_parm_path",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -73,11 +94,78 @@ LOG_COLUMNS: tuple[str, ...] = (
     "nearest_obstacle_m",
 )
 _MAX_LAG_S = 0.5
-_POINT_SIZE_M = 1e-3
+_NO_FIX_SATELLITES = 3
+_FIX_SATELLITES = 12
+_FIX_HDOP = 0.9
+_NO_FIX_HDOP = 99.99
+_MISSION_FRAME = 3  # MAV_FRAME_GLOBAL_RELATIVE_ALT, as a ground station uploads a boat's items
 
 
 class SimError(ValueError):
     """A simulation setting is out of range."""
+
+
+class OutageError(SimError):
+    """An outage window is malformed; ``value`` is what was given."""
+
+    def __init__(self, value: object, reason: str) -> None:
+        self.value = value
+        super().__init__(f"bad outage {value!r}: {reason}")
+
+
+@dataclass(frozen=True, slots=True)
+class Outage:
+    """A window of simulated time during which a sensor fails.
+
+    Parameters
+    ----------
+    start_s : float
+        Simulated time since boot when the outage begins, s (>= 0).
+    duration_s : float
+        How long it lasts, s (> 0).  The sensor is out for ``start_s <= t_s < end_s``.
+    """
+
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        for name in ("start_s", "duration_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise OutageError((self.start_s, self.duration_s), f"{name} must be a finite number, got {value!r}")
+        if self.start_s < 0:
+            raise OutageError((self.start_s, self.duration_s), f"start must be >= 0 s, got {self.start_s}")
+        if self.duration_s <= 0:
+            raise OutageError((self.start_s, self.duration_s), f"duration must be > 0 s, got {self.duration_s}")
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.duration_s
+
+    def active(self, t_s: float) -> bool:
+        """True while the sensor is out at simulated time ``t_s``."""
+        return self.start_s <= t_s < self.end_s
+
+    @classmethod
+    def parse(cls, text: str) -> Outage:
+        """``"START:DURATION"`` in simulated seconds, e.g. ``"20:5"`` (out from 20 s to 25 s)."""
+        parts = str(text).strip().split(":")
+        if len(parts) != 2:
+            raise OutageError(text, "expected START:DURATION in simulated seconds, e.g. 20:5")
+        try:
+            start, duration = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise OutageError(text, "START and DURATION must be numbers of seconds") from None
+        if not (math.isfinite(start) and math.isfinite(duration)):
+            raise OutageError(text, "START and DURATION must be finite")
+        try:
+            return cls(start, duration)
+        except OutageError as exc:
+            raise OutageError(text, str(exc).split(": ", 1)[1]) from None
+
+
+def _any_active(outages: tuple[Outage, ...], t_s: float) -> bool:
+    return any(o.active(t_s) for o in outages)
 
 
 def boat_parm_path() -> Path:
@@ -119,6 +207,14 @@ class SimConfig:
         Symlinks to create to the ptys.
     lidar_beams : int
         Beams per LiDAR revolution.
+    gps_noise : GpsNoiseParams or None
+        GPS error model; None takes the scenario's ``[gps]`` values over the calibrated
+        defaults.
+    preload_mission : bool
+        Load the scenario's mission into the mission store at boot (item 0 home, then
+        NAV_WAYPOINT items with the arrival radius in param2); False leaves it empty.
+    gps_outages, lidar_outages : tuple of Outage
+        Windows of simulated time with no GPS fix / a silent LiDAR.
     """
 
     scenario: str = "towing-tank-1"
@@ -140,9 +236,12 @@ class SimConfig:
     lidar_beams: int = 360
     boat: BoatParams = field(default_factory=BoatParams)
     waves: WaveParams = field(default_factory=WaveParams)
-    gps_noise: GpsNoiseParams = field(default_factory=GpsNoiseParams)
+    gps_noise: GpsNoiseParams | None = None
     imu_noise: ImuNoiseParams = field(default_factory=ImuNoiseParams)
     epoch_unix_s: float = 1_596_240_000.0
+    preload_mission: bool = True
+    gps_outages: tuple[Outage, ...] = ()
+    lidar_outages: tuple[Outage, ...] = ()
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
@@ -160,6 +259,14 @@ class SimConfig:
         unknown = set(self.serial) - set(DEVICE_NAMES)
         if unknown:
             raise SimError(f"unknown serial devices {sorted(unknown)}; known: {DEVICE_NAMES}")
+        for name in ("gps_outages", "lidar_outages"):
+            outages = tuple(getattr(self, name))
+            bad = [o for o in outages if not isinstance(o, Outage)]
+            if bad:
+                raise SimError(f"{name} must hold Outage values, got {bad[0]!r}")
+            object.__setattr__(self, name, outages)
+        if self.lidar_outages and "lidar" not in self.serial:
+            raise SimError(f"a LiDAR outage needs the lidar serial device, got serial = {list(self.serial)}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,18 +322,26 @@ class Simulation:
             east_m=self.scenario.start_east_m,
             heading_rad=self.scenario.start_heading_rad,
         )
+        #: The GPS error model in use: ``config.gps_noise``, else the scenario's ``[gps]``.
+        self.gps_noise: GpsNoiseParams = (
+            config.gps_noise
+            if config.gps_noise is not None
+            else replace(GpsNoiseParams(), **self.scenario.gps.overrides())
+        )
         root = np.random.default_rng(config.seed)
         self._rng_gps, self._rng_imu, self._rng_lidar = root.spawn(3)
-        self._gps_state = gps_stationary_state(config.gps_noise, self._rng_gps)
+        self._gps_state = gps_stationary_state(self.gps_noise, self._rng_gps)
         self._imu_state = ImuState()
         self._lidar = LidarParams(n_beams=config.lidar_beams)
-        self._gps_every = _Every(config.gps_noise.period_s, config.dt_s)
+        self._gps_every = _Every(self.gps_noise.period_s, config.dt_s)
         self._imu_every = _Every(0.02, config.dt_s)
         self._lidar_every = _Every(0.1, config.dt_s)
         self._log_every = _Every(1.0 / config.log_rate_hz, config.dt_s)
         self._step_count = 0
         self.t_s = 0.0
         self._last_fix: GpsFix | None = None
+        self._last_good_fix: GpsFix | None = None
+        self._lidar_out = False
         self._last_imu: ImuReading | None = None
         self._telemetry: Telemetry | None = None
         self._in_contact = False
@@ -261,6 +376,8 @@ class Simulation:
         except BaseException:
             self.close()
             raise
+        if config.preload_mission:
+            self.fc.mission_load(self.scenario_mission_items())
         self.fc.step(0.0)
 
     # ------------------------------------------------------------------ lifecycle
@@ -298,6 +415,29 @@ class Simulation:
         lon = self.scenario.home_lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
         return lat, lon
 
+    def scenario_mission_items(self) -> list[MissionItem]:
+        """The scenario's waypoints as NAV_WAYPOINT items 1..N (item 0, home, is the FC's).
+
+        Latitude/longitude from the scenario's local NED (:meth:`ned_to_geodetic`), altitude
+        0 m relative, the arrival radius in param2 (the acceptance radius).
+        """
+        items = []
+        for seq, (north_m, east_m) in enumerate(self.scenario.mission_ned_m, start=1):
+            lat, lon = self.ned_to_geodetic(north_m, east_m)
+            items.append(
+                MissionItem(
+                    seq=seq,
+                    command=CMD_NAV_WAYPOINT,
+                    frame=_MISSION_FRAME,
+                    autocontinue=1,
+                    param2=self.scenario.arrival_radius_m,
+                    x=round(lat * DEG_E7),
+                    y=round(lon * DEG_E7),
+                    z=0.0,
+                )
+            )
+        return items
+
     # ------------------------------------------------------------------ one step
     def step(self) -> None:
         """Advance the whole simulation by one physics step."""
@@ -323,21 +463,7 @@ class Simulation:
         b = self.boat
         roll, pitch = wave_attitude(t_s, cfg.waves)
         if self._gps_every.due(step):
-            self._gps_state, (err_n, err_e) = gps_error_step(self._gps_state, cfg.gps_noise, cfg.gps_noise.period_s, self._rng_gps)
-            c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
-            vn = b.surge_m_s * c - b.sway_m_s * s
-            ve = b.surge_m_s * s + b.sway_m_s * c
-            lat, lon = self.ned_to_geodetic(b.north_m + err_n, b.east_m + err_e)
-            speed = math.hypot(vn, ve)
-            course = math.atan2(ve, vn)
-            have_fix = t_s >= cfg.gps_fix_delay_s
-            fix = GpsFix(lat, lon, self.scenario.home_alt_m, speed, course, fix_type=3 if have_fix else 1, satellites=12 if have_fix else 3)
-            self._last_fix = fix
-            if have_fix:
-                self.fc.update_gps(t_s, fix)
-            if self.devices is not None:
-                self.devices.publish_gps(t_s, lat, lon, self.scenario.home_alt_m, speed, math.degrees(course) % 360.0, fix=have_fix)
-            self._vel_ne = (vn, ve)
+            self._gps_fix(t_s)
         if self._imu_every.due(step):
             self._imu_state, reading = imu_measure(
                 self._imu_state, cfg.imu_noise, 0.02, self._rng_imu, roll, pitch, b.heading_rad, b.yaw_rate_rad_s,
@@ -347,11 +473,19 @@ class Simulation:
             self.fc.update_attitude(t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
             if self.devices is not None:
                 self.devices.publish_imu(t_s, reading.roll_rad, reading.pitch_rad, reading.heading_rad, reading.gyro_frd_rad_s, reading.accel_frd_m_s2)
-        if self._lidar_every.due(step) and self.devices is not None and "lidar" in self.config.serial:
-            angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
-            self.devices.publish_scan(t_s, angles, ranges)
+        if self.devices is not None and "lidar" in cfg.serial:
+            out = _any_active(cfg.lidar_outages, t_s)
+            if out != self._lidar_out:
+                self._lidar_out = out
+                self.devices.set_lidar_outage(out)
+            if self._lidar_every.due(step):
+                if self.devices.lidar_wants_scan():
+                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
+                    self.devices.publish_scan(t_s, angles, ranges)
+                else:
+                    lidar_skip_scan(self._lidar, self._rng_lidar)
         fix, imu = self._last_fix, self._last_imu
-        if fix is not None and imu is not None:
+        if self.server is not None and fix is not None and imu is not None:
             vn, ve = self._vel_ne
             self._telemetry = Telemetry(
                 t_s=t_s,
@@ -360,7 +494,7 @@ class Simulation:
                 alt_m=fix.alt_m,
                 gps_fix_type=fix.fix_type,
                 satellites=fix.satellites,
-                hdop=0.9,
+                hdop=_FIX_HDOP if fix.fix_type >= 3 else _NO_FIX_HDOP,
                 vel_north_m_s=vn,
                 vel_east_m_s=ve,
                 ground_speed_m_s=fix.ground_speed_m_s,
@@ -373,12 +507,42 @@ class Simulation:
                 compass_heading_rad=imu.compass_heading_rad,
             )
 
+    def _gps_fix(self, t_s: float) -> None:
+        """One GPS epoch: the error model always steps (the same draws in an outage)."""
+        cfg = self.config
+        b = self.boat
+        self._gps_state, (err_n, err_e) = gps_error_step(self._gps_state, self.gps_noise, self.gps_noise.period_s, self._rng_gps)
+        c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
+        vn = b.surge_m_s * c - b.sway_m_s * s
+        ve = b.surge_m_s * s + b.sway_m_s * c
+        lat, lon = self.ned_to_geodetic(b.north_m + err_n, b.east_m + err_e)
+        alt = self.scenario.home_alt_m
+        outage = _any_active(cfg.gps_outages, t_s)
+        have_fix = t_s >= cfg.gps_fix_delay_s and not outage
+        if have_fix:
+            fix = GpsFix(lat, lon, alt, math.hypot(vn, ve), math.atan2(ve, vn), fix_type=3, satellites=_FIX_SATELLITES)
+            self._last_good_fix = fix
+            self._vel_ne = (vn, ve)
+        else:
+            # No fix: a receiver reports no velocity; the controller keeps the last fixed
+            # position (before the first fix there is none, so the raw position stands in).
+            held = self._last_good_fix
+            lat0, lon0 = (held.lat_deg, held.lon_deg) if held is not None else (lat, lon)
+            fix = GpsFix(lat0, lon0, alt, 0.0, 0.0, fix_type=1, satellites=_NO_FIX_SATELLITES)
+            self._vel_ne = (0.0, 0.0)
+        self._last_fix = fix
+        self.fc.update_gps(t_s, fix)
+        if self.devices is not None:
+            self.devices.publish_gps(
+                t_s, lat, lon, alt, fix.ground_speed_m_s, math.degrees(fix.course_rad) % 360.0, fix=have_fix,
+                num_sats=fix.satellites, hdop=_FIX_HDOP if have_fix else _NO_FIX_HDOP,
+            )
+
     def clearances_m(self) -> tuple[float, float]:
         """(hull clearance, distance from the boat's centre to the nearest obstacle), m."""
         b, world = self.boat, self.scenario.world
         hull = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, self.config.boat.length_m, self.config.boat.width_m)
-        point = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, _POINT_SIZE_M, _POINT_SIZE_M)
-        return hull, point
+        return hull, point_clearance_m(world, self.t_s, b.north_m, b.east_m)
 
     def _write_log(self) -> None:
         b = self.boat

@@ -54,6 +54,7 @@ __all__ = [
     "Polygon",
     "Scenario",
     "ScenarioError",
+    "ScenarioGps",
     "World",
     "WorldError",
     "hull_clearance_m",
@@ -61,6 +62,7 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "path_exists",
+    "point_clearance_m",
     "random_buoy_field",
     "raycast",
     "raycast_detailed",
@@ -255,6 +257,57 @@ class World:
 
 
 @dataclass(frozen=True, slots=True)
+class ScenarioGps:
+    """A scenario's GPS error model, where it differs from the calibrated receiver.
+
+    Each value left ``None`` keeps the simulation's default (``sitl.sensors
+    .GpsNoiseParams``: the consumer receiver fitted to the paper's Fig. 6).  Indoors, where
+    the position comes from another system (the towing tank's ultrasonic beacons), a
+    scenario gives that system's figures.
+
+    Parameters
+    ----------
+    white_sigma_m : float or None
+        Standard deviation of the white part of each fix, per axis, m (>= 0).
+    bias_sigma_m : float or None
+        Stationary standard deviation of the wandering bias, per axis, m (>= 0).
+    bias_tau_s : float or None
+        Correlation time of the bias, s (> 0).
+    """
+
+    white_sigma_m: float | None = None
+    bias_sigma_m: float | None = None
+    bias_tau_s: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, lo, hi, positive in (
+            ("white_sigma_m", 0.0, GPS_SIGMA_MAX_M, False),
+            ("bias_sigma_m", 0.0, GPS_SIGMA_MAX_M, False),
+            ("bias_tau_s", 0.0, GPS_TAU_MAX_S, True),
+        ):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            v = _finite(name, value)
+            if v < lo or v > hi or (positive and v <= 0.0):
+                bound = ">" if positive else ">="
+                raise WorldError(f"{name} must be {bound} {lo} and <= {hi}, got {value!r}")
+            object.__setattr__(self, name, v)
+
+    def overrides(self) -> dict[str, float]:
+        """The values given, by ``GpsNoiseParams`` field name."""
+        return {
+            name: value
+            for name in ("white_sigma_m", "bias_sigma_m", "bias_tau_s")
+            if (value := getattr(self, name)) is not None
+        }
+
+
+GPS_SIGMA_MAX_M = 50.0
+GPS_TAU_MAX_S = 86_400.0
+
+
+@dataclass(frozen=True, slots=True)
 class Scenario:
     """A start pose, a mission and a world, with the home that places them on the Earth.
 
@@ -277,6 +330,8 @@ class Scenario:
     keep_in_ned_m : tuple of (float, float)
         Optional polygon the boat must stay inside (a course's side lines), local NED, m;
         empty when there is none.  It is not seen by the LiDAR.
+    gps : ScenarioGps
+        The scenario's GPS error model, where it differs from the default receiver.
     """
 
     name: str
@@ -291,8 +346,11 @@ class Scenario:
     mission_ned_m: tuple[tuple[float, float], ...]
     arrival_radius_m: float = 2.5
     keep_in_ned_m: tuple[tuple[float, float], ...] = ()
+    gps: ScenarioGps = ScenarioGps()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.gps, ScenarioGps):
+            raise WorldError(f"gps must be a ScenarioGps, got {self.gps!r}")
         lat = _finite("home_lat_deg", self.home_lat_deg)
         lon = _finite("home_lon_deg", self.home_lon_deg)
         if not -90.0 <= lat <= 90.0:
@@ -344,6 +402,9 @@ class _Geometry:
     cir_vel_m_s: np.ndarray  # (K, 2)
     cir_height_m: np.ndarray  # (K,)
     min_obstacle_height_m: float
+    poly_lo_m: np.ndarray  # (P, 2) footprint bounding box at t = 0
+    poly_hi_m: np.ndarray  # (P, 2)
+    poly_vel_m_s: np.ndarray  # (P, 2)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -384,6 +445,15 @@ def _geometry(world: World) -> _Geometry:
         cir_vel_m_s=_readonly(np.array([c.velocity_ned_m_s for c in circles]).reshape(-1, 2)),
         cir_height_m=_readonly(np.array([c.height_m for c in circles])),
         min_obstacle_height_m=min(heights_all) if heights_all else math.inf,
+        poly_lo_m=_readonly(
+            np.array([np.min(p.vertices_ned_m, axis=0) for p in world.polygons]).reshape(-1, 2)
+        ),
+        poly_hi_m=_readonly(
+            np.array([np.max(p.vertices_ned_m, axis=0) for p in world.polygons]).reshape(-1, 2)
+        ),
+        poly_vel_m_s=_readonly(
+            np.array([p.velocity_ned_m_s for p in world.polygons]).reshape(-1, 2)
+        ),
     )
 
 
@@ -608,9 +678,16 @@ _PAIRS_I = np.array([0, 0, 0, 1, 1, 2])
 _PAIRS_J = np.array([1, 2, 3, 2, 3, 3])
 
 
-def _segments_clearance(p: np.ndarray, q: np.ndarray, hx: float, hy: float) -> np.ndarray:
-    """Clearance between the box and body-frame segments ``p -> q`` (M, 2) each."""
+def _segments_clearance(
+    p: np.ndarray, q: np.ndarray, hx: float, hy: float, disjoint: bool = False
+) -> np.ndarray:
+    """Clearance between the box and body-frame segments ``p -> q`` (M, 2) each.
+
+    ``disjoint``: the caller knows that no segment touches the box (skips the overlap test).
+    """
     d = q - p
+    if disjoint:
+        return _disjoint_clearance(p, q, d, hx, hy)
     # Inside the box its signed distance is max(x - hx, -x - hx, y - hy, -y - hy), and
     # outside that maximum is a lower bound of it; along a segment each term is affine in
     # the parameter u, so the minimum over the segment is at u = 0, 1 or a crossing.
@@ -623,6 +700,11 @@ def _segments_clearance(p: np.ndarray, q: np.ndarray, hx: float, hy: float) -> n
     u_cross = np.where(np.isfinite(u_cross), np.clip(u_cross, 0.0, 1.0), 0.0)
     u = np.concatenate((np.zeros((len(p), 1)), np.ones((len(p), 1)), u_cross), axis=1)  # (M, 8)
     g = (alpha[:, None, :] + beta[:, None, :] * u[:, :, None]).max(axis=2).min(axis=1)
+    return np.where(g <= 0.0, g, _disjoint_clearance(p, q, d, hx, hy))
+
+
+def _disjoint_clearance(p: np.ndarray, q: np.ndarray, d: np.ndarray, hx: float, hy: float) -> np.ndarray:
+    """Distance between the box and segments that do not touch it."""
     # Disjoint convex sets: the distance is reached at a vertex of one of them.
     d_ends = np.minimum(_box_sdf(p[:, 0], p[:, 1], hx, hy), _box_sdf(q[:, 0], q[:, 1], hx, hy))
     corners = np.array([[hx, hy], [hx, -hy], [-hx, -hy], [-hx, hy]])  # (4, 2)
@@ -633,7 +715,7 @@ def _segments_clearance(p: np.ndarray, q: np.ndarray, hx: float, hy: float) -> n
     tt = np.where(np.isfinite(tt), np.clip(tt, 0.0, 1.0), 0.0)
     near = p[:, None, :] + tt[:, :, None] * d[:, None, :]
     d_corners = np.hypot(*(corners[None, :, :] - near).transpose(2, 0, 1)).min(axis=1)
-    return np.where(g <= 0.0, g, np.minimum(d_ends, d_corners))
+    return np.minimum(d_ends, d_corners)
 
 
 def hull_clearance_m(
@@ -688,16 +770,90 @@ def hull_clearance_m(
     best = math.inf
     if len(geo.seg_a_m):
         a = geo.seg_a_m + t * geo.seg_vel_m_s
-        best = min(
-            best, float(_segments_clearance(to_body(a), to_body(a + geo.seg_e_m), hx, hy).min())
-        )
+        # Broad phase: the hull contains its centre and lies within ``radius`` of it, so a
+        # segment's clearance is between (centre distance - radius) and the centre
+        # distance; only segments whose lower bound reaches the smallest upper bound can
+        # hold the minimum, and those are measured exactly.
+        d_centre = _point_segments_distance(n0, e0, a, geo.seg_e_m)
+        radius = math.hypot(hx, hy)
+        keep = d_centre - radius <= d_centre.min() + 1e-9
+        a = a[keep]
+        # every kept segment farther from the centre than the hull's circumradius is clear
+        disjoint = bool(d_centre[keep].min() > radius + 1e-9)
+        pb, qb = to_body(a), to_body(a + geo.seg_e_m[keep])
+        best = min(best, float(_segments_clearance(pb, qb, hx, hy, disjoint).min()))
     if len(geo.cir_r_m):
         cb = to_body(geo.cir_c_m + t * geo.cir_vel_m_s)
         best = min(best, float((_box_sdf(cb[:, 0], cb[:, 1], hx, hy) - geo.cir_r_m).min()))
-    for poly in world.polygons:
-        if _points_in_polygon(np.array([[n0, e0]]), poly.vertices_at(t))[0]:
+    for i in _polygons_around(geo, t, n0, e0):
+        if _points_in_polygon(np.array([[n0, e0]]), world.polygons[i].vertices_at(t))[0]:
             best = min(best, -min(hx, hy))
     return best
+
+
+def _point_segments_distance(
+    north_m: float, east_m: float, a: np.ndarray, e: np.ndarray
+) -> np.ndarray:
+    """Distance from one point to each segment ``a -> a + e`` (M, 2), m."""
+    wn = north_m - a[:, 0]
+    we = east_m - a[:, 1]
+    ee = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(ee > 0.0, (wn * e[:, 0] + we * e[:, 1]) / ee, 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return np.hypot(wn - u * e[:, 0], we - u * e[:, 1])
+
+
+def _polygons_around(geo: _Geometry, t_s: float, north_m: float, east_m: float) -> list[int]:
+    """Indices of the polygons whose bounding box at ``t_s`` contains the point."""
+    if not len(geo.poly_lo_m):
+        return []
+    shift = t_s * geo.poly_vel_m_s
+    p = np.array((north_m, east_m))
+    inside = np.all((geo.poly_lo_m + shift <= p) & (p <= geo.poly_hi_m + shift), axis=1)
+    return [int(i) for i in np.flatnonzero(inside)]
+
+
+def point_clearance_m(world: World, t_s: float, north_m: float, east_m: float) -> float:
+    """Signed distance from a point to the nearest wall or obstacle, m.
+
+    Parameters
+    ----------
+    world : World
+        Walls and obstacles.
+    t_s : float
+        Time, s (moving obstacles are placed at this time).
+    north_m, east_m : float
+        The point in local NED, m (the boat's centre, for the log's nearest obstacle).
+
+    Returns
+    -------
+    float
+        The Euclidean distance to the nearest surface when the point is outside every
+        obstacle (``inf`` for an empty world); minus the depth below the nearest surface
+        when it is inside a buoy or a box.  Walls are lines: never negative.
+    """
+    t = _finite("t_s", t_s)
+    n0 = _finite("north_m", north_m)
+    e0 = _finite("east_m", east_m)
+    geo = _geometry(world)
+    best = math.inf
+    if len(geo.seg_a_m):
+        a = geo.seg_a_m + t * geo.seg_vel_m_s
+        best = float(_point_segments_distance(n0, e0, a, geo.seg_e_m).min())
+    inside_depth = 0.0
+    for i in _polygons_around(geo, t, n0, e0):
+        poly = world.polygons[i]
+        v = poly.vertices_at(t)
+        if _points_in_polygon(np.array([[n0, e0]]), v)[0]:
+            edges = np.roll(v, -1, axis=0) - v
+            inside_depth = max(inside_depth, float(_point_segments_distance(n0, e0, v, edges).min()))
+    if len(geo.cir_r_m):
+        c = geo.cir_c_m + t * geo.cir_vel_m_s
+        d = np.hypot(c[:, 0] - n0, c[:, 1] - e0) - geo.cir_r_m
+        best = min(best, float(np.abs(d).min()))
+        inside_depth = max(inside_depth, float(-d.min()))
+    return -inside_depth if inside_depth > 0.0 else best
 
 
 # --------------------------------------------------------------------------------------
@@ -987,7 +1143,8 @@ class _Reader:
         return value
 
 
-_TOP_KEYS = {"name", "description", "home", "start", "mission", "walls", "circles", "polygons"}
+_TOP_KEYS = {"name", "description", "home", "start", "mission", "gps", "walls", "circles", "polygons"}
+_GPS_KEYS = {"white_sigma_m", "bias_sigma_m", "bias_tau_s"}
 
 
 def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
@@ -1027,6 +1184,17 @@ def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
     waypoints = rd.points(mission, sec, "waypoints_ned_m", 1)
     arrival = rd.number(mission, sec, "arrival_radius_m", default=2.5, positive=True)
     keep_in = rd.points(mission, sec, "keep_in_ned_m", 3, default=[])
+
+    gps = ScenarioGps()
+    if "gps" in data:
+        gps_table = rd.sub_table(data, "gps")
+        sec = ("gps", None)
+        rd.table(gps_table, sec, _GPS_KEYS, set())
+        gps = ScenarioGps(
+            white_sigma_m=_optional(rd, gps_table, sec, "white_sigma_m", 0.0, GPS_SIGMA_MAX_M),
+            bias_sigma_m=_optional(rd, gps_table, sec, "bias_sigma_m", 0.0, GPS_SIGMA_MAX_M),
+            bias_tau_s=_optional(rd, gps_table, sec, "bias_tau_s", 0.0, GPS_TAU_MAX_S, positive=True),
+        )
 
     walls = []
     for i, w in enumerate(rd.array_of_tables(data, "walls")):
@@ -1104,7 +1272,23 @@ def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
         mission_ned_m=waypoints,
         arrival_radius_m=arrival,
         keep_in_ned_m=keep_in,
+        gps=gps,
     )
+
+
+def _optional(
+    rd: _Reader,
+    data: dict[str, Any],
+    section: Section,
+    key: str,
+    lo: float | None,
+    hi: float | None,
+    positive: bool = False,
+) -> float | None:
+    """An optional number: None when absent, else validated as :meth:`_Reader.number`."""
+    if key not in data:
+        return None
+    return rd.number(data, section, key, lo=lo, hi=hi, positive=positive)
 
 
 def load_scenario(name_or_path: str) -> Scenario:

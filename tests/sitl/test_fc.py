@@ -6,6 +6,7 @@ ranges 1000..2000 as in its default params), see /work/shared/ARDUPILOT.md.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -580,3 +581,56 @@ def test_bad_inputs_raise() -> None:
         fc.command(1.0, 400, [1], GCS, 190)
     with pytest.raises(FcError, match="port_esc_output"):
         FcConfig(port_esc_output=0)
+
+
+# ---------------------------------------------------------------- mission id and state
+def test_mission_id_is_a_crc_of_the_plan_and_changes_with_it() -> None:
+    fc = boat_fc()
+    ready(fc, arm=False)
+    empty_id = fc.mission_id
+    assert empty_id != 0 and fc.mission_state == 1  # MISSION_STATE_NO_MISSION
+    plan = [_wp(1, 10.0, 0.0), _wp(2, 10.0, 10.0)]
+    fc.mission_load(plan)
+    loaded_id = fc.mission_id
+    assert loaded_id not in (0, empty_id)
+    assert [item.seq for item in fc.mission] == [0, 1, 2]
+    assert fc.mission_state == 2  # NOT_STARTED
+    # the same items uploaded one by one give the same id; home (item 0) is not part of it
+    other = boat_fc()
+    ready(other, arm=False)
+    other.mission_truncate(3)
+    for item in (_wp(0, 50.0, 50.0), *plan):
+        assert other.mission_store_item(item)
+    assert other.mission_id == loaded_id
+    # any change of an item changes it
+    other.mission_store_item(replace(plan[1], param2=3.0))
+    assert other.mission_id not in (loaded_id, empty_id)
+    fc.mission_set_current(2)  # the current item is not part of the plan
+    assert fc.mission_id == loaded_id
+    fc.mission_clear()
+    assert fc.mission_id == empty_id and fc.mission_state == 1
+
+
+def test_mission_state_follows_auto() -> None:
+    fc = boat_fc()
+    clock = ready(fc)
+    fc.mission_load([_wp(1, 0.5, 0.0)])  # half a metre ahead: reached at once
+    assert fc.set_mode(clock.t_s, Mode.AUTO)
+    assert (fc.mission_state, fc.mission_mode) == (3, 1)  # ACTIVE, in mission mode
+    clock.run(0.1)
+    assert fc.mission_state == 5  # COMPLETE
+    assert fc.set_mode(clock.t_s, Mode.HOLD)
+    assert (fc.mission_state, fc.mission_mode) == (5, 2)
+    assert fc.set_mode(clock.t_s, Mode.AUTO)  # restarts the mission
+    fc.mission_set_current(1)
+    assert fc.set_mode(clock.t_s, Mode.MANUAL)
+    assert fc.mission_state == 4  # PAUSED: started, left AUTO
+
+
+def test_mission_load_checks_numbering_and_size() -> None:
+    fc = FlightController(config=FcConfig(max_mission_items=3))
+    with pytest.raises(FcError, match="seq 2; items must be numbered 1..N"):
+        fc.mission_load([_wp(2, 0.0, 0.0)])
+    with pytest.raises(FcError, match="3 mission items exceed max_mission_items = 3"):
+        fc.mission_load([_wp(k, 0.0, 0.0) for k in (1, 2, 3)])
+    assert len(fc.mission) == 1

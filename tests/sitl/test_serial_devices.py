@@ -380,21 +380,43 @@ def test_rplidar_express_scan_over_pty(devices: SerialDevices) -> None:
     assert_allclose(scans[0].range_m, expected, atol=0.5e-3, equal_nan=True)  # 1 mm steps
 
 
-def test_writes_never_block_when_nobody_reads(tmp_path: Path) -> None:
+def test_nothing_is_encoded_for_a_device_nobody_has_open(tmp_path: Path) -> None:
     with SerialDevices(gps_link=str(tmp_path / "gps"), enable=("gps",), gps_rate_hz=None) as devs:
-        start = time.monotonic()
-        for k in range(3000):  # about 550 kB with no reader
+        for k in range(100):
             devs.publish_gps(0.1 * k, LAT0_DEG, LON0_DEG, 0.0, 1.0, 90.0)
-        assert time.monotonic() - start < 5.0
-        assert devs.dropped_bytes["gps"] > 0
+        devs.poll()
+        assert devs.connected == {"gps": False}
+        assert devs.skipped_frames["gps"] == 100
+        assert devs.bytes_written["gps"] == 0
+        with NmeaGpsReader(devs.paths["gps"]) as reader:
+            devs.poll()
+            assert devs.connected == {"gps": True}
+            devs.publish_gps(10.0, LAT0_DEG, LON0_DEG, 0.0, 1.0, 90.0)
+            fixes = reader.read_fixes(timeout_s=1.0)
+        assert len(fixes) == 1 and fixes[0].utc_s == pytest.approx(DEFAULT_UTC_EPOCH_S + 10.0)
+        devs.poll()
+        assert devs.connected == {"gps": False}
+
+
+def test_writes_never_block_when_the_client_does_not_read(tmp_path: Path) -> None:
+    with SerialDevices(gps_link=str(tmp_path / "gps"), enable=("gps",), gps_rate_hz=None) as devs:
+        # a client that opens the port and never reads
+        with serial.Serial(devs.paths["gps"], 115200, timeout=0.1):
+            start = time.monotonic()
+            for k in range(3000):  # about 550 kB
+                devs.publish_gps(0.1 * k, LAT0_DEG, LON0_DEG, 0.0, 1.0, 90.0)
+            assert time.monotonic() - start < 5.0
+            assert devs.dropped_bytes["gps"] > 0
+            assert devs.skipped_frames["gps"] > 2000  # not encoded once the queue was full
+        devs.poll()  # the client has gone: its unread bytes are discarded
         written = devs.bytes_written["gps"]
-        # a client that opens now reads a well-formed stream after the queue drains
         with NmeaGpsReader(devs.paths["gps"]) as reader:
             devs.publish_gps(400.0, LAT0_DEG, LON0_DEG, 0.0, 1.0, 90.0)
             devs.poll()
             fixes = reader.read_fixes(timeout_s=1.0)
         assert devs.bytes_written["gps"] > written
-        assert fixes and fixes[-1].fix_valid
+        assert [f.utc_s for f in fixes] == [pytest.approx(DEFAULT_UTC_EPOCH_S + 400.0)]
+        assert fixes[0].fix_valid
 
 
 def test_scan_bytes_from_the_sitl_survive_a_noisy_line() -> None:

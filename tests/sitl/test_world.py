@@ -19,6 +19,7 @@ from sitl.world import (
     Polygon,
     Scenario,
     ScenarioError,
+    ScenarioGps,
     World,
     WorldError,
     hull_clearance_m,
@@ -26,6 +27,7 @@ from sitl.world import (
     list_scenarios,
     load_scenario,
     path_exists,
+    point_clearance_m,
     random_buoy_field,
     raycast,
     raycast_detailed,
@@ -587,3 +589,98 @@ def test_path_check_sees_a_blocked_course() -> None:
     gap = World(walls=(((10.0, -7.0), (10.0, -0.5)), ((10.0, 0.5), (10.0, 7.0))))
     assert not path_exists(gap, 0.0, (-3.0, 0.0), (23.0, 0.0), bounds, 0.47)
     assert path_exists(gap, 0.0, (-3.0, 0.0), (23.0, 0.0), bounds, 0.30)
+
+
+# --------------------------------------------------------------------------------------
+# [gps]: a scenario's positioning error model
+# --------------------------------------------------------------------------------------
+
+GPS_TABLE = "\n[gps]\nwhite_sigma_m = 0.03\nbias_sigma_m = 0.02\nbias_tau_s = 30.0\n"
+
+
+def test_gps_table_is_optional_and_read(tmp_path: Path) -> None:
+    assert load_scenario(_write(tmp_path, GOOD)).gps == ScenarioGps()
+    sc = load_scenario(_write(tmp_path, GOOD.replace("\n[mission]", GPS_TABLE + "\n[mission]")))
+    assert sc.gps == ScenarioGps(0.03, 0.02, 30.0)
+    assert sc.gps.overrides() == {"white_sigma_m": 0.03, "bias_sigma_m": 0.02, "bias_tau_s": 30.0}
+    partial = GOOD.replace("\n[mission]", "\n[gps]\nwhite_sigma_m = 0\n\n[mission]")
+    assert load_scenario(_write(tmp_path, partial)).gps.overrides() == {"white_sigma_m": 0.0}
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "line", "reason"),
+    [
+        ("white_sigma_m = 0.03", "white_sigma_m = -0.1", 15, "[gps] white_sigma_m must be in [0.0, 50.0], got -0.1"),
+        ("bias_sigma_m = 0.02", "bias_sigma_m = 80", 16, "[gps] bias_sigma_m must be in [0.0, 50.0], got 80"),
+        ("bias_tau_s = 30.0", "bias_tau_s = 0.0", 17, "[gps] bias_tau_s must be > 0, got 0.0"),
+        ("bias_tau_s = 30.0", "bias_tau_s = true", 17, "[gps] bias_tau_s must be a number, got True"),
+        ("bias_tau_s = 30.0", "bias_tau_s = nan", 17, "must be finite"),
+        ("bias_tau_s = 30.0", "bias_tau_s = 30.0\nrate_hz = 16", 18, "unknown key '[gps] rate_hz'"),
+    ],
+)
+def test_bad_gps_table_names_the_line(tmp_path: Path, old: str, new: str, line: int, reason: str) -> None:
+    text = GOOD.replace("\n[mission]", GPS_TABLE + "\n[mission]")
+    assert old in text
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_write(tmp_path, text.replace(old, new, 1)))
+    assert (info.value.line, reason in info.value.reason) == (line, True), str(info.value)
+
+
+def test_gps_values_are_validated_in_code_too() -> None:
+    with pytest.raises(WorldError, match="bias_tau_s must be > 0.0 and <= 86400.0, got -1"):
+        ScenarioGps(bias_tau_s=-1)
+    with pytest.raises(WorldError, match="white_sigma_m must be finite"):
+        ScenarioGps(white_sigma_m=math.inf)
+
+
+def test_towing_tanks_use_beacon_grade_positioning() -> None:
+    for name in ("towing-tank-1", "towing-tank-2"):
+        assert load_scenario(name).gps == ScenarioGps(0.03, 0.02, 30.0)
+    for name in ("kaboat", "open-water", "crossing-buoy"):
+        assert load_scenario(name).gps == ScenarioGps()  # outdoors: the calibrated receiver
+
+
+# --------------------------------------------------------------------------------------
+# Point clearance (the log's nearest obstacle)
+# --------------------------------------------------------------------------------------
+
+
+def test_point_clearance_is_a_signed_distance() -> None:
+    world = World(
+        walls=(((5.0, -10.0), (5.0, 10.0)),),
+        circles=(Circle((0.0, 3.0), 0.5),),
+        polygons=(Polygon(((-4.0, -1.0), (-4.0, 1.0), (-2.0, 1.0), (-2.0, -1.0))),),
+    )
+    # at the origin: wall 5 m, buoy 3 - 0.5 = 2.5 m, box 2 m (its north face at -2)
+    assert point_clearance_m(world, 0.0, 0.0, 0.0) == pytest.approx(2.0, abs=1e-12)
+    # at (0, 3.2): inside the buoy, 0.3 m below its surface
+    assert point_clearance_m(world, 0.0, 0.0, 3.2) == pytest.approx(-0.3, abs=1e-12)
+    # at (-3, 0.5): inside the box, 0.5 m from its nearest side (east = 1)
+    assert point_clearance_m(world, 0.0, -3.0, 0.5) == pytest.approx(-0.5, abs=1e-12)
+    # past the wall's end: the distance to its end point
+    assert point_clearance_m(world, 0.0, 8.0, 14.0) == pytest.approx(5.0, abs=1e-12)
+    assert point_clearance_m(World(), 0.0, 1.0, 1.0) == math.inf
+
+
+def test_point_clearance_follows_moving_obstacles() -> None:
+    world = World(polygons=(Polygon(((0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0)), velocity_ned_m_s=(0.0, 2.0)),))
+    # at t = 2 s the box spans east 4..5: the point (0.5, 3) is 1 m west of it
+    assert point_clearance_m(world, 2.0, 0.5, 3.0) == pytest.approx(1.0, abs=1e-12)
+    assert point_clearance_m(world, 2.0, 0.5, 4.25) == pytest.approx(-0.25, abs=1e-12)
+
+
+def test_hull_clearance_broad_phase_keeps_the_exact_value() -> None:
+    """The broad phase may only skip segments that cannot hold the minimum."""
+    rng = np.random.default_rng(5)
+    tank = load_scenario("towing-tank-1").world
+    for _ in range(300):
+        n, e, h = rng.uniform(-1.5, 1.5), rng.uniform(-1.0, 41.0), rng.uniform(-math.pi, math.pi)
+        got = hull_clearance_m(tank, 0.0, n, e, h)
+        # brute force: every wall and box segment on its own
+        best = math.inf
+        for wall in tank.walls:
+            for a, b in zip(wall[:-1], wall[1:], strict=True):
+                best = min(best, hull_clearance_m(World(walls=((a, b),)), 0.0, n, e, h))
+        for poly in tank.polygons:
+            best = min(best, hull_clearance_m(World(polygons=(poly,)), 0.0, n, e, h))
+        assert got == pytest.approx(best, abs=1e-12)
