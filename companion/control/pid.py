@@ -17,6 +17,16 @@ carry those units (STYLE.md §8).  Beyond the paper:
   yaw rate is used directly.  ``derivative_on_measurement=False`` is the paper's form;
 - the output is limited to ±``output_limit_pct``.
 
+Two named gain sets (:data:`GAIN_PRESETS`, :func:`heading_gains_preset`):
+
+- ``"paper"``: Table 2 exactly as the paper ran it, the derivative of the error (eq. 2
+  as printed).  On the calibrated boat model it reproduces Table 4 (overshoot 25 %,
+  settling about 15 s): with kd = 0.2 the loop is underdamped, ζ ≈ 0.3.
+- ``"tuned"``: the companion's defaults in ``params/boat.toml``.  The derivative acts on
+  the gyro's yaw rate, and kp = kd = 1.5 place the linearised loop at ωn ≈ 1.5 rad/s,
+  ζ ≈ 0.8 (``docs/experiments.md``): about 1 % overshoot and a 5 % settling time under
+  3 s for the same 90° turn.
+
 Time comes in as an argument (``t_s``, from message time stamps); the first step has no
 Δt and so no integral or derivative term.
 """
@@ -48,6 +58,30 @@ class HeadingGains:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise PidInputError(f"{name} must be finite and >= 0, got {value}")
+
+
+#: Named gain sets: ``"paper"`` is Table 2 with eq. 2's derivative of the error, ``"tuned"``
+#: the companion's defaults (``params/boat.toml``); see the module docstring.
+GAIN_PRESETS: dict[str, HeadingGains] = {
+    "paper": HeadingGains(kp_pct_per_deg=0.45, ki_pct_per_deg_s=0.01, kd_pct_s_per_deg=0.2,  # Table 2
+                          derivative_on_measurement=False),  # eq. 2: kd·ė
+    "tuned": HeadingGains(kp_pct_per_deg=1.5, ki_pct_per_deg_s=0.01, kd_pct_s_per_deg=1.5,
+                          derivative_on_measurement=True),
+}
+
+
+def heading_gains_preset(name: str) -> HeadingGains:
+    """The gain set registered under ``name`` in :data:`GAIN_PRESETS`.
+
+    Raises
+    ------
+    PidInputError
+        If ``name`` is not a preset.
+    """
+    try:
+        return GAIN_PRESETS[name]
+    except KeyError:
+        raise PidInputError(f"unknown gain preset {name!r}; choose from {', '.join(GAIN_PRESETS)}") from None
 
 
 @dataclass(frozen=True, slots=True)

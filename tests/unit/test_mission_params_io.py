@@ -60,7 +60,7 @@ def test_missing_mission_file(tmp_path):
 def test_gcs_set_is_validated_like_the_file():
     p = load_params()
     new = apply_set(p, "HDG_KP", 0.6)
-    assert new.heading_pid.kp_pct_per_deg == pytest.approx(0.6) and p.heading_pid.kp_pct_per_deg == 0.45
+    assert new.heading_pid.kp_pct_per_deg == pytest.approx(0.6) and p.heading_pid.kp_pct_per_deg != 0.6
     assert apply_set(p, "OBS_SPLIT", 0.0).obstacles.split_spread_failures is False
     with pytest.raises(ParamsError, match="outside"):
         apply_set(p, "LPF_ALPHA", 1.5)
@@ -76,7 +76,8 @@ def test_gcs_names_unique_and_short():
     names = [e[0] for e in ENTRIES]
     assert len(names) == len(set(names)) and all(len(n) <= 16 for n in names)
     p = load_params()
-    assert param_value(p, "thrust", "turn_slowdown_deg") == 90.0
+    assert param_value(p, "thrust", "turn_slowdown_deg") == p.thrust.turn_slowdown_deg
+    assert param_value(p, "heading_pid", "kp_pct_per_deg") == p.heading_pid.kp_pct_per_deg
 
 
 def test_save_rewrites_one_line_and_keeps_comments(tmp_path):
@@ -85,7 +86,8 @@ def test_save_rewrites_one_line_and_keeps_comments(tmp_path):
     save_to_file(path, "heading_pid", "kp_pct_per_deg", 0.7)
     save_to_file(path, "obstacles", "split_spread_failures", False)
     text = path.read_text()
-    assert "kp_pct_per_deg = 0.7          # paper: Table 2" in text
+    assert next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg =")).startswith("kp_pct_per_deg = 0.7 ")
+    assert "# paper: Table 2" in next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg ="))
     assert "split_spread_failures = false" in text
     p = load_params(path)
     assert p.heading_pid.kp_pct_per_deg == 0.7 and p.obstacles.split_spread_failures is False

@@ -13,9 +13,32 @@ def write(tmp_path: Path, text: str) -> Path:
     return p
 
 
+PAPER_PATH = DEFAULT_PARAMS_PATH.with_name("paper.toml")
+
+
+def test_paper_file_is_the_paper_exactly():
+    p = load_params(PAPER_PATH)
+    assert (p.heading_pid.kp_pct_per_deg, p.heading_pid.ki_pct_per_deg_s, p.heading_pid.kd_pct_s_per_deg) == (0.45, 0.01, 0.2)
+    assert p.heading_pid.derivative_on_measurement is False  # eq. 2: derivative of the error
+    assert p.safety_zone.planner == "paper" and p.obstacles.fill_gap_beams == 0
+    assert p.obstacles.split_spread_failures is False and p.estimation.position_source == "lpf"
+    assert p.guidance.projection == "utmk" and p.thrust.n0_distance == "nearest"
+    assert p.gps_filter.alpha == 0.8 and p.guidance.arrival_radius_m == 2.5
+    assert p.speed_table.speed_m_s == (1.0, 1.2, 1.5, 1.8)
+
+
+def test_default_gains_are_ours_and_cite_table2():
+    p = load_params()
+    assert p.heading_pid.derivative_on_measurement is True
+    assert p.heading_pid.kp_pct_per_deg > 0.45  # tuned (docs/experiments.md)
+    text = DEFAULT_PARAMS_PATH.read_text(encoding="utf-8")
+    kp_line = next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg ="))
+    assert "Table 2" in kp_line and "0.45" in kp_line
+
+
 def test_shipped_file_has_every_paper_value():
     p = load_params()
-    assert (p.heading_pid.kp_pct_per_deg, p.heading_pid.ki_pct_per_deg_s, p.heading_pid.kd_pct_s_per_deg) == (0.45, 0.01, 0.2)
+    assert p.heading_pid.ki_pct_per_deg_s == 0.01
     assert p.gps_filter.alpha == 0.8 and p.gps_filter.rate_hz == 10.0
     assert p.guidance.arrival_radius_m == 2.5
     assert p.speed_table.thrust_pct == (30.0, 40.0, 60.0, 80.0)
@@ -80,12 +103,14 @@ def test_missing_file(tmp_path):
 def test_nothing_half_applied(tmp_path):
     # The first section is fine, the second is not: the load fails as a whole.
     path = write(tmp_path, "[heading_pid]\nkp_pct_per_deg = 0.9\n[gps_filter]\nalpha = 2.0\n")
+    before = load_params()
     with pytest.raises(ParamsError):
         load_params(path)
-    assert load_params().heading_pid.kp_pct_per_deg == 0.45
+    assert load_params() == before
 
 
 def test_gcs_names_fit_mavlink():
     names = gcs_parameters(load_params())
-    assert names["HDG_KP"] == 0.45 and names["LPF_ALPHA"] == 0.8 and names["WP_ARRIVE_M"] == 2.5
+    assert names["HDG_KP"] == load_params().heading_pid.kp_pct_per_deg
+    assert names["LPF_ALPHA"] == 0.8 and names["WP_ARRIVE_M"] == 2.5
     assert all(len(n) <= 16 for n in names)

@@ -1,0 +1,184 @@
+"""In-process benchmarks: the harness's fast-time factor, campaign throughput, a profile.
+
+- :func:`fast_time_factor`: simulated seconds per wall second of
+  :func:`experiments.harness.run_scenario` (the companion's code on the SITL's models in
+  one process), median over repeats.
+- :func:`campaign_throughput`: harness runs per second on random KABOAT buoy fields
+  (:func:`sitl.world.random_buoy_field`), on all cores with a process pool, and the same
+  fields on one process as the baseline, in the same call.
+- :func:`harness_profile`: where a harness run spends its time, grouped by stage, from
+  :mod:`cProfile` (shares of the run, so the profiler's own overhead roughly cancels).
+
+    python benchmarks/in_process.py [--json] [--repeats 3]
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments.harness import run_scenario  # noqa: E402
+from sitl.world import random_buoy_field  # noqa: E402
+
+#: Stages of a harness step and the functions that make them (file suffix, function name).
+STAGES: dict[str, tuple[tuple[str, str], ...]] = {
+    "hull clearance (sitl.world.hull_clearance_m, every physics step)": (("sitl/world.py", "hull_clearance_m"),),
+    "autopilot (planner, guidance, PID, mixer)": (("companion/autopilot.py", "autopilot_step"),),
+    "EKF (filterpy; predict + heading + yaw rate at 50 Hz, GPS at 10 Hz)": (
+        ("companion/estimation/kf.py", "predict_to"),
+        ("companion/estimation/kf.py", "update_heading"),
+        ("companion/estimation/kf.py", "update_yaw_rate"),
+        ("companion/estimation/kf.py", "update_gps"),
+        ("companion/estimation/kf.py", "estimate"),
+    ),
+    "boat model (sitl.boat_model.boat_step, 100 Hz)": (("sitl/boat_model.py", "boat_step"),),
+    "LiDAR ray casting (sitl.sensors.lidar_scan, 10 Hz)": (("sitl/sensors.py", "lidar_scan"),),
+    "IMU and GPS models": (("sitl/sensors.py", "imu_measure"), ("sitl/sensors.py", "gps_error_step")),
+}
+
+
+def _one_run(scenario: Any, seed: int) -> tuple[float, float, bool, float]:
+    """(simulated s, wall s, reached, CPU s of this process) of one harness run."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = run_scenario(scenario, seed=seed, record=False)
+    return res.time_s, time.perf_counter() - t0, res.reached, time.process_time() - c0
+
+
+def fast_time_factor(scenario: str = "towing-tank-1", repeats: int = 3, seed: int = 0) -> dict[str, Any]:
+    """Median simulated seconds per wall second of the in-process harness on ``scenario``.
+
+    ``cpu_factor`` is the same per second of this process's CPU time: on a machine shared
+    with other work it is what an idle core would give, where the wall figure is not.
+    """
+    _one_run(scenario, seed)  # warm up: imports, caches
+    samples = []
+    cpu_samples = []
+    sim_s = 0.0
+    reached = True
+    for _ in range(repeats):
+        sim_s, wall_s, ok, cpu_s = _one_run(scenario, seed)
+        samples.append(sim_s / wall_s)
+        cpu_samples.append(sim_s / cpu_s)
+        reached = reached and ok
+    return {"scenario": scenario, "factor": statistics.median(samples), "samples": samples,
+            "cpu_factor": statistics.median(cpu_samples), "sim_s": sim_s, "reached": reached}
+
+
+def _field(seed: int) -> Any:
+    rng = np.random.default_rng(seed)
+    return random_buoy_field(rng, int(rng.integers(12, 25)))
+
+
+def _campaign_run(seed: int) -> tuple[float, bool]:
+    """One campaign run (a random buoy field drawn from ``seed``), for the process pool."""
+    res = run_scenario(_field(seed), seed=seed, record=False)
+    return res.time_s, res.reached
+
+
+def campaign_throughput(n_runs: int = 8, repeats: int = 3, workers: int | None = None, seed: int = 0) -> dict[str, Any]:
+    """Harness runs per second on random buoy fields: process pool against one process.
+
+    Parameters
+    ----------
+    n_runs : int
+        Runs per repeat (fields drawn from seeds ``seed .. seed + n_runs - 1``).
+    repeats : int
+        Repeats of the pooled batch; the figure is their median.
+    workers : int, optional
+        Pool size (default: all cores).
+
+    Returns
+    -------
+    dict
+        ``runs_per_s`` (pool, median), ``serial_runs_per_s`` (one batch in this process),
+        ``speedup`` (their ratio), ``workers``, ``success`` (fraction reached).
+    """
+    workers = workers or os.cpu_count() or 1
+    seeds = list(range(seed, seed + n_runs))
+    pooled = []
+    reached: list[bool] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        list(pool.map(_campaign_run, seeds[:workers]))  # warm up every worker
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = list(pool.map(_campaign_run, seeds))
+            pooled.append(n_runs / (time.perf_counter() - t0))
+            reached = [ok for _, ok in out]
+    t0 = time.perf_counter()
+    for s in seeds:
+        _campaign_run(s)
+    serial = n_runs / (time.perf_counter() - t0)
+    rate = statistics.median(pooled)
+    return {"runs_per_s": rate, "samples": pooled, "serial_runs_per_s": serial, "speedup": rate / serial,
+            "workers": workers, "n_runs": n_runs, "success": sum(reached) / len(reached)}
+
+
+def harness_profile(scenario: str = "towing-tank-1", seed: int = 0) -> dict[str, Any]:
+    """Shares of one harness run's time by stage (:data:`STAGES`), from cProfile.
+
+    Returns
+    -------
+    dict
+        ``stages``: stage -> share of the run (0..1), sorted largest first, plus
+        ``"harness loop and the rest"``; ``cpu_ms_per_sim_s``: CPU milliseconds per
+        simulated second without the profiler; ``calls_per_sim_s``: calls of each stage's first
+        function per simulated second.
+    """
+    sim_s, _wall_s, _, cpu_s = _one_run(scenario, seed)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    run_scenario(scenario, seed=seed, record=False)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    total = max(v[3] for k, v in stats.items() if k[2] == "run_scenario")
+    shares: dict[str, float] = {}
+    calls: dict[str, float] = {}
+    for stage, funcs in STAGES.items():
+        cum = 0.0
+        n = 0
+        for suffix, name in funcs:
+            for (path, _line, fn), (_cc, nc, _tt, ct, _callers) in stats.items():
+                if fn == name and path.replace(os.sep, "/").endswith(suffix):
+                    cum += ct
+                    n = n or nc
+        shares[stage] = cum / total
+        calls[stage] = n / sim_s
+    shares["harness loop and the rest"] = max(0.0, 1.0 - sum(shares.values()))
+    ordered = dict(sorted(shares.items(), key=lambda kv: -kv[1]))
+    return {"scenario": scenario, "stages": ordered, "cpu_ms_per_sim_s": 1000.0 * cpu_s / sim_s, "calls_per_sim_s": calls}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    out = {"fast_time": fast_time_factor(repeats=args.repeats), "campaign": campaign_throughput(repeats=args.repeats),
+           "profile": harness_profile()}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"in-process fast-time factor (towing-tank-1): x{out['fast_time']['factor']:.1f}")
+    c = out["campaign"]
+    print(f"campaign: {c['runs_per_s']:.2f} runs/s on {c['workers']} processes, {c['serial_runs_per_s']:.2f} on one "
+          f"(x{c['speedup']:.2f})")
+    print(f"profile ({out['profile']['cpu_ms_per_sim_s']:.1f} CPU ms per simulated second):")
+    for stage, share in out["profile"]["stages"].items():
+        print(f"  {100 * share:5.1f} %  {stage}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
