@@ -38,7 +38,7 @@ def test_open_water_cruise_toward_the_waypoint():
 def test_heading_error_turns_clockwise_and_slows():
     _, out = autopilot_step(AutopilotState(), inputs(heading_deg=60.0), MISSION, PARAMS)
     assert out.heading_error_deg == pytest.approx(30.0)
-    assert out.n_pct == pytest.approx(0.45 * 30.0)  # first step: P only
+    assert out.n_pct == pytest.approx(PARAMS.heading_pid.kp_pct_per_deg * 30.0)  # first step: P only
     assert out.n0_pct == pytest.approx(60.0 * (1.0 - 30.0 / 90.0))  # turn slow-down
     assert out.thrust.port_pct > out.thrust.stbd_pct
 
