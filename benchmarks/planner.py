@@ -2,9 +2,11 @@
 
 Synthetic 360° scans (a few buoys and a slanted wall, range noise, 5 % dropouts) at
 N = 360, 1440 and 8000 beams.  Each figure is the median over several repeats of the
-mean time per scan over a batch, for the vectorised planner (what the companion runs) and
-for the beam-by-beam reference (:mod:`companion.planning.reference_loop`), timed in the
-same run; the ratio is loop / vectorised.
+mean time per scan over a batch.  The speed-up compares the same algorithm two ways: the
+vectorised planner in the paper's configuration (widest zone, eq. 11, no dropout filling)
+against the beam-by-beam reference (:mod:`companion.planning.reference_loop`), timed in
+the same run.  ``ours_us`` is the companion's default planner (hull-fit zones, goal
+bearing, clearance search), which does more work per scan.
 
     python benchmarks/planner.py [--json] [--repeats 7]
 """
@@ -21,8 +23,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from companion.perception.obstacles import ObstacleParams  # noqa: E402
 from companion.planning.reference_loop import plan_scan_loop  # noqa: E402
-from companion.planning.safety_zone import plan_scan  # noqa: E402
+from companion.planning.safety_zone import ZoneParams, plan_scan  # noqa: E402
+
+PAPER_OBSTACLES = ObstacleParams(fill_gap_beams=0)
+PAPER_ZONES = ZoneParams(planner="paper")
 
 TARGETS = {360: 3.0, 8000: 10.0}  # required speed-up over the loop version
 
@@ -61,11 +67,22 @@ def run(repeats: int = 7) -> list[dict]:
     results = []
     for n in (360, 1440, 8000):
         scans = [synthetic_scan(n, rng) for _ in range(20)]
-        plan_scan(*scans[0])  # warm up
-        plan_scan_loop(*scans[0])
-        vec = time_per_scan_us(plan_scan, scans, repeats)
-        loop = time_per_scan_us(plan_scan_loop, scans[: max(3, 20 * 360 // n)], max(3, repeats // 2))
-        results.append({"n": n, "median_us": round(vec, 1), "loop_median_us": round(loop, 1), "speedup": round(loop / vec, 1)})
+        def paper(a, r):
+            return plan_scan(a, r, PAPER_OBSTACLES, PAPER_ZONES)
+
+        def paper_loop(a, r):
+            return plan_scan_loop(a, r, PAPER_OBSTACLES, PAPER_ZONES)
+
+        def ours(a, r):
+            return plan_scan(a, r, goal_ccw_deg=0.0, goal_distance_m=20.0)
+
+        for fn in (paper, paper_loop, ours):  # warm up
+            fn(*scans[0])
+        vec = time_per_scan_us(paper, scans, repeats)
+        loop = time_per_scan_us(paper_loop, scans[: max(3, 20 * 360 // n)], max(3, repeats // 2))
+        ours_us = time_per_scan_us(ours, scans, repeats)
+        results.append({"n": n, "median_us": round(vec, 1), "loop_median_us": round(loop, 1), "speedup": round(loop / vec, 1),
+                        "ours_us": round(ours_us, 1)})
     return results
 
 
@@ -78,11 +95,12 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps({"results": results}))
         return 0
-    print(f"{'beams':>6}  {'vectorised us/scan':>19}  {'loop us/scan':>13}  {'speed-up':>9}  target")
+    print("paper's algorithm, vectorised vs beam by beam (same run); ours = the companion's default planner")
+    print(f"{'beams':>6}  {'vectorised us/scan':>19}  {'loop us/scan':>13}  {'speed-up':>9}  {'target':<16}  {'ours us/scan':>12}")
     for row in results:
         target = TARGETS.get(row["n"])
-        verdict = "" if target is None else (f">= {target:g}x  " + ("met" if row["speedup"] >= target else "NOT MET"))
-        print(f"{row['n']:>6}  {row['median_us']:>19.1f}  {row['loop_median_us']:>13.1f}  {row['speedup']:>8.1f}x  {verdict}")
+        verdict = "" if target is None else (f">= {target:g}x " + ("met" if row["speedup"] >= target else "NOT MET"))
+        print(f"{row['n']:>6}  {row['median_us']:>19.1f}  {row['loop_median_us']:>13.1f}  {row['speedup']:>8.1f}x  {verdict:<16}  {row['ours_us']:>12.1f}")
     return 0
 
 

@@ -19,6 +19,7 @@ and to notice a silent link.
 from __future__ import annotations
 
 import csv
+import gc
 import logging
 import math
 import threading
@@ -38,14 +39,15 @@ from companion.io.mavlink_codec import (
     decode_attitude,
     decode_gps_raw_int,
     decode_heartbeat,
+    decode_mission_current,
     decode_scaled_imu,
     obstacle_distance_sectors,
 )
 from companion.io.mavlink_link import CommandError, FcLink, LinkError
-from companion.io.mission_io import GeoMission, download_mission
+from companion.io.mission_io import GeoMission, MissionFileError, download_mission
 from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
-from companion.io.sensor_threads import LidarThread, NmeaGpsThread, WitImuThread
+from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.planning.guidance import Mission, Waypoint
 from companion.planning.safety_zone import ScanPlan
 from companion.types import FailsafeParams
@@ -53,22 +55,40 @@ from companion.types import FailsafeParams
 mavlink = mavutil.mavlink
 logger = logging.getLogger(__name__)
 
+# What the companion asks of the flight controller on its own link (rates are per link:
+# the ground station's telemetry is not touched).  0 Hz switches off a default stream the
+# loop does not read, so that it parses only what it uses (GLOBAL_POSITION_INT is the
+# autopilot's EKF output; the companion fuses GPS_RAW_INT itself).
 STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     mavlink.MAVLINK_MSG_ID_SCALED_IMU: 50.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
     mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 10.0,
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 10.0,  # mode and arming: a switch to HOLD is seen within 0.1 s
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.0,
+    mavlink.MAVLINK_MSG_ID_RAW_IMU: 0.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.0,
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
 }
+MAX_MESSAGES_PER_PASS = 200  # then the loop looks at its sensors and the clock again
+KF_MAX_GAP_S = 5.0  # a longer silence (a lost link) restarts the filter instead of predicting across it
+MAX_FIX_FROM_HOME_M = 50_000.0  # a GPS fix farther than this from home is not this boat's
+STALE_COMMAND_S = 1.0  # a command no step has renewed for this long (wall or FC clock) is not resent
+STOPPED_M_S = 0.2  # --exit-when-done: the boat counts as stopped below this speed
+BRAKE_TIMEOUT_S = 10.0  # ... or this long after the mission completed
 LOG_COLUMNS = (
     "t_s", "engaged", "mode", "lat_deg", "lon_deg", "north_raw_m", "east_raw_m", "north_lpf_m", "east_lpf_m",
     "north_kf_m", "east_kf_m", "north_m", "east_m", "speed_m_s", "heading_deg", "desired_heading_deg",
     "heading_error_deg", "n0_pct", "n_pct", "port_pct", "stbd_pct", "nearest_obstacle_m", "zone_bearing_deg",
     "n_obstacles", "n_zones", "waypoint", "distance_to_waypoint_m", "latency_ms",
 )
+
+
+def _waypoints(n: int) -> str:
+    return f"{n} waypoint" + ("" if n == 1 else "s")
 
 
 class StartupError(RuntimeError):
@@ -130,12 +150,22 @@ class Companion:
         self.stop_event = threading.Event()
         self.link: FcLink | None = None
         self.clock = _Clock()
-        self._reset_state()
+        self.hb: Any = None
+        self.hb_wall = -math.inf
+        self.hb_connection = 0  # the link's connection (FcLink.reconnects) the heartbeat came on
+        self.rc_channels: list[int] = []
+        self.ap_state = AutopilotState()
+        self._reset_estimates()
         self.threads: list[Any] = []
+        self.wake = Waker()
+        self._servo_ready = False  # neutral accepted at start-up: DO_SET_SERVO works on the outputs
+        self.lidar_thread: LidarThread | None = None
+        self.gps_thread: NmeaGpsThread | None = None
+        self.imu_thread: WitImuThread | None = None
         self.gcs_sysid = 255
-        self.csv_file = None
+        self.csv_file: Any = None
         self.csv_writer: Any = None
-        self.obstacle_file = None
+        self.obstacle_file: Any = None
         self.obstacle_writer: Any = None
         self.frame: LocalNedFrame | None = None
         self.geo_mission: GeoMission | None = options.mission
@@ -145,35 +175,49 @@ class Companion:
         self.last_cmd: ActuationCommand | None = None
         self.last_send_wall = 0.0
         self.last_send_fc = -math.inf
+        self.last_step_wall = 0.0  # when a step last made a command (the resend renews nothing)
+        self.last_step_fc = -math.inf
         self.last_heartbeat_wall = 0.0
         self.last_named_wall = 0.0
         self.last_obstacle_wall = 0.0
-        self.mission_total: int | None = None
-        self.mission_id: int | None = None
+        self.last_engage_wall = -math.inf
+        self.done_t_s = 0.0  # flight-controller time the mission was completed
+        self.done_speed_m_s: float | None = None
+        self.mission_signature: tuple[int, int] | None = None  # (mission_id, total) of MISSION_CURRENT
         self._remission = False
+        self._fc_restarted = False
+        self._reconnects_seen = 0
+        self._running = False  # the loop has started (engagement is evaluated from then on)
         self.tlog_path: Path | None = None
         self.csv_path: Path | None = None
         self.fc_ranges: dict[int, dict[str, int]] = {}  # channel -> PwmChannel fields read from the FC
+        self._actuation: ActuationParams | None = None
+        self._failsafe: FailsafeParams | None = None
+        self._warned: set[str] = set()
 
     # -- state -----------------------------------------------------------------------
-    def _reset_state(self) -> None:
-        self.hb = None
-        self.hb_wall = -math.inf
+    def _reset_estimates(self) -> None:
+        """Forget everything estimated from the flight controller's data.
+
+        At start and when the flight controller restarts (its clock went back): the
+        filters, the newest samples, the PID's memory and the stamps of the sensors
+        (they are on the old clock).  The progress through the mission is kept.
+        """
         self.heading_deg: float | None = None
         self.yaw_rate_deg_s: float | None = None
         self.att_new = False
+        self.att_arrival = 0.0  # host monotonic time of the newest attitude (latency without a LiDAR)
         self.gps_fix: tuple[float, float, float] | None = None  # (t_s, lat, lon)
         self.pos_raw: tuple[float, float] | None = None
         self.pos_lpf: tuple[float, float] | None = None
         self.lpf = PositionLpf(self.params.gps_filter.alpha)
         self.kf = self._make_kf()
         self.accel_frd: tuple[float, float] | None = None
-        self.rc_channels: list[int] = []
         self.plan: ScanPlan | None = None
         self.scan_t: float | None = None
         self.scan_arrival: float | None = None
-        self.scan_item = None
-        self.ap_state = AutopilotState()
+        self.scan_item: Any = None
+        self.ap_state = AutopilotState(progress=self.ap_state.progress)
         self.last_out: AutopilotOutput | None = None
         self.speed_m_s = 0.0
 
@@ -186,32 +230,47 @@ class Companion:
 
     @property
     def actuation(self) -> ActuationParams:
-        """The actuation parameters, with the PWM ranges read from the flight controller."""
-        act = self.params.actuation.params
-        if not self.fc_ranges:
-            return act
+        """The actuation parameters, with the PWM ranges read from the flight controller.
 
-        def fc(ch):
-            values = self.fc_ranges.get(ch.channel)
-            return ch if values is None else replace(ch, **values)
+        Built once and kept until the parameters or the ranges change (the loop asks
+        for it on every pass).
+        """
+        if self._actuation is None:
+            act = self.params.actuation.params
+            if self.fc_ranges:
+                def fc(ch: Any) -> Any:
+                    values = self.fc_ranges.get(ch.channel)
+                    return ch if values is None else replace(ch, **values)
 
-        if act.method == "rc-mixed":
-            return replace(act, steering=fc(act.steering), throttle=fc(act.throttle))
-        return replace(act, port=fc(act.port), stbd=fc(act.stbd))
+                if act.method == "rc-mixed":
+                    act = replace(act, steering=fc(act.steering), throttle=fc(act.throttle))
+                else:
+                    act = replace(act, port=fc(act.port), stbd=fc(act.stbd))
+            self._actuation = act
+        return self._actuation
 
     @property
     def failsafe(self) -> FailsafeParams:
-        return replace(self.params.failsafe, use_lidar=self.opt.lidar is not None)
+        if self._failsafe is None:
+            self._failsafe = replace(self.params.failsafe, use_lidar=self.opt.lidar is not None)
+        return self._failsafe
 
     def set_params(self, new: CompanionParams) -> None:
         """Apply parameters live (from the ground station)."""
         old = self.params
         self.params = new
+        self._actuation = self._failsafe = None
         if new.gps_filter.alpha != old.gps_filter.alpha:
             self.lpf.alpha = new.gps_filter.alpha
 
+    def _warn_once(self, key: str, text: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            logger.warning("%s", text)
+
     # -- start-up --------------------------------------------------------------------------
     def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """A log line and a STATUSTEXT (which carries 50 characters: keep texts within them)."""
         (logger.warning if severity <= mavlink.MAV_SEVERITY_WARNING else logger.info)("%s", text)
         self.stats.statustexts.append(text)
         if self.link is not None:
@@ -223,30 +282,37 @@ class Companion:
     def _open_logs(self) -> None:
         if self.opt.log_dir is None:
             return
-        self.opt.log_dir.mkdir(parents=True, exist_ok=True)
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        self.tlog_path = self.opt.log_dir / f"companion-{stamp}.tlog"
-        self.csv_path = self.opt.log_dir / f"companion-{stamp}.csv"
-        self.csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in shutdown
+        try:
+            self.opt.log_dir.mkdir(parents=True, exist_ok=True)
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            self.tlog_path = self.opt.log_dir / f"companion-{stamp}.tlog"
+            self.csv_path = self.opt.log_dir / f"companion-{stamp}.csv"
+            self.csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed in shutdown
+            self.obstacle_file = open(self.csv_path.with_suffix(".obstacles.csv"), "w", newline="", encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            raise StartupError(f"cannot write logs to {self.opt.log_dir}: {exc.strerror or exc}") from None
         self.csv_writer = csv.writer(self.csv_file)
         self.csv_writer.writerow(LOG_COLUMNS)
-        self.obstacle_file = open(self.csv_path.with_suffix(".obstacles.csv"), "w", newline="", encoding="utf-8")  # noqa: SIM115
         self.obstacle_writer = csv.writer(self.obstacle_file)
         self.obstacle_writer.writerow(("t_s", "north_m", "east_m", "range_m"))
 
     def connect(self) -> None:
         self._open_logs()
+        started = time.monotonic()
         try:
-            self.link = FcLink(self.opt.fc_url, self.tlog_path, self.opt.signing_key)
+            self.link = FcLink(self.opt.fc_url, self.tlog_path, self.opt.signing_key,
+                               connect_timeout_s=self.opt.connect_timeout_s)
         except (LinkError, ValueError) as exc:
             raise StartupError(str(exc)) from None
         logger.info("waiting for a flight controller heartbeat on %s", self.opt.fc_url)
         try:
-            hb = self.link.wait_heartbeat(self.opt.connect_timeout_s)
+            hb = self.link.wait_heartbeat(max(0.1, self.opt.connect_timeout_s - (time.monotonic() - started)),
+                                          abort=self.stop_event.is_set)
         except LinkError as exc:
             raise StartupError(str(exc)) from None
         self._on_message(hb)
         self.link.heartbeat()
+        self._reconnects_seen = self.link.reconnects
         logger.info("flight controller: system %d, %s", self.link.fc_sysid, mode_name(self.hb.custom_mode if self.hb else None))
         self._read_fc_params()
         self._request_streams()
@@ -265,14 +331,14 @@ class Companion:
             logger.warning("neither MAV_GCS_SYSID nor SYSID_MYGCS could be read: sending overrides as system 255")
             gcs = 255.0
         self.gcs_sysid = int(gcs)
-        method = self.actuation.method
+        method = self.params.actuation.method
         if method in ("rc-mixed", "rc-direct"):
             timeout = link.read_param("RC_OVERRIDE_TIME", on_other=self._on_message)
             if timeout is not None and timeout == 0:
                 raise StartupError("RC_OVERRIDE_TIME is 0 on the flight controller: it ignores RC overrides; "
                                    "set it to 3 (or choose actuation.method = \"servo\")")
             if timeout is not None and timeout < 0:
-                self._say("RC_OVERRIDE_TIME=-1: overrides never time out on the FC", mavlink.MAV_SEVERITY_WARNING)
+                self._say("RC_OVERRIDE_TIME=-1: overrides never time out", mavlink.MAV_SEVERITY_WARNING)
         self._read_pwm_ranges(method)
         if method == "rc-direct":
             for ch in (self.actuation.port.channel, self.actuation.stbd.channel):
@@ -294,6 +360,7 @@ class Companion:
         act = self.params.actuation.params
         channels = (act.steering.channel, act.throttle.channel) if method == "rc-mixed" else (act.port.channel, act.stbd.channel)
         prefix = "SERVO" if method == "servo" else "RC"
+        ranges: dict[int, dict[str, int]] = {}
         for ch in channels:
             values: dict[str, int] = {}
             for suffix, field_name in (("MIN", "min_us"), ("TRIM", "trim_us"), ("MAX", "max_us")):
@@ -309,9 +376,12 @@ class Companion:
                     base = next(c for c in (act.steering, act.throttle, act.port, act.stbd) if c.channel == ch)
                     replace(base, **values)  # validates
                 except ValueError as exc:
-                    self._say(f"{prefix}{ch} range unusable ({exc}); using params", mavlink.MAV_SEVERITY_WARNING)
+                    self._say(f"{prefix}{ch} range unusable: using params", mavlink.MAV_SEVERITY_WARNING)
+                    logger.warning("%s%d range from the flight controller: %s", prefix, ch, exc)
                     continue
-                self.fc_ranges[ch] = values
+                ranges[ch] = values
+        self.fc_ranges = ranges
+        self._actuation = None
         if self.fc_ranges:
             logger.info("PWM ranges from the flight controller (%s): %s", prefix, self.fc_ranges)
 
@@ -321,56 +391,94 @@ class Companion:
             try:
                 self.link.set_message_interval(msg_id, hz, timeout_s=0.5, retries=3, on_other=self._on_message)
             except CommandError as exc:
-                logger.warning("flight controller refused a rate for message %d: %s", msg_id, exc)
+                if hz > 0.0:
+                    logger.warning("flight controller refused a rate for message %d: %s", msg_id, exc)
 
     def _load_mission(self) -> None:
         assert self.link is not None
-        if self.geo_mission is None:
-            try:
-                self.geo_mission = download_mission(self.link, on_other=self._on_message)
-            except (IOError, ValueError) as exc:
-                raise StartupError(f"no mission: {exc}; upload one from the ground station or pass --mission FILE") from None
-            logger.info("downloaded a mission of %d waypoints", len(self.geo_mission.waypoints))
-        self._set_mission(self.geo_mission)
+        if self.opt.mission is not None:
+            self._set_mission(self.opt.mission)
+            return
+        try:
+            geo = download_mission(self.link, on_other=self._on_message)
+        except MissionFileError as exc:  # the flight controller holds no usable mission (yet)
+            self._no_mission(str(exc))
+            return
+        except (IOError, ValueError) as exc:
+            raise StartupError(f"no mission: {exc}; upload one from the ground station or pass --mission FILE") from None
+        logger.info("downloaded a mission of %d waypoints", len(geo.waypoints))
+        self._set_mission(geo)
 
-    def _set_mission(self, geo: GeoMission) -> None:
+    def _no_mission(self, reason: str) -> None:
+        if self.last_cmd is not None:
+            self.release("no mission")  # the mission it was driving is gone
+        self.geo_mission = None
+        self.mission = None
+        logger.info("no usable mission on the flight controller: %s", reason)
+        self._say("No mission on the FC: waiting for an upload", mavlink.MAV_SEVERITY_WARNING)
+
+    def _redownload_mission(self, why: str) -> None:
+        """Download the flight controller's mission again (it changed, or the FC restarted)."""
+        assert self.link is not None
+        self._say(why)
+        try:
+            geo = download_mission(self.link, on_other=self._on_message)
+        except MissionFileError as exc:
+            self._no_mission(str(exc))
+            return
+        except (IOError, ValueError) as exc:
+            self._say(f"Mission download failed: {exc}"[:50], mavlink.MAV_SEVERITY_WARNING)
+            return
+        kept = self._set_mission(geo)
+        self._say(f"New mission: {_waypoints(len(geo.waypoints))}" if not kept else
+                  f"Same mission: {_waypoints(len(geo.waypoints))}, progress kept")
+
+    def _set_mission(self, geo: GeoMission) -> bool:
+        """Take a mission; True when it is the one already followed (its progress is kept)."""
+        self.geo_mission = geo
         home = geo.home if geo.home is not None else geo.waypoints[0]
         if self.frame is None or (geo.home is not None and (self.frame.origin_lat_deg, self.frame.origin_lon_deg) != (home.lat_deg, home.lon_deg)):
             self.frame = LocalNedFrame(home.lat_deg, home.lon_deg, self.params.guidance.projection)  # type: ignore[arg-type]
             self.lpf.reset()
             self.kf = self._make_kf()
+            self.pos_raw = self.pos_lpf = None
         wps = []
         for w in geo.waypoints:
             n, e = self.frame.to_ned(w.lat_deg, w.lon_deg)
             wps.append(Waypoint(float(n), float(e), w.radius_m))
-        self.mission = Mission(tuple(wps))
-        self.ap_state = replace(self.ap_state, progress=type(self.ap_state.progress)())
-        self.stats.mission_complete = False
+        mission = Mission(tuple(wps))
+        # MISSION_CURRENT of this plan will carry (its id, items after home): the reference
+        # for noticing the next upload (None: take the next MISSION_CURRENT as it).
+        self.mission_signature = (geo.mission_id, max(geo.item_count - 1, 0)) if geo.mission_id else None
+        same = self.mission is not None and self.mission == mission
+        self.mission = mission
+        if not same:
+            self.ap_state = replace(self.ap_state, progress=type(self.ap_state.progress)())
+            self.stats.mission_complete = False
+        return same
 
     def _start_threads(self) -> None:
         if self.opt.lidar is not None:
-            t = LidarThread(self.opt.lidar)
-            t.start()
-            self.lidar_thread: LidarThread | None = t
-            self.threads.append(t)
-        else:
-            self.lidar_thread = None
-        self.gps_thread = NmeaGpsThread(self.opt.gps) if self.opt.gps else None
-        self.imu_thread = WitImuThread(self.opt.imu) if self.opt.imu else None
-        for t in (self.gps_thread, self.imu_thread):
+            self.lidar_thread = LidarThread(self.opt.lidar, waker=self.wake)
+        if self.opt.gps:
+            self.gps_thread = NmeaGpsThread(self.opt.gps, waker=self.wake)
+        if self.opt.imu:
+            self.imu_thread = WitImuThread(self.opt.imu, waker=self.wake)
+        for t in (self.lidar_thread, self.gps_thread, self.imu_thread):
             if t is not None:
                 t.start()
                 self.threads.append(t)
 
     def _announce(self) -> None:
         n = len(self.mission.waypoints) if self.mission else 0
-        self._say(f"Companion ready: {n} waypoints, {self.actuation.method}")
+        self._say(f"Companion ready: {_waypoints(n)}, {self.actuation.method}")
         if self.opt.lidar is None:
             self._say("No LiDAR: waypoints only, NOTHING IS AVOIDED", mavlink.MAV_SEVERITY_WARNING)
         if self.actuation.method == "servo":
-            self._say("servo mode: a companion crash leaves the last thrust", mavlink.MAV_SEVERITY_WARNING)
+            self._say("servo mode: a crash leaves the last thrust on", mavlink.MAV_SEVERITY_WARNING)
             try:
                 self._send_servo(neutral_command(self.actuation), wait_ack=True)
+                self._servo_ready = True
             except CommandError as exc:
                 raise StartupError(f"the flight controller refused DO_SET_SERVO ({exc}); servo actuation needs "
                                    f"SERVO{self.actuation.port.channel}_FUNCTION and SERVO{self.actuation.stbd.channel}_FUNCTION "
@@ -378,39 +486,65 @@ class Companion:
 
     # -- messages ---------------------------------------------------------------------------------
     def _on_message(self, msg: Any) -> None:
+        """Take one message from the flight controller's link (never raises on its content)."""
         kind = msg.get_type()
-        if kind == "BAD_DATA":
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
             return
-        t_boot = getattr(msg, "time_boot_ms", None)
-        src_is_fc = self.link is not None and msg.get_srcSystem() == (self.link.fc_sysid or 1) and msg.get_srcComponent() == 1
-        if src_is_fc and t_boot is not None and self.clock.observe(int(t_boot)):
+        try:
+            self._handle(msg, kind)
+        except (ValueError, TypeError, AttributeError, OverflowError) as exc:
+            # a message that decodes but carries nonsense (or a filter that refuses it)
+            self._warn_once(f"bad:{kind}", f"ignored a {kind} the companion cannot use: {exc}")
+
+    def _handle(self, msg: Any, kind: str) -> None:
+        link = self.link
+        src_is_fc = link is not None and msg.get_srcSystem() == (link.fc_sysid or 1) and msg.get_srcComponent() == 1
+        t_boot = getattr(msg, "time_boot_ms", None) if src_is_fc else None
+        if t_boot is not None and self.clock.observe(int(t_boot)):
             self._say("Flight controller restarted: estimates reset", mavlink.MAV_SEVERITY_WARNING)
-            self._reset_state()
+            self._reset_estimates()
+            self._fc_restarted = True
         if self.param_server is not None and self.param_server.handle(msg):
             return
         if not src_is_fc:
             return
         if kind == "HEARTBEAT":
+            if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+                return  # a peripheral on the autopilot's component id, not the autopilot
+            old = self.hb
             self.hb = decode_heartbeat(msg)
             self.hb_wall = time.monotonic()
+            self.hb_connection = link.reconnects if link is not None else 0
+            self.last_engage_wall = -math.inf  # re-evaluate engagement at the next pass
+            if self._running and (old is None or (old.armed, old.custom_mode) != (self.hb.armed, self.hb.custom_mode)):
+                # The pilot or the GCS changed mode or arming: act now, not after the rest of a
+                # backlog of messages or a mission download that is reading them.
+                self._update_engagement()
         elif kind == "ATTITUDE" and self.opt.imu is None:
             att = decode_attitude(msg)
+            if att is None:
+                return
             self.heading_deg = math.degrees(att.heading_rad) % 360.0
             self.yaw_rate_deg_s = math.degrees(att.yaw_rate_rad_s)
             self.att_new = True
-            if self.kf is not None and self.kf.initialised:
-                self.kf.update_heading(att.t_s, att.heading_rad)
-                self.kf.update_yaw_rate(att.t_s, att.yaw_rate_rad_s)
+            self.att_arrival = time.monotonic()
+            kf = self._kf_at(att.t_s)
+            if kf is not None and kf.initialised:
+                kf.update_heading(att.t_s, att.heading_rad)
+                kf.update_yaw_rate(att.t_s, att.yaw_rate_rad_s)
         elif kind == "SCALED_IMU" and self.opt.imu is None:
             imu = decode_scaled_imu(msg)
+            if imu is None:
+                return
             self.accel_frd = imu.accel_frd_m_s2[:2]
-            if self.kf is not None and self.kf.initialised:
-                self.kf.predict_to(max(imu.t_s, self.kf_time()), self.accel_frd)
+            kf = self._kf_at(imu.t_s)
+            if kf is not None and kf.initialised:
+                kf.predict_to(max(imu.t_s, self.kf_time()), self.accel_frd)
         elif kind == "GPS_RAW_INT" and self.opt.gps is None:
             t = self.clock.t_s
             if t is not None:
                 fix = decode_gps_raw_int(msg, t)
-                if fix.has_fix:
+                if fix is not None and fix.has_fix:
                     self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
         elif kind == "RC_CHANNELS":
             self.rc_channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
@@ -419,36 +553,58 @@ class Companion:
         elif kind == "STATUSTEXT":
             logger.info("flight controller: %s", msg.text)
         elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO and msg.result != mavlink.MAV_RESULT_ACCEPTED:
-            logger.error("DO_SET_SERVO refused by the flight controller (result %d)", msg.result)
+            self._warn_once("servo-refused", f"DO_SET_SERVO refused by the flight controller (result {msg.result})")
+
+    def _kf_at(self, t_s: float) -> Any:
+        """The filter, ready for a measurement at ``t_s``: restarted after a long silence.
+
+        Predicting across minutes without data would take as many steps and mean
+        nothing; the filter starts again from the next fix and heading instead.
+        """
+        kf = self.kf
+        if kf is not None and kf.initialised and kf.t_s is not None and t_s - kf.t_s > KF_MAX_GAP_S:
+            logger.warning("estimator restarted: no data for %.1f s", t_s - kf.t_s)
+            self.kf = kf = self._make_kf()
+        return kf
 
     def kf_time(self) -> float:
-        est = self.kf.estimate() if self.kf is not None and self.kf.initialised else None
-        return est.t_s if est is not None else -math.inf
+        t = self.kf.t_s if self.kf is not None else None
+        return t if t is not None else -math.inf
 
     def _on_gps(self, t_s: float, lat: float, lon: float, speed: float | None, course: float | None) -> None:
         if self.frame is None:
             return
         n, e = self.frame.to_ned(lat, lon)
+        n, e = float(n), float(e)
+        if not (math.isfinite(n) and math.isfinite(e)) or math.hypot(n, e) > MAX_FIX_FROM_HOME_M:
+            self._warn_once("far-fix", f"ignored a GPS fix {math.hypot(n, e) / 1000.0:.0f} km from home")
+            return
         self.gps_fix = (t_s, lat, lon)
-        self.pos_raw = (float(n), float(e))
-        self.pos_lpf = self.lpf.update(float(n), float(e))
+        self.pos_raw = (n, e)
+        self.pos_lpf = self.lpf.update(n, e)
         if speed is not None:
             self.speed_m_s = speed
-        if self.kf is not None:
-            self.kf.update_gps(t_s, float(n), float(e))
-            if self.heading_deg is not None and not self.kf.initialised:
-                self.kf.update_heading(t_s, math.radians(self.heading_deg))
+        kf = self._kf_at(t_s)
+        if kf is not None:
+            kf.update_gps(t_s, n, e)
+            if self.heading_deg is not None and not kf.initialised:
+                kf.update_heading(t_s, math.radians(self.heading_deg))
 
     def _check_mission_change(self, msg: Any) -> None:
-        total = getattr(msg, "total", None)
-        mission_id = getattr(msg, "mission_id", None)
-        changed = False
-        if mission_id:
-            changed = self.mission_id is not None and mission_id != self.mission_id
-            self.mission_id = mission_id
-        elif total is not None and total != 65535:
-            changed = self.mission_total is not None and total != self.mission_total
-            self.mission_total = total
+        """A new upload shows in MISSION_CURRENT: its ``mission_id`` (MAVLink 2 extension) or its ``total``.
+
+        The reference is the plan's id from the last download (MISSION_COUNT.opaque_id), or
+        the first MISSION_CURRENT after it.  Ids are compared when both sides have one;
+        otherwise only the number of items can tell (a same-length upload then goes unseen).
+        Any change, including from "no mission" to one, means a new mission.
+        """
+        mc = decode_mission_current(msg)
+        seen = (mc.mission_id, mc.total or 0)
+        ref = self.mission_signature
+        self.mission_signature = seen
+        if ref is None:
+            return
+        changed = seen != ref if (mc.mission_id and ref[0]) else seen[1] != ref[1]
         if changed and self.opt.mission is None:
             self._remission = True
 
@@ -456,9 +612,8 @@ class Companion:
         new_scan = False
         t = self.clock.t_s
         if self.lidar_thread is not None and t is not None:
-            items = self.lidar_thread.drain()
-            if items:
-                item = items[-1]
+            item = self.lidar_thread.newest()
+            if item is not None:
                 self.scan_t, self.scan_arrival, self.scan_item = t, item.arrival_s, item
                 new_scan = True
         if self.gps_thread is not None and t is not None:
@@ -466,11 +621,14 @@ class Companion:
                 if fix.fix_valid and fix.lat_deg is not None and fix.lon_deg is not None:
                     self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
         if self.imu_thread is not None and t is not None:
-            for _, sample in self.imu_thread.drain():
+            for arrival, sample in self.imu_thread.drain():
+                if not math.isfinite(sample.heading_rad):
+                    continue
                 self.heading_deg = math.degrees(sample.heading_rad) % 360.0
                 if sample.gyro_frd_rad_s is not None:
                     self.yaw_rate_deg_s = math.degrees(sample.gyro_frd_rad_s[2])
                 self.att_new = True
+                self.att_arrival = arrival
         return new_scan
 
     # -- the loop ------------------------------------------------------------------------------------
@@ -484,18 +642,31 @@ class Companion:
         return self.pos_raw
 
     def step(self, arrival_s: float) -> None:
-        """One autopilot step at the flight controller's newest time."""
+        """One autopilot step at the flight controller's newest time.
+
+        ``arrival_s`` is the host's monotonic time at which the newest sensor message
+        that triggered the step came in; latency runs from there to the command out.
+        """
         t = self.clock.t_s
         if t is None or self.heading_deg is None or self.mission is None:
             return
+        kf = self.kf.estimate() if self.kf is not None and self.kf.initialised else None
         pos = self.position()
         gps_age = None if self.gps_fix is None else max(0.0, t - self.gps_fix[0])
         lidar_age = None if self.scan_t is None else max(0.0, t - self.scan_t)
         scan = (self.scan_item.angles_ccw_deg, self.scan_item.ranges_m) if self.scan_item is not None else None
-        speed = self.kf.estimate().speed_m_s if self.kf is not None and self.kf.initialised else self.speed_m_s
+        speed = kf.speed_m_s if kf is not None else self.speed_m_s
         inputs = AutopilotInputs(t, pos[0] if pos else None, pos[1] if pos else None, self.heading_deg,
                                  self.yaw_rate_deg_s, scan, lidar_age, gps_age, speed)
         self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
+        engaged = self.engagement is not None and self.engagement.engaged
+        latency = None
+        if engaged:
+            self._send_command(actuation_command(out.thrust, self.actuation))
+            latency = (time.monotonic() - arrival_s) * 1000.0
+            self.stats.latencies_ms.append(latency)
+            self.last_step_wall, self.last_step_fc = time.monotonic(), t
+        # Everything below is for people and logs: after the command is out.
         if out.plan is not None:
             self.plan = out.plan
         prev_mode = self.last_out.mode if self.last_out is not None else None
@@ -504,22 +675,39 @@ class Companion:
         if out.arrived_at is not None:
             self.stats.arrived.append(out.arrived_at)
             self._say(f"Waypoint {out.arrived_at + 1} of {len(self.mission.waypoints)} reached")
-        if out.mode != prev_mode and out.mode in ("no-gps", "lidar-stale", "blocked", "done"):
-            texts = {"no-gps": "No GPS fix: stopped", "lidar-stale": "LiDAR silent: no forward thrust",
-                     "blocked": "Boxed in: no safety zone, stopped", "done": "Mission complete: stopped"}
-            self._say(texts[out.mode], mavlink.MAV_SEVERITY_WARNING if out.mode != "done" else mavlink.MAV_SEVERITY_INFO)
-        elif prev_mode in ("no-gps", "lidar-stale", "blocked") and out.mode != prev_mode:
-            self._say(f"Resumed: {out.mode}")
+        if out.mode != prev_mode:
+            self._say_mode(out.mode, prev_mode)
         if out.mode == "done":
+            if not self.stats.mission_complete:
+                self.done_t_s = t
             self.stats.mission_complete = True
+            self.done_speed_m_s = speed
+        self._log_row(t, out, engaged, latency, kf, pos)
+
+    def _stopped_after_mission(self) -> bool:
+        """Mission complete and the boat braked to a stop (or gave up braking after a while)."""
+        if not self.stats.mission_complete:
+            return False
         engaged = self.engagement is not None and self.engagement.engaged
-        cmd = actuation_command(out.thrust, self.actuation)
-        latency = None
-        if engaged:
-            self._send_command(cmd)
-            latency = (time.monotonic() - arrival_s) * 1000.0
-            self.stats.latencies_ms.append(latency)
-        self._log_row(t, out, engaged, latency)
+        t = self.clock.t_s or 0.0
+        return (not engaged or self.done_speed_m_s is None or self.done_speed_m_s <= STOPPED_M_S
+                or t - self.done_t_s >= BRAKE_TIMEOUT_S)
+
+    def _say_mode(self, mode: str, prev_mode: str | None) -> None:
+        warn = mavlink.MAV_SEVERITY_WARNING
+        if mode == "lidar-stale":
+            if self.scan_t is None:
+                self._say("Waiting for the LiDAR: no forward thrust", warn)
+            else:
+                self._say("LiDAR silent: no forward thrust", warn)
+        elif mode == "no-gps":
+            self._say("No GPS fix: stopped", warn)
+        elif mode == "blocked":
+            self._say("Boxed in: no safety zone, stopped", warn)
+        elif mode == "done":
+            self._say("Mission complete: stopped")
+        elif prev_mode in ("no-gps", "lidar-stale", "blocked"):
+            self._say(f"Resumed: {mode}")
 
     def _send_command(self, cmd: ActuationCommand) -> None:
         assert self.link is not None
@@ -532,33 +720,56 @@ class Companion:
         self.last_send_fc = self.clock.t_s if self.clock.t_s is not None else -math.inf
         self.stats.commands_sent += 1
 
-    def _send_servo(self, cmd: ActuationCommand, wait_ack: bool = False) -> None:
+    def _send_servo(self, cmd: ActuationCommand, wait_ack: bool = False, timeout_s: float = 1.5) -> None:
         assert self.link is not None
         for output, pwm in cmd.pwm_us.items():
             if wait_ack:
-                self.link.command_long(mavlink.MAV_CMD_DO_SET_SERVO, [output, pwm], on_other=self._on_message)
+                self.link.command_long(mavlink.MAV_CMD_DO_SET_SERVO, [output, pwm], timeout_s=timeout_s,
+                                       on_other=self._on_message)
             else:
                 self.link.send(self.link.master.mav.command_long_encode(
                     self.link.fc_sysid or 1, 1, mavlink.MAV_CMD_DO_SET_SERVO, 0, output, pwm, 0, 0, 0, 0, 0))
 
-    def release(self, reason: str = "") -> None:
-        """Give the thrusters back: release overrides (0) or set servos to neutral."""
-        if self.link is None:
-            return
+    def release(self, reason: str = "", confirm: bool = False) -> bool:
+        """Give the thrusters back: release overrides (0) or set servos to neutral.
+
+        Overrides are released three times over (a lost release would leave them for
+        RC_OVERRIDE_TIME).  A DO_SET_SERVO value never times out, so in ``servo`` mode
+        neutral is sent three times too, and with ``confirm`` (on the way out) each
+        output's COMMAND_ACK is awaited.  False when the link refused or failed.
+        """
+        self.last_cmd = None
+        if self.link is None or not self.link.connected:
+            return False
         act = self.actuation
         try:
             if act.method == "servo":
-                self._send_servo(neutral_command(act))
+                neutral = neutral_command(act)
+                for _ in range(2):
+                    self._send_servo(neutral)
+                if confirm:
+                    self._send_servo(neutral, wait_ack=True, timeout_s=0.5)
+                else:
+                    self._send_servo(neutral)
             else:
                 channels = (act.steering.channel, act.throttle.channel) if act.method == "rc-mixed" else (act.port.channel, act.stbd.channel)
                 for _ in range(3):
                     self.link.rc_override(self.gcs_sysid, {}, release=channels)
-        except OSError as exc:
-            logger.warning("could not release the thrusters%s: %s", f" ({reason})" if reason else "", exc)
-        self.last_cmd = None
+        except (OSError, CommandError) as exc:
+            logger.error("could not release the thrusters%s: %s", f" ({reason})" if reason else "", exc)
+            return False
+        return True
 
     def _update_engagement(self) -> None:
-        link_alive = (time.monotonic() - self.hb_wall) <= self.params.failsafe.fc_heartbeat_timeout_s
+        now = time.monotonic()
+        if now - self.last_engage_wall < 0.02:
+            return
+        self.last_engage_wall = now
+        link = self.link
+        # A heartbeat counts only on the connection it came on: after a reconnect the old
+        # one says nothing about the (perhaps rebooted, disarmed) autopilot.
+        link_alive = (link is not None and link.connected and self.hb_connection == link.reconnects
+                      and (now - self.hb_wall) <= self.params.failsafe.fc_heartbeat_timeout_s)
         rc = None
         ch = self.params.engage.rc_channel
         if ch and len(self.rc_channels) >= ch and self.rc_channels[ch - 1] not in (0, 65535):
@@ -568,12 +779,15 @@ class Companion:
         event = engagement_event(self.engagement, new)
         was_engaged = self.engagement is not None and self.engagement.engaged
         self.engagement = new
-        if event:
-            self._say(event, mavlink.MAV_SEVERITY_NOTICE if new.engaged else mavlink.MAV_SEVERITY_WARNING)
         if was_engaged and not new.engaged:
             if link_alive:
-                self.release(new.reason)
-            # with the link lost, nothing is sent until heartbeats return
+                self.release(new.reason)  # first the thrusters, then the words
+            else:
+                self.last_cmd = None  # with the link lost, nothing is sent until heartbeats return
+        if event:
+            self._say(event, mavlink.MAV_SEVERITY_NOTICE if new.engaged else mavlink.MAV_SEVERITY_WARNING)
+        if new.engaged and not was_engaged and self.mission is None:
+            self._say("No mission: not driving", mavlink.MAV_SEVERITY_WARNING)
 
     def _periodic(self) -> None:
         assert self.link is not None
@@ -582,10 +796,16 @@ class Companion:
             self.last_heartbeat_wall = now
             self.link.heartbeat()
         engaged = self.engagement is not None and self.engagement.engaged
-        period = 1.0 / self.actuation.resend_hz
-        t = self.clock.t_s if self.clock.t_s is not None else -math.inf
-        if engaged and self.last_cmd is not None and (now - self.last_send_wall >= period or t - self.last_send_fc >= period):
-            self._send_command(self.last_cmd)
+        if engaged and self.last_cmd is not None:
+            period = 1.0 / self.actuation.resend_hz
+            t = self.clock.t_s if self.clock.t_s is not None else -math.inf
+            if now - self.last_step_wall > STALE_COMMAND_S or t - self.last_step_fc > STALE_COMMAND_S:
+                # No step renewed it (no attitude, no position, no mission): resending the
+                # last thrust forever would be a failsafe hole.
+                if self.release("no fresh command"):
+                    self._say("No fresh command: thrusters released", mavlink.MAV_SEVERITY_WARNING)
+            elif now - self.last_send_wall >= period or t - self.last_send_fc >= period:
+                self._send_command(self.last_cmd)
         out = self.last_out
         if out is not None and now - self.last_named_wall >= 0.2:
             self.last_named_wall = now
@@ -602,21 +822,21 @@ class Companion:
                 int((self.clock.t_s or 0.0) * 1e6), mavlink.MAV_DISTANCE_SENSOR_LASER, od.distances_cm, 0,
                 od.min_distance_cm, od.max_distance_cm, od.increment_deg, od.angle_offset_deg, mavlink.MAV_FRAME_BODY_FRD))
 
-    def _log_row(self, t: float, out: AutopilotOutput, engaged: bool, latency: float | None) -> None:
+    def _log_row(self, t: float, out: AutopilotOutput, engaged: bool, latency: float | None, kf: Any,
+                 pos: tuple[float, float] | None) -> None:
         if self.csv_writer is None:
             return
-        kf = self.kf.estimate() if self.kf is not None and self.kf.initialised else None
-        pos = self.position()
         plan = self.plan
 
         def f(v: float | None, nd: int = 3) -> str:
             return "" if v is None else f"{v:.{nd}f}"
 
-        self.csv_writer.writerow([
+        gps, raw, lpf = self.gps_fix, self.pos_raw, self.pos_lpf
+        self.csv_writer.writerow((
             f"{t:.3f}", int(engaged), out.mode,
-            f(self.gps_fix[1] if self.gps_fix else None, 8), f(self.gps_fix[2] if self.gps_fix else None, 8),
-            f(self.pos_raw[0] if self.pos_raw else None), f(self.pos_raw[1] if self.pos_raw else None),
-            f(self.pos_lpf[0] if self.pos_lpf else None), f(self.pos_lpf[1] if self.pos_lpf else None),
+            f(gps[1] if gps else None, 8), f(gps[2] if gps else None, 8),
+            f(raw[0] if raw else None), f(raw[1] if raw else None),
+            f(lpf[0] if lpf else None), f(lpf[1] if lpf else None),
             f(kf.north_m if kf else None), f(kf.east_m if kf else None),
             f(pos[0] if pos else None), f(pos[1] if pos else None), f(kf.speed_m_s if kf else self.speed_m_s),
             f(self.heading_deg, 2), f(out.desired_heading_deg, 2), f(out.heading_error_deg, 2),
@@ -624,31 +844,55 @@ class Companion:
             f(out.nearest_obstacle_m), f(out.zone_bearing_deg, 2),
             len(plan.recognition.range_m) if plan else "", len(plan.zones) if plan else "",
             out.waypoint_index, f(out.distance_to_waypoint_m), f(latency, 3),
-        ])
-        if plan is not None and pos is not None and self.heading_deg is not None and self.obstacle_writer is not None:
-            for o in plan.in_range:
+        ))
+        if out.plan is not None and pos is not None and self.heading_deg is not None and self.obstacle_writer is not None:
+            for o in out.plan.in_range:
                 centre_ccw = 0.5 * (o.start_ccw_deg + o.end_ccw_deg)
                 b = math.radians(self.heading_deg - centre_ccw)  # clockwise bearing in the world
                 self.obstacle_writer.writerow((f"{t:.3f}", f"{pos[0] + o.min_range_m * math.cos(b):.3f}",
                                                f"{pos[1] + o.min_range_m * math.sin(b):.3f}", f"{o.min_range_m:.3f}"))
+
+    def _after_reconnect(self, restarted: bool) -> None:
+        """The link came back (a new connection starts at default rates), or the FC restarted."""
+        assert self.link is not None
+        self._reconnects_seen = self.link.reconnects
+        self._request_streams()
+        if restarted:
+            self._read_fc_params()
+            self.mission_signature = None
+            if self.opt.mission is None:
+                self._redownload_mission("FC restarted: downloading the mission")
+
+    def _wait_for_data(self, timeout_s: float) -> None:
+        """Sleep until the link or a sensor thread has something, at most ``timeout_s``."""
+        assert self.link is not None
+        if self.link.has_buffered():
+            return
+        self.wake.wait_readable(self.link.fileno(), timeout_s)
 
     def run(self) -> LoopStats:
         """Connect, then run the loop until stopped; always releases on the way out."""
         started = time.monotonic()
         try:
             self.connect()
-            assert self.link is not None
+            link = self.link
+            assert link is not None
+            gc.collect()
+            gc.freeze()  # start-up objects never need collecting: shorter pauses in the loop
+            self._running = True
+            lidar = self.lidar_thread
             while not self.stop_event.is_set():
-                msg = self.link.recv(0.001)
+                self._wait_for_data(0.002)
                 arrival = time.monotonic()
-                trigger = False
                 count = 0
+                msg = link.recv(0.0)
                 while msg is not None:
                     self._on_message(msg)
                     count += 1
-                    if count > 200:
-                        break
-                    msg = self.link.recv(0.0)
+                    if count >= MAX_MESSAGES_PER_PASS or (lidar is not None and lidar.pending()):
+                        break  # a new scan waits: step first, read the rest on the next pass
+                    msg = link.recv(0.0)
+                trigger = False
                 if self._drain_sensor_threads():
                     trigger = True
                     arrival = self.scan_arrival or arrival
@@ -656,21 +900,19 @@ class Companion:
                     lidar_stale = self.opt.lidar is not None and (
                         self.scan_t is None or (self.clock.t_s or 0.0) - self.scan_t > self.params.failsafe.lidar_timeout_s)
                     trigger = self.opt.lidar is None or lidar_stale
+                    arrival = self.att_arrival
                 self.att_new = False
                 self._update_engagement()
-                if self._remission:
-                    self._remission = False
-                    self._say("Mission changed on the flight controller: downloading")
-                    try:
-                        self.geo_mission = download_mission(self.link, on_other=self._on_message)
-                        self._set_mission(self.geo_mission)
-                        self._say(f"New mission: {len(self.geo_mission.waypoints)} waypoints")
-                    except (IOError, ValueError) as exc:
-                        self._say(f"Mission download failed: {exc}"[:50], mavlink.MAV_SEVERITY_WARNING)
                 if trigger:
                     self.step(arrival)
+                if self._fc_restarted or link.reconnects != self._reconnects_seen:
+                    restarted, self._fc_restarted = self._fc_restarted, False
+                    self._after_reconnect(restarted)
+                if self._remission:
+                    self._remission = False
+                    self._redownload_mission("Mission changed on the FC: downloading")
                 self._periodic()
-                if self.opt.exit_when_done and self.stats.mission_complete:
+                if self.opt.exit_when_done and self._stopped_after_mission():
                     break
                 if self.opt.max_runtime_s is not None and time.monotonic() - started > self.opt.max_runtime_s:
                     logger.info("run time limit reached")
@@ -680,18 +922,25 @@ class Companion:
         return self.stats
 
     def shutdown(self) -> None:
-        if self.engagement is not None and self.engagement.engaged or self.last_cmd is not None or self.actuation.method == "servo":
-            self.release("shutting down")
+        """Release first (servo: neutral, confirmed), then stop the threads and close the logs."""
+        try:
+            servo = self.actuation.method == "servo"
+            if self.link is not None and (self.engagement is not None and self.engagement.engaged
+                                          or self.last_cmd is not None or (servo and self._servo_ready)):
+                if self.release("shutting down", confirm=True):
+                    self._say("Companion stopped: thrusters released")
+                elif servo:
+                    logger.error("servo outputs may keep their last thrust: neutral was not confirmed")
+        finally:
+            for t in self.threads:
+                t.stop()
+            for t in self.threads:
+                t.join(timeout=2.0)
+            for fh in (self.csv_file, self.obstacle_file):
+                if fh is not None:
+                    fh.close()
+            self.csv_file = self.obstacle_file = None
             if self.link is not None:
-                self._say("Companion stopped: thrusters released")
-        for t in self.threads:
-            t.stop()
-        for t in self.threads:
-            t.join(timeout=2.0)
-        for fh in (self.csv_file, self.obstacle_file):
-            if fh is not None:
-                fh.close()
-        self.csv_file = self.obstacle_file = None
-        if self.link is not None:
-            self.link.close()
-            self.link = None
+                self.link.close()
+                self.link = None
+            self.wake.close()

@@ -11,12 +11,20 @@ Failsafes decided here, from data (a stale sensor is data):
   heading is still held) until scans come back;
 - no usable position (no GPS fix, or older than ``gps_timeout_s``) → both thrusters
   neutral (stop);
-- mission complete → brake astern while the boat still moves (when its speed is known),
-  then both thrusters neutral; the last waypoint is approached at reduced n0;
+- mission complete → brake astern while the boat still goes ahead (when its speed is
+  known; for at most ``BRAKE_MAX_S``), then both thrusters neutral; the last waypoint is approached at reduced n0;
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held.
 
 Beyond the paper, n0 shrinks with the heading error (``thrust.turn_slowdown_deg``): the
-boat turns before it goes, instead of sweeping wide at cruise speed.
+boat turns before it goes, instead of sweeping wide at cruise speed.  With the planner
+``ours`` the plan also carries a speed limit (free distance ahead over a time to
+collision, and a crawl when the hull is close to anything): n0 is capped at the thrust
+that holds that speed (Table 5, scaled down to rest below its first row), and when the
+boat is faster than the limit by more than ``OVERSPEED_M_S`` it brakes astern, in
+proportion to the excess; if it must also turn by more than ``TURN_AFTER_STOP_DEG`` while
+faster than ``TURN_SPEED_M_S`` and the way ahead is free for its stopping distance, it
+holds its heading until it is slow, since a sharp turn at speed swings the hull wide.
+``blocked`` brakes the same way while the boat still moves.
 """
 from __future__ import annotations
 
@@ -24,14 +32,14 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust
+from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, thrust_for_speed_from_rest_pct
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
-from companion.planning.guidance import Mission, MissionProgress, guidance_step
+from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
 from companion.planning.mode import select_heading
 from companion.frames import wrap_180_deg
-from companion.planning.safety_zone import ScanPlan, plan_scan
+from companion.planning.safety_zone import CRUISE_SPEED_M_S, ScanPlan, plan_scan
 from companion.types import FailsafeParams
 
 
@@ -58,6 +66,7 @@ class AutopilotInputs:
     lidar_age_s: float | None = None
     gps_age_s: float | None = None
     speed_m_s: float | None = None  # speed through the water or over ground, for braking
+    surge_m_s: float | None = None  # signed speed along the bow (ahead > 0), when known
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +74,8 @@ class AutopilotState:
     progress: MissionProgress = field(default_factory=MissionProgress)
     pid: PidState = field(default_factory=PidState)
     last_desired_deg: float | None = None  # for the planner's hysteresis
+    leg_start_ned_m: tuple[float, float] | None = None  # where the current leg began (line of sight)
+    done_t_s: float | None = None  # when the mission completed (braking is limited in time)
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,8 +99,30 @@ STOP = ThrustCommand(0.0, 0.0)
 BRAKE_UNTIL_M_S = 0.15  # once the mission is done, brake astern until this slow
 BRAKE_PCT_PER_M_S = 30.0
 BRAKE_MAX_PCT = 40.0
+BRAKE_MAX_S = 4.0  # after the mission ends, brake for at most this long (a speed without sign cannot tell astern)
 APPROACH_RAMP_M = 4.0  # n0 ramps down over the last 4 m before the final arrival circle
 APPROACH_MIN_FRACTION = 0.3
+FENCE_REACH_M = 10.0  # keep-in edges farther than this cannot matter to the planner
+TURN_AFTER_STOP_DEG = 45.0  # a heading error beyond this at more than TURN_SPEED_M_S ...
+TURN_SPEED_M_S = 0.4  # ... with the way ahead free for the stopping distance: brake straight first
+BRAKE_DECEL_M_S2 = 0.7  # what braking astern achieves, conservatively (about 0.9 m/s^2 at -40 %)
+OVERSPEED_M_S = 0.2  # faster than the planner's speed limit by more than this: brake (speed estimates are noisy)
+
+
+def ahead_speed_m_s(inputs: AutopilotInputs) -> float | None:
+    """The speed ahead: the signed surge when known, else the speed (taken as ahead)."""
+    return inputs.surge_m_s if inputs.surge_m_s is not None else inputs.speed_m_s
+
+
+def _brake_pct(speed_m_s: float | None, limit_m_s: float) -> float | None:
+    """Astern n0 (< 0) when the boat goes ahead faster than ``limit_m_s``, else None.
+
+    ``speed_m_s`` must be the speed ahead (:func:`ahead_speed_m_s`): braking astern on a
+    boat that already goes astern would only drive it away faster.
+    """
+    if speed_m_s is None or speed_m_s <= limit_m_s + OVERSPEED_M_S or speed_m_s <= BRAKE_UNTIL_M_S:
+        return None
+    return -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * (speed_m_s - limit_m_s))
 
 
 def autopilot_step(
@@ -113,56 +146,85 @@ def autopilot_step(
                               state.progress.index, None, None)
         return replace(state, pid=PidState()), out
 
-    guide = guidance_step(state.progress, mission, float(inputs.north_m), float(inputs.east_m),  # type: ignore[arg-type]
-                          params.guidance.arrival_radius_m)
+    here = (float(inputs.north_m), float(inputs.east_m))  # type: ignore[arg-type]
+    guide = guidance_step(state.progress, mission, here[0], here[1], params.guidance.arrival_radius_m)
     progress = guide.progress
+    leg_start = state.leg_start_ned_m if state.leg_start_ned_m is not None else here
+    if guide.arrived_at is not None:  # a new leg starts at the waypoint just reached
+        reached = mission.waypoints[guide.arrived_at]
+        leg_start = (reached.north_m, reached.east_m)
+    goal_heading = guide.desired_heading_deg
+    zp = params.safety_zone
+    if goal_heading is not None and zp.planner == "ours" and zp.los_lookahead_m > 0.0:
+        wp = mission.waypoints[progress.index]
+        goal_heading = los_bearing_deg(leg_start[0], leg_start[1], here[0], here[1], wp.north_m, wp.east_m,
+                                       zp.los_lookahead_m)
     lidar_stale = failsafe.use_lidar and (inputs.lidar_age_s is None or inputs.lidar_age_s > failsafe.lidar_timeout_s)
     plan = None
     if failsafe.use_lidar and not lidar_stale and inputs.scan is not None:
         goal = None
-        if guide.desired_heading_deg is not None:
-            goal = -float(wrap_180_deg(guide.desired_heading_deg - inputs.heading_deg))  # CCW from the bow
+        if goal_heading is not None:
+            goal = -float(wrap_180_deg(goal_heading - inputs.heading_deg))  # CCW from the bow
         prefer = None
         if state.last_desired_deg is not None:
             prefer = -float(wrap_180_deg(state.last_desired_deg - inputs.heading_deg))
-        plan = plan_scan(inputs.scan[0], inputs.scan[1], params.obstacles, params.safety_zone, goal, prefer,
-                         guide.distance_to_waypoint_m)
+        fence = None
+        if mission.keep_in_ned_m and zp.planner == "ours":
+            fence = fence_points_ccw(mission.keep_in_ned_m, here[0], here[1], inputs.heading_deg, FENCE_REACH_M)
+        plan = plan_scan(inputs.scan[0], inputs.scan[1], params.obstacles, zp, goal, prefer,
+                         guide.distance_to_waypoint_m, params.boat.length_m, params.boat.width_m, fence)
     zone_bearing = plan.desired_bearing_deg if plan is not None else None
     nearest = plan.nearest_obstacle_m if plan is not None else None
-    decision = select_heading(plan, inputs.heading_deg, guide.desired_heading_deg)
+    decision = select_heading(plan, inputs.heading_deg, goal_heading)
 
     if decision.mode == "done" or decision.desired_heading_deg is None:
         thrust, n0 = STOP, 0.0
-        if inputs.speed_m_s is not None and inputs.speed_m_s > BRAKE_UNTIL_M_S:
-            n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * inputs.speed_m_s)  # brake: astern on both sides
+        done_t = state.done_t_s if state.done_t_s is not None else inputs.t_s
+        ahead = ahead_speed_m_s(inputs)
+        if ahead is not None and ahead > BRAKE_UNTIL_M_S and inputs.t_s - done_t <= BRAKE_MAX_S:
+            n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
             thrust = mix_thrust(n0, 0.0, params.thrust.limits)
         out = AutopilotOutput("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
                               progress.index, None, guide.arrived_at, plan)
-        return AutopilotState(progress, PidState()), out
+        return AutopilotState(progress, PidState(), None, leg_start, done_t), out
 
     pid_state, pid_out = heading_pid_step(
         state.pid, decision.desired_heading_deg, inputs.heading_deg, inputs.t_s, params.heading_pid, inputs.yaw_rate_deg_s
     )
+    hold_heading = False
     if lidar_stale:
         mode, n0 = "lidar-stale", 0.0
     elif decision.mode == "blocked":
-        mode, n0 = "blocked", 0.0
+        mode, n0 = "blocked", _brake_pct(ahead_speed_m_s(inputs), 0.0) or 0.0
     else:
         distance = decision.nearest_obstacle_m
         if plan is not None and params.thrust.n0_distance == "ahead":
             distance = corridor_clearance_m(plan.recognition, 0.5 * params.boat.width_m + params.thrust.corridor_margin_m)
         mode, n0 = decision.mode, base_thrust_pct(distance, params.thrust.schedule)
         slow = params.thrust.turn_slowdown_deg
-        if slow > 0.0:
-            n0 *= max(0.0, 1.0 - abs(pid_out.error_deg) / slow)
+        turn_fraction = max(0.0, 1.0 - abs(pid_out.error_deg) / slow) if slow > 0.0 else 1.0
+        n0 *= turn_fraction
         if progress.index == len(mission) - 1 and guide.distance_to_waypoint_m is not None:
             # Approach the last waypoint slowly enough to stop inside its circle.
             radius = mission.waypoints[-1].radius_m or params.guidance.arrival_radius_m
             n0 *= min(1.0, max(APPROACH_MIN_FRACTION, (guide.distance_to_waypoint_m - radius) / APPROACH_RAMP_M + APPROACH_MIN_FRACTION))
+        if plan is not None and plan.level is not None:  # planner "ours": speed limit, turn first
+            limit = CRUISE_SPEED_M_S * turn_fraction
+            if plan.speed_limit_m_s is not None:
+                limit = min(limit, plan.speed_limit_m_s)
+            n0 = min(n0, thrust_for_speed_from_rest_pct(limit, params.speed_table))
+            brake = _brake_pct(ahead_speed_m_s(inputs), limit)
+            if brake is not None:
+                n0 = brake
+                speed = float(ahead_speed_m_s(inputs))  # type: ignore[arg-type]
+                stopping_m = speed * speed / (2.0 * BRAKE_DECEL_M_S2)
+                if (abs(pid_out.error_deg) > TURN_AFTER_STOP_DEG and speed > TURN_SPEED_M_S
+                        and (plan.ahead_free_m is None or plan.ahead_free_m > stopping_m)):
+                    hold_heading = True  # a sharp turn at speed swings wide: stop straight, then turn
     n = pid_out.output_pct
-    if mode == "blocked":
+    if mode == "blocked" or hold_heading:
         n = 0.0
     thrust = mix_thrust(n0, n, params.thrust.limits)
     out = AutopilotOutput(mode, thrust, decision.desired_heading_deg, pid_out.error_deg, n0, n, pid_out, nearest,
                           zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan)
-    return AutopilotState(progress, pid_state, decision.desired_heading_deg), out
+    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start), out

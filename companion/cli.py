@@ -178,6 +178,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         key = None
         if args.signing_key:
             key = _read_key(args.signing_key)
+        if args.connect_timeout <= 0 or (args.max_runtime is not None and args.max_runtime <= 0):
+            raise ValueError("--connect-timeout and --max-runtime must be > 0 seconds")
     except (ParamsError, MissionFileError, ValueError) as exc:
         print(f"companion run: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -194,13 +196,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     app = Companion(options)
 
-    def _terminate(signum, frame):  # noqa: ARG001 - signal handler signature
+    def _stop(signum, frame):  # noqa: ARG001 - signal handler signature
+        # The loop stops at its next pass and releases the thrusters before it exits; a
+        # second Ctrl-C interrupts whatever is running (the release still runs in ``finally``).
         app.stop_event.set()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
-    signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    # The serial sensor threads parse in Python; with the default 5 ms switch interval a
+    # busy thread can hold the interpreter for 5 ms while the loop has a command to send.
+    sys.setswitchinterval(0.001)
     try:
         stats = app.run()
     except StartupError as exc:
+        if app.stop_event.is_set():
+            print("companion run: stopped before the flight controller was connected", file=sys.stderr)
+            return 0
         print(f"companion run: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
@@ -210,7 +222,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"companion: {stats.steps} steps, {stats.commands_sent} commands sent, waypoints reached: "
           f"{[i + 1 for i in stats.arrived]}, mission {'complete' if stats.mission_complete else 'not complete'}")
     if p50 is not None:
-        print(f"loop latency (sensor in -> command out): median {p50:.2f} ms, p99 {p99:.2f} ms; resident memory {rss:.0f} MB")
+        memory = "" if rss is None else f"; resident memory {rss:.0f} MB"
+        print(f"loop latency (sensor in -> command out): median {p50:.2f} ms, p99 {p99:.2f} ms{memory}")
     if app.csv_path is not None:
         print(f"logs: {app.csv_path} {app.tlog_path}")
     return 0
@@ -220,7 +233,10 @@ def _read_key(path: str) -> bytes:
     import hashlib
     from pathlib import Path
 
-    raw = Path(path).read_bytes()
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"signing key file {path}: {exc.strerror or exc}") from None
     text = raw.strip()
     if len(raw) == 32:
         return raw
@@ -282,6 +298,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         path = plot_run(log, out)
     except (ValueError, KeyError, IndexError) as exc:
         print(f"companion plot: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"companion plot: error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
     print(f"plot: {path}")
     return 0

@@ -13,11 +13,12 @@ Rates: physics 100 Hz, IMU 50 Hz, GPS 10 Hz, LiDAR 10 Hz, one control step per s
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from companion.autopilot import AutopilotInputs, AutopilotState, autopilot_step
+from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
 from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
 from companion.planning.guidance import Mission, Waypoint
@@ -64,6 +65,9 @@ class RunResult:
     est_north_m: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
     est_east_m: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
     modes: list[str] = field(repr=False, default_factory=list)
+    clearance_m: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
+    n0_pct: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
+    nearest_m: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
 
     def summary(self) -> dict:
         return {
@@ -78,7 +82,7 @@ class RunResult:
 
 def _mission(scenario: Scenario, params: CompanionParams) -> Mission:
     radius = scenario.arrival_radius_m or params.guidance.arrival_radius_m
-    return Mission(tuple(Waypoint(n, e, radius) for n, e in scenario.mission_ned_m))
+    return Mission(tuple(Waypoint(n, e, radius) for n, e in scenario.mission_ned_m), scenario.keep_in_ned_m)
 
 
 def run_scenario(
@@ -90,11 +94,16 @@ def run_scenario(
     lidar: LidarParams | None = None,
     boat: BoatParams | None = None,
     record: bool = True,
+    observer: Callable[[float, BoatState, AutopilotInputs, AutopilotOutput], None] | None = None,
 ) -> RunResult:
-    """Run the companion's autopilot on a scenario until the mission ends or time runs out."""
+    """Run the companion's autopilot on a scenario until the mission ends or time runs out.
+
+    ``observer``, when given, is called after every control step with the time, the true
+    boat state, the autopilot's inputs and its output (with the plan), for diagnosis.
+    """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     params = params if params is not None else load_params()
-    gps = gps if gps is not None else GpsNoiseParams()
+    gps = gps if gps is not None else replace(GpsNoiseParams(), **sc.gps.overrides())  # the scenario's positioning
     lidar = lidar if lidar is not None else LidarParams(range_max_m=params.obstacles.range_max_m)
     boat = boat if boat is not None else BoatParams()
     rng = np.random.default_rng(seed)
@@ -124,7 +133,8 @@ def run_scenario(
     reached = False
     done_t = math.inf
     path = 0.0
-    rec: dict[str, list] = {k: [] for k in ("t", "n", "e", "h", "d", "err", "u", "p", "s", "en", "ee")}
+    rec: dict[str, list] = {k: [] for k in ("t", "n", "e", "h", "d", "err", "u", "p", "s", "en", "ee", "c", "n0", "near")}
+    window_clear = math.inf  # smallest clearance since the last recorded step
     modes: list[str] = []
     steps = int(round(max_time_s / PHYSICS_DT_S))
     t = 0.0
@@ -135,6 +145,7 @@ def run_scenario(
         path += math.hypot(state.north_m - prev.north_m, state.east_m - prev.east_m)
         clear = hull_clearance_m(sc.world, t, state.north_m, state.east_m, state.heading_rad)
         min_clear = min(min_clear, clear)
+        window_clear = min(window_clear, clear)
         if clear <= 0.0 and not in_collision:
             collisions += 1
         in_collision = clear <= 0.0
@@ -170,11 +181,17 @@ def run_scenario(
                 pos = pos_lpf
             else:
                 pos = pos_raw
-            speed = kf.estimate().speed_m_s if kf is not None and kf.initialised else None
+            speed = surge = None
+            if kf is not None and kf.initialised:
+                est = kf.estimate()
+                speed = est.speed_m_s
+                surge = est.vel_north_m_s * math.cos(heading_meas) + est.vel_east_m_s * math.sin(heading_meas)
             inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),
-                                     scan, t - scan_t, t - gps_t, speed)
+                                     scan, t - scan_t, t - gps_t, speed, surge)
             ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
             cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
+            if observer is not None:
+                observer(t, state, inputs, out)
             if out.heading_error_deg is not None:
                 max_err = max(max_err, abs(out.heading_error_deg))
             if record:
@@ -189,6 +206,10 @@ def run_scenario(
                 rec["s"].append(state.thrust_stbd_pct)
                 rec["en"].append(pos[0])
                 rec["ee"].append(pos[1])
+                rec["c"].append(window_clear)
+                rec["n0"].append(out.n0_pct)
+                rec["near"].append(out.nearest_obstacle_m if out.nearest_obstacle_m is not None else math.nan)
+                window_clear = math.inf
                 modes.append(out.mode)
             if out.mode == "done" and not reached:
                 goal = sc.mission_ned_m[-1]
@@ -199,12 +220,25 @@ def run_scenario(
     arr = {k: np.asarray(v) for k, v in rec.items()}
     return RunResult(sc.name, reached, collisions, float(min_clear), t, max_err, path,
                      arr["t"], arr["n"], arr["e"], arr["h"], arr["d"], arr["err"], arr["u"], arr["p"], arr["s"],
-                     arr["en"], arr["ee"], modes)
+                     arr["en"], arr["ee"], modes, arr["c"], arr["n0"], arr["near"])
 
 
 def with_planner(params: CompanionParams, planner: str) -> CompanionParams:
-    """The same parameters with the paper's planner or ours."""
+    """The same parameters with the paper's navigation method or ours.
+
+    ``"paper"`` is section 3.4 as written: the widest safety zone and eq. 11
+    (``planner = "paper"``), the paper's recognition rules (a run failing the spread test
+    is dropped, a dropout is a gap: ``split_spread_failures = False``,
+    ``fill_gap_beams = 0``) and n0 set by the distance to the nearest obstacle, with no
+    slow-down for the heading error (``n0_distance = "nearest"``,
+    ``turn_slowdown_deg = 0``).  Everything else -- estimation, the heading PID, the
+    n0 schedule's numbers -- is shared, so the two are compared on the same boat.
+    ``"ours"`` only sets ``planner = "ours"``.
+    """
     if planner == "paper":
         return replace(params, safety_zone=replace(params.safety_zone, planner="paper"),
-                       obstacles=replace(params.obstacles, fill_gap_beams=0))
+                       obstacles=replace(params.obstacles, fill_gap_beams=0, split_spread_failures=False),
+                       thrust=replace(params.thrust, n0_distance="nearest", turn_slowdown_deg=0.0))
+    if planner != "ours":
+        raise ValueError(f"planner must be 'paper' or 'ours', got {planner!r}")
     return replace(params, safety_zone=replace(params.safety_zone, planner="ours"))

@@ -121,3 +121,21 @@ def speed_for_thrust_m_s(thrust_pct: float, table: SpeedTable = SpeedTable()) ->
 def thrust_for_speed_pct(speed_m_s: float, table: SpeedTable = SpeedTable()) -> float:
     """Thrust for a steady speed, interpolated in Table 5 (clamped at its ends)."""
     return float(np.interp(speed_m_s, table.speed_m_s, table.thrust_pct))
+
+
+def thrust_for_speed_from_rest_pct(speed_m_s: float, table: SpeedTable = SpeedTable()) -> float:
+    """Thrust for a steady speed, from rest up to the table's fastest row (Table 5).
+
+    Below the slowest row of the table (1.0 m/s at 30 %) the thrust falls in proportion to
+    the speed, to 0 % at rest (at low speed the drag is nearly linear); above the fastest
+    row it is clamped.  Negative speeds give 0 %.
+    """
+    if not math.isfinite(speed_m_s):
+        raise MixerInputError(f"speed must be finite, got {speed_m_s}")
+    v_min, n_min = table.speed_m_s[0], table.thrust_pct[0]
+    if speed_m_s <= 0.0:
+        return 0.0
+    if speed_m_s < v_min:
+        return n_min * speed_m_s / v_min
+    return thrust_for_speed_pct(speed_m_s, table)
+

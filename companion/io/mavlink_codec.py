@@ -1,7 +1,10 @@
 """Decoding MAVLink's scaled integers once, and encoding OBSTACLE_DISTANCE.
 
 Everything here is pure: it takes pymavlink message objects (or numbers) and returns
-SI values.  ``UINT16_MAX`` and other "unknown" markers become ``None``.
+SI values.  ``UINT16_MAX`` and other "unknown" markers become ``None``.  A message whose
+numbers cannot be real (NaN or infinite angles, a latitude beyond ±90°) decodes to
+``None`` as a whole: a frame can pass its CRC and still carry garbage, and one NaN fed
+to a filter would poison every estimate after it.
 """
 from __future__ import annotations
 
@@ -63,27 +66,67 @@ def decode_heartbeat(msg) -> Heartbeat:
                      int(msg.custom_mode), bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
 
 
-def decode_gps_raw_int(msg, t_s: float) -> GpsSample:
-    """GPS_RAW_INT: degE7, mm, cm/s, cdeg; eph in cm (UINT16_MAX unknown)."""
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def decode_gps_raw_int(msg, t_s: float) -> GpsSample | None:
+    """GPS_RAW_INT: degE7, mm, cm/s, cdeg; eph in cm (UINT16_MAX unknown).  None: impossible position."""
+    lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return None
     vel = None if msg.vel == UINT16_MAX else msg.vel / 100.0
     cog = None if msg.cog == UINT16_MAX else msg.cog / 100.0
     hdop = None if msg.eph == UINT16_MAX else msg.eph / 100.0
     sats = None if msg.satellites_visible == 255 else int(msg.satellites_visible)
-    return GpsSample(t_s, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0, int(msg.fix_type), msg.fix_type >= 3,
+    return GpsSample(t_s, lat, lon, msg.alt / 1000.0, int(msg.fix_type), msg.fix_type >= 3,
                      hdop, vel, cog, sats)
 
 
-def decode_attitude(msg) -> AttitudeSample:
-    """ATTITUDE: radians, yaw clockwise from north (NED), time_boot_ms."""
+def decode_attitude(msg) -> AttitudeSample | None:
+    """ATTITUDE: radians, yaw clockwise from north (NED), time_boot_ms.  None: non-finite angles."""
+    if not _finite(msg.roll, msg.pitch, msg.yaw, msg.yawspeed):
+        return None
     heading = (msg.yaw + math.pi) % (2.0 * math.pi) - math.pi
     return AttitudeSample(msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, heading, msg.yawspeed)
 
 
 def decode_scaled_imu(msg) -> ImuSample:
-    """SCALED_IMU: acceleration in mG, rates in mrad/s (FRD body frame)."""
+    """SCALED_IMU: acceleration in mG, rates in mrad/s (FRD body frame); int16 fields, always finite."""
     g = GRAVITY_M_S2 / 1000.0
     return ImuSample(msg.time_boot_ms / 1000.0, (msg.xacc * g, msg.yacc * g, msg.zacc * g),
                      (msg.xgyro / 1000.0, msg.ygyro / 1000.0, msg.zgyro / 1000.0))
+
+
+@dataclass(frozen=True, slots=True)
+class MissionCurrent:
+    seq: int
+    total: int | None  # items after home; None: not reported (0 on the wire) or no mission (UINT16_MAX)
+    mission_id: int  # 0: not reported
+
+
+def _payload(msg) -> bytes:
+    """The payload bytes of a MAVLink 2 frame, with the zeros MAVLink 2 trims put back."""
+    buf = bytes(msg.get_msgbuf() or b"")
+    if len(buf) < 10 or buf[0] != 0xFD:
+        return b""
+    return buf[10:10 + buf[1]]
+
+
+def decode_mission_current(msg) -> MissionCurrent:
+    """MISSION_CURRENT (42), with ``mission_id`` read from the frame when the dialect lacks it.
+
+    ``mission_id`` (a MAVLink 2 extension: a CRC of the mission plan, changing on every
+    upload) sits after ``seq``, ``total``, ``mission_state`` and ``mission_mode`` in the
+    payload; pymavlink releases built from older message definitions drop the bytes they do
+    not know, so it is taken from the raw frame at offset 6.
+    """
+    mission_id = getattr(msg, "mission_id", None)
+    if mission_id is None:
+        payload = _payload(msg).ljust(10, b"\x00")
+        mission_id = int.from_bytes(payload[6:10], "little")
+    total = getattr(msg, "total", 0)
+    return MissionCurrent(int(msg.seq), None if total in (0, UINT16_MAX, None) else int(total), int(mission_id))
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,11 +9,23 @@ controller's GCS failsafe.
 
 Every wait has a timeout; commands check COMMAND_ACK and raise :class:`CommandError`.
 The link writes a ``.tlog`` (received and sent messages, pymavlink's format) when asked.
+
+Parsing.  The link speaks MAVLink 2 from the first byte with pymavlink's parser in
+robust mode (bad bytes become BAD_DATA instead of exceptions), and resynchronises after
+a frame that fails: pymavlink alone consumes a failed frame whole, so a corrupted length
+byte, or a false start byte in line noise, swallows the good frames that follow it.
+:class:`ResyncingMAVLink` scans those bytes again from the one after the false start.
+
+Reconnection.  A TCP link that the flight controller closes (a reboot, a crash) is
+reopened by the link itself, one attempt every ``RECONNECT_PERIOD_S`` and never
+blocking the loop for long; :attr:`FcLink.reconnects` counts the successes so that the
+runtime can ask for its message rates again (a new connection starts at the defaults).
 """
 from __future__ import annotations
 
 import logging
 import re
+import socket
 import struct
 import time
 from collections.abc import Callable, Iterable
@@ -21,11 +33,14 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-mavlink = mavutil.mavlink
+mavlink = mavlink2
 logger = logging.getLogger(__name__)
 
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+RECONNECT_PERIOD_S = 0.5  # between attempts to reopen a closed TCP link
+CONNECT_ATTEMPT_TIMEOUT_S = 1.0  # one TCP connect() may block this long
 _URL_RE = re.compile(r"^(tcp|tcpin|udp|udpin|udpout|udpbcast):[^:\s]+:\d{1,5}$")
 _SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(,\d+)?$")
 
@@ -62,6 +77,46 @@ def validate_fc_url(url: str) -> str:
     )
 
 
+class ResyncingMAVLink(mavlink2.MAVLink):
+    """pymavlink's MAVLink 2 parser that rescans the bytes of a frame it rejected.
+
+    pymavlink consumes the whole declared length of a frame before it checks the CRC:
+    when the start byte was noise, or the length byte was corrupted, the good frames in
+    those bytes are lost with it.  After such a frame (BAD_DATA other than a bad
+    prefix, or an unknown message id, which pymavlink returns without any CRC check),
+    the bytes after its start byte go back in front of the buffer and are parsed again.
+    Every rescan starts one byte later, so parsing always moves on.
+    """
+
+    def parse_char(self, c: Any) -> Any:
+        m = super().parse_char(c)
+        if m is None:
+            return None
+        kind = m.get_type()
+        rejected = (kind == "BAD_DATA" and getattr(m, "reason", "") != "Bad prefix") or kind.startswith("UNKNOWN_")
+        data = getattr(m, "data", None)
+        if rejected and data is not None and len(data) > 1:
+            self.buf = bytearray(data[1:]) + self.buf[self.buf_index:]
+            self.buf_index = 0
+            self.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        return m
+
+
+def _as_mavlink2(master: Any, srcSystem: int, srcComponent: int) -> ResyncingMAVLink:
+    """Give a pymavlink connection the resynchronising MAVLink 2 parser, from the first byte.
+
+    pymavlink otherwise starts in MAVLink 1 and swaps in a new parser object on the
+    first MAVLink 2 byte it hears, which drops a signing set-up made before it.
+    """
+    mav = ResyncingMAVLink(master, srcSystem=srcSystem, srcComponent=srcComponent)
+    mav.robust_parsing = True
+    master.mav = mav
+    master.WIRE_PROTOCOL_VERSION = "2.0"
+    master.first_byte = False
+    master.robust_parsing = True
+    return mav
+
+
 class FcLink:
     """A MAVLink connection to one flight controller.
 
@@ -73,19 +128,33 @@ class FcLink:
         Write a telemetry log of every message received and sent.
     signing_key : bytes, optional
         32-byte MAVLink 2 signing key.
+    connect_timeout_s : float
+        Keep trying to open the connection this long (a TCP server not listening yet).
+    master : pymavlink connection, optional
+        Use this connection instead of opening ``url`` (a replay, a test's byte stream).
+
+    Attributes
+    ----------
+    connected : bool
+        False while a TCP link is down (between the peer closing it and a reconnect).
+    reconnects : int
+        Successful reconnections so far.
     """
 
-    def __init__(self, url: str, tlog_path: str | Path | None = None, signing_key: bytes | None = None) -> None:
-        self.url = validate_fc_url(url)
-        device, baud = (url.split(",") + ["115200"])[:2] if _SERIAL_RE.match(url) else (url, "115200")
-        try:
-            self.master = mavutil.mavlink_connection(
-                device, baud=int(baud), source_system=1, source_component=COMPANION_COMPID,
-                dialect="ardupilotmega", autoreconnect=True, force_connected=url.startswith("udpout"),
-            )
-        except (OSError, ValueError) as exc:
-            raise LinkError(f"cannot open {url}: {exc}") from None
-        self.master.mav.robust_parsing = True
+    def __init__(self, url: str, tlog_path: str | Path | None = None, signing_key: bytes | None = None,
+                 connect_timeout_s: float = 0.0, master: Any | None = None) -> None:
+        self.url = url if master is not None else validate_fc_url(url)
+        self.master = master if master is not None else self._open(url, connect_timeout_s)
+        self._tcp = isinstance(self.master, mavutil.mavtcp)
+        if self._tcp:
+            # pymavlink would print, then retry connect() in a blocking loop inside recv();
+            # the link marks itself disconnected instead and reconnects on its own schedule.
+            self.master.handle_eof = self._on_disconnect
+            self.master.handle_disconnect = self._on_disconnect
+        _as_mavlink2(self.master, 1, COMPANION_COMPID)
+        self.connected = True
+        self.reconnects = 0
+        self._next_reconnect_s = 0.0
         self.fc_sysid: int | None = None
         self.fc_compid = 1
         self._tlog = open(tlog_path, "wb") if tlog_path else None  # noqa: SIM115 - closed in close()
@@ -95,19 +164,89 @@ class FcLink:
             self.master.setup_signing(signing_key, sign_outgoing=True)
         self.sent = 0
 
+    @staticmethod
+    def _open(url: str, connect_timeout_s: float) -> Any:
+        device, baud = (url.split(",") + ["115200"])[:2] if _SERIAL_RE.match(url) else (url, "115200")
+        deadline = time.monotonic() + connect_timeout_s
+        while True:
+            try:
+                with _connect_timeout(CONNECT_ATTEMPT_TIMEOUT_S):
+                    return mavutil.mavlink_connection(
+                        device, baud=int(baud), source_system=1, source_component=COMPANION_COMPID,
+                        dialect="ardupilotmega", autoreconnect=True, force_connected=url.startswith("udpout"),
+                        retries=0,
+                    )
+            except (OSError, ValueError) as exc:
+                if isinstance(exc, ValueError) or time.monotonic() >= deadline:
+                    raise LinkError(f"cannot open {url}: {exc}") from None
+                time.sleep(min(RECONNECT_PERIOD_S, max(0.0, deadline - time.monotonic())))
+
+    # -- connection state ----------------------------------------------------------
+    def _on_disconnect(self) -> None:
+        """The peer closed or reset the TCP connection (pymavlink's EOF/reset hooks)."""
+        if self.connected:
+            logger.warning("the flight controller closed the link %s; reconnecting", self.url)
+        self.connected = False
+        port = getattr(self.master, "port", None)
+        if port is not None:
+            try:
+                port.close()
+            except OSError:
+                pass
+            self.master.port = None
+        self._next_reconnect_s = time.monotonic() + RECONNECT_PERIOD_S
+
+    def _try_reconnect(self) -> bool:
+        now = time.monotonic()
+        if now < self._next_reconnect_s:
+            return False
+        self._next_reconnect_s = now + RECONNECT_PERIOD_S
+        try:
+            with _connect_timeout(CONNECT_ATTEMPT_TIMEOUT_S):
+                self.master.do_connect()  # one attempt (retries=0)
+        except OSError as exc:
+            logger.debug("reconnect to %s failed: %s", self.url, exc)
+            return False
+        self.master.fd = self.master.port.fileno()  # pymavlink's mavtcp forgets this
+        self.master.mav.buf = bytearray()  # bytes of the old connection
+        self.master.mav.buf_index = 0
+        self.master.mav.signing.stream_timestamps.clear()  # a rebooted autopilot signs from a new clock
+        self.connected = True
+        self.reconnects += 1
+        logger.warning("reconnected to the flight controller at %s", self.url)
+        return True
+
     # -- receiving ---------------------------------------------------------------
     def recv(self, timeout_s: float = 0.0) -> Any | None:
         """The next message, waiting at most ``timeout_s`` (0: do not wait)."""
+        if not self.connected and not self._try_reconnect():
+            if timeout_s > 0.0:
+                time.sleep(min(timeout_s, 0.01))
+            return None
         try:
             return self.master.recv_match(blocking=timeout_s > 0.0, timeout=timeout_s if timeout_s > 0.0 else None)
         except (OSError, ConnectionError) as exc:
             logger.debug("receive failed: %s", exc)
             return None
 
-    def wait_heartbeat(self, timeout_s: float = 10.0) -> Any:
+    def fileno(self) -> int | None:
+        """The descriptor to wait on for incoming bytes (None: none to wait on)."""
+        if not self.connected:
+            return None
+        fd = getattr(self.master, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def has_buffered(self) -> bool:
+        """Bytes already read from the port but not yet parsed (do not wait on the port)."""
+        mav = self.master.mav
+        return mav.buf_len() > 0 and mav.buf_len() >= mav.expected_length
+
+    def wait_heartbeat(self, timeout_s: float = 10.0, abort: Callable[[], bool] | None = None) -> Any:
         """Wait for the autopilot's heartbeat; learn its system id."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if abort is not None and abort():
+                raise LinkError("stopped while waiting for the flight controller")
             msg = self.recv(min(0.5, max(0.01, deadline - time.monotonic())))
             if msg is None or msg.get_type() != "HEARTBEAT":
                 continue
@@ -139,7 +278,13 @@ class FcLink:
 
     # -- sending -----------------------------------------------------------------------
     def send(self, msg: Any) -> None:
-        """Send a message built with ``self.master.mav.*_encode`` (logged in the tlog)."""
+        """Send a message built with ``self.master.mav.*_encode`` (logged in the tlog).
+
+        While a TCP link is down the message is dropped (what is sent is state, and the
+        runtime stops sending commands when the autopilot's heartbeat is lost).
+        """
+        if not self.connected:
+            return
         self.master.mav.send(msg)
         self.sent += 1
         if self._tlog is not None:
@@ -212,11 +357,28 @@ class FcLink:
 
     def close(self) -> None:
         try:
-            self.master.close()
+            if self.connected or not self._tcp:
+                self.master.close()
+        except OSError as exc:
+            logger.debug("closing %s: %s", self.url, exc)
         finally:
             if self._tlog is not None:
                 self._tlog.close()
                 self._tlog = None
+
+
+class _connect_timeout:
+    """Bound a blocking TCP connect() (pymavlink creates the socket without a timeout)."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+
+    def __enter__(self) -> None:
+        self._old = socket.getdefaulttimeout()
+        socket.setdefaulttimeout(self.timeout_s)
+
+    def __exit__(self, *exc: object) -> None:
+        socket.setdefaulttimeout(self._old)
 
 
 def _param_id(raw: Any) -> str:

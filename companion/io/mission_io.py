@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -44,6 +44,8 @@ class GeoMission:
     waypoints: tuple[GeoWaypoint, ...]
     home: GeoWaypoint | None = None
     source: str = ""
+    mission_id: int = 0  # the plan's id on the flight controller (MISSION_COUNT.opaque_id), 0: unknown
+    item_count: int = 0  # items on the flight controller, home included (0: from a file)
 
 
 def _waypoints_from_items(items: list[tuple[int, int, float, float, float, int]], source: str) -> GeoMission:
@@ -64,6 +66,21 @@ def _waypoints_from_items(items: list[tuple[int, int, float, float, float, int]]
     if not wps:
         raise MissionFileError(f"{source}: no NAV_WAYPOINT items after home")
     return GeoMission(tuple(wps), home, source)
+
+
+def _opaque_id(count_msg: Any) -> int:
+    """MISSION_COUNT.opaque_id (a MAVLink 2 extension at payload offset 5), 0 when absent.
+
+    pymavlink releases built from older definitions drop it; it is read from the frame.
+    """
+    value = getattr(count_msg, "opaque_id", None)
+    if value is not None:
+        return int(value)
+    buf = bytes(count_msg.get_msgbuf() or b"")
+    if len(buf) < 10 or buf[0] != 0xFD:
+        return 0
+    payload = buf[10:10 + buf[1]].ljust(9, b"\x00")
+    return int.from_bytes(payload[5:9], "little")
 
 
 def load_mission_file(path: str | Path) -> GeoMission:
@@ -146,4 +163,5 @@ def download_mission(link: Any, on_other: Callable[[Any], None] | None = None) -
         scale = 1e-7 if item.get_type() == "MISSION_ITEM_INT" else 1.0
         items.append((int(item.seq), int(item.command), float(item.param2), item.x * scale, item.y * scale, int(item.frame)))
     link.send(mav.mission_ack_encode(*target, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION))
-    return _waypoints_from_items(items, "flight controller")
+    geo = _waypoints_from_items(items, "flight controller")
+    return replace(geo, mission_id=_opaque_id(count_msg), item_count=int(count_msg.count))

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink import mavutil
 
 from companion.io.params import SCHEMA, THRUST_KEYS, CompanionParams, ParamsError, params_from_mapping
@@ -45,12 +46,27 @@ def param_value(params: CompanionParams, section: str, key: str) -> float:
     return float(getattr(stage, key))
 
 
+def from_float32(value: float) -> float:
+    """The decimal a ground station meant: the shortest one that rounds to the same float32.
+
+    PARAM_SET carries a float32, so 0.7 arrives as 0.699999988079071; without this the
+    params file would keep that, and a later read would show it.
+    """
+    if not math.isfinite(value):
+        return value
+    f32 = np.float32(value)
+    if not np.isfinite(f32):
+        return value
+    return float(np.format_float_positional(f32, unique=True, trim="-"))
+
+
 def apply_set(params: CompanionParams, name: str, value: float) -> CompanionParams:
     """Validate one ground-station set and return the new parameters (ParamsError if refused)."""
     entry = BY_NAME.get(name)
     if entry is None:
         raise ParamsError("<ground station>", None, f"unknown parameter {name}")
     _, section, key, kind = entry
+    value = from_float32(value)
     if not math.isfinite(value):
         raise ParamsError("<ground station>", None, f"{name} must be finite, got {value}")
     if kind == "int" and value != int(value):
@@ -139,7 +155,7 @@ class ParamServer:
         else:
             self.set_params(new)
             _, section, key, kind_ = BY_NAME[name]
-            logger.info("parameter %s set to %g", name, float(msg.param_value))
+            logger.info("parameter %s set to %g", name, from_float32(float(msg.param_value)))
             if self.path is not None:
                 try:
                     value = param_value(new, section, key)

@@ -6,11 +6,17 @@ loop stamps each item with the flight controller's clock when it takes it, so th
 see one time base.  The LiDAR's clockwise device angles become the paper's
 counter-clockwise convention here, once, with :func:`companion.frames.cw_bearings_to_ccw_deg`.
 A thread that loses its device keeps retrying; the loop's failsafes see the silence.
+
+Each thread pokes a :class:`Waker` when it has put something, so the loop can sleep in
+one ``select()`` on the MAVLink link and the waker together and wake at once for either:
+the latency from a scan to the command does not depend on a polling period.
 """
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import select
 import threading
 import time
 from dataclasses import dataclass
@@ -24,6 +30,44 @@ from companion.perception.obstacles import sort_beams
 logger = logging.getLogger(__name__)
 
 
+class Waker:
+    """A self-pipe: threads :meth:`notify`, the loop waits in :meth:`wait_readable`."""
+
+    def __init__(self) -> None:
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        os.set_blocking(self._w, False)
+
+    def notify(self) -> None:
+        try:
+            os.write(self._w, b"\x00")
+        except (BlockingIOError, OSError):  # full (the loop is awake anyway) or closed
+            pass
+
+    def wait_readable(self, fd: int | None, timeout_s: float) -> bool:
+        """Until ``fd`` is readable or :meth:`notify` was called, at most ``timeout_s``."""
+        fds = [self._r] if fd is None else [self._r, fd]
+        try:
+            ready, _, _ = select.select(fds, [], [], timeout_s)
+        except (OSError, ValueError):  # fd closed under us (a link being reopened)
+            time.sleep(min(timeout_s, 0.001))
+            return False
+        if self._r in ready:
+            try:
+                while os.read(self._r, 512):
+                    pass
+            except (BlockingIOError, OSError):
+                pass
+        return bool(ready)
+
+    def close(self) -> None:
+        for fd in (self._r, self._w):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
 @dataclass(frozen=True)
 class ScanItem:
     arrival_s: float  # host monotonic time, for latency figures
@@ -34,9 +78,10 @@ class ScanItem:
 class _SensorThread(threading.Thread):
     name_prefix = "sensor"
 
-    def __init__(self, path: str, maxsize: int = 8) -> None:
+    def __init__(self, path: str, maxsize: int = 8, waker: Waker | None = None) -> None:
         super().__init__(name=f"{self.name_prefix}:{path}", daemon=True)
         self.path = path
+        self.waker = waker
         self.items: queue.Queue[Any] = queue.Queue(maxsize=maxsize)
         self._stop_event = threading.Event()
         self.errors = 0
@@ -54,6 +99,21 @@ class _SensorThread(threading.Thread):
             except queue.Empty:
                 pass
             self.items.put_nowait(item)
+        if self.waker is not None:
+            self.waker.notify()
+
+    def pending(self) -> bool:
+        """Whether an item waits (cheap: for the loop to check between messages)."""
+        return not self.items.empty()
+
+    def newest(self) -> Any | None:
+        """The newest item, dropping older ones (None: nothing new)."""
+        item = None
+        while True:
+            try:
+                item = self.items.get_nowait()
+            except queue.Empty:
+                return item
 
     def drain(self) -> list[Any]:
         out = []

@@ -295,6 +295,42 @@ def _segment_stats(rv: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.n
     return first, counts, means, maxdev
 
 
+def obstacle_beam_mask(rec: Recognition) -> np.ndarray:
+    """Which prepared beams belong to a recognised obstacle (bool, one per beam)."""
+    n = rec.angles_deg.size
+    if rec.first_pos.size == 0:
+        return np.zeros(n, dtype=bool)
+    marks = np.bincount(rec.first_pos, minlength=n + 1) - np.bincount(rec.last_pos + 1, minlength=n + 1)
+    return np.cumsum(marks[:-1]) > 0
+
+
+def obstacle_points(rec: Recognition, max_range_m: float, bin_deg: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The returns of recognised obstacles within ``max_range_m``, thinned for dense scans.
+
+    Beyond the paper: the planner's hull checks work on these points.  A scan finer than
+    ``bin_deg`` keeps the nearest return in each sector ``[k - 1/2, k + 1/2)·bin_deg``,
+    placed at the sector's centre ``k·bin_deg``, so the cost does not grow with the beam
+    count; a user that needs to be conservative widens each point by ``bin_deg / 2``.
+
+    Returns
+    -------
+    (angles_ccw_deg, ranges_m)
+        Unwrapped angles counter-clockwise from the bow (ascending) and ranges, m.
+    """
+    keep = obstacle_beam_mask(rec)
+    keep &= rec.ranges_m <= max_range_m  # NaN compares False
+    a = rec.angles_deg[keep]
+    r = rec.ranges_m[keep]
+    if rec.spacing_deg >= bin_deg or a.size < 2:
+        return a, r
+    idx = np.floor(a * (1.0 / bin_deg) + 0.5).astype(np.int64)  # sectors centred on multiples of bin_deg
+    new_bin = np.empty(idx.size, dtype=bool)
+    new_bin[0] = True
+    np.not_equal(idx[1:], idx[:-1], out=new_bin[1:])
+    starts = new_bin.nonzero()[0]
+    return idx[starts] * bin_deg, np.minimum.reduceat(r, starts)
+
+
 def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
     """Distance ahead to the nearest obstacle point inside the boat's straight-ahead corridor.
 
@@ -310,11 +346,7 @@ def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
     """
     if rec.first_pos.size == 0:
         return None
-    n = rec.angles_deg.size
-    marks = np.zeros(n + 1, dtype=np.int32)
-    np.add.at(marks, rec.first_pos, 1)
-    np.add.at(marks, rec.last_pos + 1, -1)
-    on_obstacle = np.cumsum(marks[:-1]) > 0
+    on_obstacle = obstacle_beam_mask(rec)
     th = np.radians(rec.angles_deg[on_obstacle])
     r = rec.ranges_m[on_obstacle]
     x = r * np.cos(th)

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 
 class MissionError(ValueError):
     """An empty mission, a bad waypoint or a bad radius."""
@@ -53,6 +55,65 @@ def bearing_to_deg(north_m: float, east_m: float, target_north_m: float, target_
     return bearing % 360.0
 
 
+def los_bearing_deg(start_north_m: float, start_east_m: float, north_m: float, east_m: float,
+                    target_north_m: float, target_east_m: float, lookahead_m: float) -> float:
+    """Line-of-sight bearing along the leg from a start point to a target (beyond the paper).
+
+    The boat is projected onto the leg; it steers at the point ``lookahead_m`` farther
+    along the leg, or at the target itself once that point would lie beyond it (Fossen
+    2011, section 10.3.2, the lookahead-based LOS).  Off the leg by a cross-track
+    distance ``e``, this points back toward the leg at ``atan(e / lookahead)``, so the boat
+    does not wander away from the straight line between its waypoints.  A zero-length leg
+    or ``lookahead_m <= 0`` gives the plain bearing of eq. 5.
+
+    Returns
+    -------
+    float
+        Bearing clockwise from north in [0, 360).
+    """
+    dn, de = target_north_m - start_north_m, target_east_m - start_east_m
+    leg = math.hypot(dn, de)
+    if leg <= 0.0 or lookahead_m <= 0.0:
+        return bearing_to_deg(north_m, east_m, target_north_m, target_east_m)
+    un, ue = dn / leg, de / leg
+    along = (north_m - start_north_m) * un + (east_m - start_east_m) * ue
+    ahead = along + lookahead_m
+    if ahead >= leg:
+        return bearing_to_deg(north_m, east_m, target_north_m, target_east_m)
+    return bearing_to_deg(north_m, east_m, start_north_m + ahead * un, start_east_m + ahead * ue)
+
+
+def fence_points_ccw(polygon_ned_m: tuple[tuple[float, float], ...], north_m: float, east_m: float,
+                     heading_deg: float, reach_m: float, spacing_m: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Points along a keep-in polygon's edges, as a scanner at the boat would see them.
+
+    Each edge is sampled every ``spacing_m`` (a loop over the edges, vectorised along
+    each); the points within ``reach_m`` of the boat are returned as angles
+    counter-clockwise from the bow (the LiDAR's convention) and ranges, so the planner can
+    treat the fence like the returns of a wall.
+
+    Returns
+    -------
+    (angles_ccw_deg, ranges_m) : arrays (P,)
+    """
+    if not polygon_ned_m:
+        return np.empty(0), np.empty(0)
+    pts = []
+    n = len(polygon_ned_m)
+    for i in range(n):
+        (n1, e1), (n2, e2) = polygon_ned_m[i], polygon_ned_m[(i + 1) % n]
+        length = math.hypot(n2 - n1, e2 - e1)
+        k = max(2, int(math.ceil(length / spacing_m)) + 1)
+        u = np.linspace(0.0, 1.0, k)
+        pts.append(np.column_stack((n1 + u * (n2 - n1), e1 + u * (e2 - e1))))
+    p = np.concatenate(pts)
+    dn, de = p[:, 0] - north_m, p[:, 1] - east_m
+    rng = np.hypot(dn, de)
+    near = rng <= reach_m
+    bearing = np.degrees(np.arctan2(de[near], dn[near]))  # clockwise from north
+    return (-(bearing - heading_deg) + 180.0) % 360.0 - 180.0, rng[near]
+
+
 def distance_m(north_m: float, east_m: float, target_north_m: float, target_east_m: float) -> float:
     """Horizontal distance between two local NED points."""
     return math.hypot(target_north_m - north_m, target_east_m - east_m)
@@ -68,13 +129,24 @@ def has_arrived(north_m: float, east_m: float, waypoint: Waypoint, default_radiu
 
 @dataclass(frozen=True, slots=True)
 class Mission:
-    """An ordered list of waypoints."""
+    """An ordered list of waypoints, and optionally a keep-in polygon (a geofence).
+
+    ``keep_in_ned_m``: vertices (north, east) of a polygon the boat must stay inside,
+    local NED, m -- a course's side lines, which no sensor sees; empty when there is
+    none.  The planner ``ours`` keeps the hull off its edges like off an obstacle.
+    """
 
     waypoints: tuple[Waypoint, ...]
+    keep_in_ned_m: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.waypoints) == 0:
             raise MissionError("a mission needs at least one waypoint")
+        if self.keep_in_ned_m and len(self.keep_in_ned_m) < 3:
+            raise MissionError(f"a keep-in polygon needs at least 3 vertices, got {self.keep_in_ned_m!r}")
+        for vertex in self.keep_in_ned_m:
+            if len(vertex) != 2 or not all(math.isfinite(v) for v in vertex):
+                raise MissionError(f"keep-in vertices must be finite (north, east) pairs, got {vertex!r}")
 
     @classmethod
     def from_points(cls, points_ned_m, radius_m: float | None = None) -> "Mission":

@@ -21,12 +21,25 @@ obstacle, so no zone and no heading passes through it.  A zone edge at the unsee
 has no obstacle distance (``None``); for eq. 11 it takes the distance of the zone's other
 edge, which puts the heading midway between a known and an unknown side.
 
+Beyond the paper (``planner = "ours"``), the heading is chosen among candidate headings
+by a **swept-hull check**: the hull rectangle, turned to the candidate heading where it
+stands and then moved straight ahead for a look-ahead distance, must keep a margin from
+every recognised obstacle return.  The check is graded in levels (a wide margin over a
+long look-ahead down to a thin margin over a short one); the highest level any candidate
+reaches wins, and among those the candidate nearest the goal bearing, with hysteresis
+against the previous choice.  Each return blocks a few intervals of headings, computed in
+closed form, which are rasterised onto the candidate grid with one ``bincount``: no
+Python loop over beams or candidates.  The planner also gives a speed limit: the free
+distance ahead of the bow over a time to collision, and a crawl when the hull is close
+to anything in any direction.
+
 Angles here are counter-clockwise from the bow (the LiDAR's convention, unwrapped:
 ``end_ccw_deg >= start_ccw_deg``); :func:`companion.frames.ccw_from_bow_to_cw_bearing_deg`
 turns the chosen angle into a clockwise bearing.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -34,9 +47,11 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from companion.frames import ccw_from_bow_to_cw_bearing_deg
-from companion.perception.obstacles import Obstacle, ObstacleParams, Recognition, recognise_obstacles
+from companion.perception.obstacles import Obstacle, ObstacleParams, Recognition, obstacle_points, recognise_obstacles
 
 HeadingWeighting = Literal["text", "printed"]
+_DEG = 180.0 / math.pi
+CRUISE_SPEED_M_S = 1.5  # Table 5: 60 % thrust; the proximity limit rises to this at slow_clearance_m
 
 
 class ZoneParamsError(ValueError):
@@ -48,19 +63,51 @@ class ZoneParams:
     """Safety-zone parameters.
 
     ``planner = "paper"`` is section 3.4 as written: the widest zone, heading by eq. 11.
-    ``planner = "ours"`` keeps the zones and adds what a boat needs: a zone is usable
-    only if the hull fits through it (each edge is moved inward by
-    asin(clearance_m / d_edge), and nothing may be left), the usable zone nearest the
-    goal bearing is chosen (the widest when there is no goal), the heading is the goal
-    bearing clamped into the usable part of the zone (eq. 11 clamped without a goal), and
-    the previous choice is kept unless another zone is better by ``hysteresis_deg``.
+
+    ``planner = "ours"`` keeps the zones (eq. 10) and chooses the heading by the
+    swept-hull check of the module docstring.  Level ``i`` of ``margin_levels`` asks for
+    a margin from ``min_margin_m`` up to ``margin_m`` between the hull outline and every
+    obstacle return while the hull moves straight for ``min_lookahead_m`` up to
+    ``lookahead_m`` (never past the goal).  A candidate heading (every
+    ``heading_step_deg``, plus the goal bearing and the previous choice) also needs the
+    hull to be able to turn to it where it stands, the shorter way and on by
+    ``turn_overshoot`` of the turn (the heading loop overshoots), keeping
+    ``min_margin_m``.  The cheapest candidate wins: the angle to the goal bearing (eq. 11
+    of the widest zone without a goal), plus ``level_penalty_deg`` per level short of the
+    strongest, plus ``turn_weight`` times the turn from the bow, plus a switching cost of
+    half the angle to the previous choice, at most ``hysteresis_deg``.
+
+    The speed limit is ``(free distance ahead of the bow - stop_gap_m) / ttc_s``, the
+    free distance measured in a corridor of half width ``clearance_m``; it falls to
+    ``min_speed_m_s`` as the hull's clearance in any direction falls from
+    ``slow_clearance_m`` to ``stop_clearance_m``.  The goal bearing given to ``ours``
+    follows the mission leg by line of sight, ``los_lookahead_m`` ahead
+    (:func:`companion.planning.guidance.los_bearing_deg`; 0: straight at the waypoint).
+
+    ``clearance_m`` (half the hull width plus 0.15 m) is that corridor's half width, and
+    moves zone edges in for :func:`usable_interval`.
     """
 
     detection_range_m: float = 5.0
     heading_weighting: HeadingWeighting = "text"
     planner: str = "ours"
     clearance_m: float = 0.47  # half the hull width (0.32 m, Table 1) plus 0.15 m
-    hysteresis_deg: float = 10.0
+    hysteresis_deg: float = 30.0
+    margin_m: float = 0.40
+    min_margin_m: float = 0.05
+    lookahead_m: float = 6.0
+    min_lookahead_m: float = 1.0
+    margin_levels: int = 6
+    heading_step_deg: float = 2.0
+    level_penalty_deg: float = 30.0
+    turn_weight: float = 0.25
+    turn_overshoot: float = 0.3
+    los_lookahead_m: float = 8.0
+    ttc_s: float = 1.5
+    stop_gap_m: float = 0.3
+    slow_clearance_m: float = 0.6
+    stop_clearance_m: float = 0.15
+    min_speed_m_s: float = 0.3
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.detection_range_m) and self.detection_range_m > 0.0):
@@ -73,6 +120,33 @@ class ZoneParams:
             raise ZoneParamsError(f"clearance_m must be >= 0, got {self.clearance_m}")
         if not (math.isfinite(self.hysteresis_deg) and self.hysteresis_deg >= 0.0):
             raise ZoneParamsError(f"hysteresis_deg must be >= 0, got {self.hysteresis_deg}")
+        if not (math.isfinite(self.min_margin_m) and 0.0 <= self.min_margin_m <= self.margin_m < math.inf):
+            raise ZoneParamsError(f"need 0 <= min_margin_m <= margin_m, got {self.min_margin_m}, {self.margin_m}")
+        if not (math.isfinite(self.lookahead_m) and 0.0 < self.min_lookahead_m <= self.lookahead_m):
+            raise ZoneParamsError(f"need 0 < min_lookahead_m <= lookahead_m, got {self.min_lookahead_m}, {self.lookahead_m}")
+        if not 1 <= self.margin_levels <= 16:
+            raise ZoneParamsError(f"margin_levels must be within 1..16, got {self.margin_levels}")
+        if not (math.isfinite(self.heading_step_deg) and 0.1 <= self.heading_step_deg <= 10.0
+                and abs(360.0 / self.heading_step_deg - round(360.0 / self.heading_step_deg)) < 1e-9):
+            raise ZoneParamsError(f"heading_step_deg must divide 360 and lie in 0.1..10, got {self.heading_step_deg}")
+        for name in ("level_penalty_deg", "turn_weight", "turn_overshoot", "los_lookahead_m", "ttc_s", "stop_gap_m", "slow_clearance_m", "stop_clearance_m", "min_speed_m_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ZoneParamsError(f"{name} must be >= 0, got {value}")
+        if self.ttc_s <= 0.0:
+            raise ZoneParamsError(f"ttc_s must be > 0, got {self.ttc_s}")
+        if self.stop_clearance_m >= self.slow_clearance_m:
+            raise ZoneParamsError(
+                f"stop_clearance_m ({self.stop_clearance_m}) must be below slow_clearance_m ({self.slow_clearance_m})")
+
+    @property
+    def levels(self) -> tuple[tuple[float, float], ...]:
+        """The (margin_m, lookahead_m) of each check level, from the weakest to the strongest."""
+        n = self.margin_levels
+        if n == 1:
+            return ((self.margin_m, self.lookahead_m),)
+        return tuple((self.min_margin_m + (self.margin_m - self.min_margin_m) * i / (n - 1),
+                      self.min_lookahead_m + (self.lookahead_m - self.min_lookahead_m) * i / (n - 1)) for i in range(n))
 
 
 class SafetyZone(NamedTuple):
@@ -104,6 +178,12 @@ class ScanPlan:
     desired_ccw_deg: float | None  # unwrapped, inside the chosen zone
     desired_bearing_deg: float | None  # clockwise from the bow, in (-180, 180]
     nearest_obstacle_m: float | None  # closest return of an obstacle in range
+    # planner "ours" only (None for the paper's):
+    level: int | None = None  # check level the chosen heading passes (0 = weakest); -1: none
+    level_margin_m: float | None = None  # its margin between hull and obstacles
+    ahead_free_m: float | None = None  # free distance ahead of the bow (None: nothing ahead)
+    hull_clearance_m: float | None = None  # hull outline to the nearest return, any direction
+    speed_limit_m_s: float | None = None  # None: no limit
 
     @property
     def obstacles(self) -> tuple[Obstacle, ...]:
@@ -226,6 +306,9 @@ def plan_scan(
     goal_ccw_deg: float | None = None,
     prefer_ccw_deg: float | None = None,
     goal_distance_m: float | None = None,
+    hull_length_m: float = 1.2,
+    hull_width_m: float = 0.64,
+    fence_points: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> ScanPlan:
     """Recognition, safety zones, the chosen zone and its heading, for one scan.
 
@@ -240,7 +323,13 @@ def plan_scan(
     goal_distance_m : float, optional
         Distance to the goal (``ours``): obstacles beyond the goal (plus the clearance)
         do not bound zones, so a wall behind the last waypoint does not turn the boat
-        away from it.
+        away from it, and the swept hull is not moved past the goal.
+    hull_length_m, hull_width_m : float
+        The hull rectangle (``ours``), centred on the scanner; Table 1 by default.
+    fence_points : (angles_ccw_deg, ranges_m), optional
+        Points of a keep-in line no sensor sees
+        (:func:`companion.planning.guidance.fence_points_ccw`); ``ours`` keeps the swept
+        hull and the speed limit off them like off returns.  They bound no zone.
     """
     rec = recognise_obstacles(angles_ccw_deg, ranges_m, obstacle_params)
     detect = zone_params.detection_range_m
@@ -256,25 +345,269 @@ def plan_scan(
         desired_ccw = zone_heading_ccw_deg(zones[chosen], zone_params.heading_weighting)
         return ScanPlan(rec, in_range, zones, chosen, desired_ccw, ccw_from_bow_to_cw_bearing_deg(desired_ccw), nearest)
 
-    best: tuple[float, float, int, float] | None = None  # (cost, -width, index, heading)
-    keep: tuple[float, int, float] | None = None
-    for i, z in enumerate(zones):
-        lo, hi = usable_interval(z, zone_params.clearance_m, detect)
-        if lo > hi:
-            continue  # the hull does not fit through
-        if goal_ccw_deg is None:
-            heading = min(max(zone_heading_ccw_deg(z, zone_params.heading_weighting), lo), hi)
-            cost = -(hi - lo)
-        else:
-            cost, heading = _distance_to_interval(goal_ccw_deg, lo, hi)
-        candidate = (cost, -(hi - lo), i, heading)
-        if best is None or candidate[:2] < best[:2]:
-            best = candidate
-        if prefer_ccw_deg is not None and _distance_to_interval(prefer_ccw_deg, lo, hi)[0] == 0.0:
-            keep = (cost, i, heading)
-    if best is None:
-        return ScanPlan(rec, in_range, zones, None, None, None, nearest)
-    cost, _, chosen, heading = best
-    if keep is not None and keep[1] != chosen and keep[0] <= cost + zone_params.hysteresis_deg:
-        cost, chosen, heading = keep
-    return ScanPlan(rec, in_range, zones, chosen, heading, ccw_from_bow_to_cw_bearing_deg(heading), nearest)
+    return _plan_ours(rec, in_range, zones, nearest, zone_params, goal_ccw_deg, prefer_ccw_deg, goal_distance_m,
+                      hull_length_m, hull_width_m, fence_points)
+
+
+def swept_hull_blocked_deg(
+    angles_ccw_deg: np.ndarray,
+    ranges_m: np.ndarray,
+    half_widths_m: np.ndarray,
+    fronts_m: np.ndarray,
+    backs_m: np.ndarray | float,
+    spread_deg: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Headings along which a swept hull touches a point, as intervals (closed form).
+
+    The hull, widened to the half width ``w``, stands at the origin turned to a heading
+    θ and moves straight along θ: it covers ``-back <= x' <= front`` and ``|y'| <= w``
+    in the frame of θ.  A point at range ``r`` and angle ``φ`` lies at ``δ = φ - θ`` in
+    that frame, and is covered when
+
+    - ahead (``|δ| <= 90°``): ``r·sin|δ| <= w`` and ``r·cos δ <= front``, i.e.
+      ``γ <= |δ| <= β`` with ``β = asin(min(1, w/r))`` and ``γ = acos(min(1, front/r))``:
+      the intervals ``[φ - β, φ - γ]`` and ``[φ + γ, φ + β]`` of θ;
+    - behind: with ``δ' = 180° - |δ|``, ``r·cos δ' <= back`` and ``r·sin δ' <= w``,
+      i.e. ``acos(min(1, back/r)) <= δ' <= β``, which needs ``r² <= back² + w²``: two
+      more intervals about ``φ + 180°``.
+
+    Parameters
+    ----------
+    angles_ccw_deg, ranges_m : array (K,)
+        The points, counter-clockwise from the bow, and their ranges, m.
+    half_widths_m, fronts_m : array (L,)
+        Per row: half width of the swept hull and its front end (look-ahead plus half
+        the hull length, plus the margin), m.
+    backs_m : array (L,) or float
+        Per row: the stern behind the hull's centre (half the hull length, plus the
+        margin), m.
+    spread_deg : float
+        Each point stands for any point at its range within ``±spread_deg`` of its angle
+        (a thinned scan): every interval is widened by that much.
+
+    Returns
+    -------
+    (lo_deg, hi_deg, valid) : arrays (L, J)
+        Interval bounds in degrees counter-clockwise from the bow (unwrapped; lo <= hi
+        where valid): the two ahead intervals of every point, then the two behind
+        intervals of the points close enough to have them.
+    """
+    r = np.maximum(np.asarray(ranges_m, dtype=float), 1e-9)
+    phi = np.asarray(angles_ccw_deg, dtype=float)
+    w = np.asarray(half_widths_m, dtype=float)[:, None]
+    front = np.asarray(fronts_m, dtype=float)[:, None]
+    inv_r = 1.0 / r
+    beta = np.arcsin(np.minimum(w * inv_r, 1.0))  # (L, K); 90° when r <= w
+    beta *= _DEG
+    beta += spread_deg
+    gamma = np.arccos(np.minimum(front * inv_r, 1.0))  # 0° when r <= front
+    gamma *= _DEG
+    if spread_deg:
+        gamma -= spread_deg
+        np.maximum(gamma, 0.0, out=gamma)
+    lo = np.concatenate((phi - beta, phi + gamma), axis=1)
+    hi = np.concatenate((phi - gamma, phi + beta), axis=1)
+    ok = gamma <= beta
+    valid = np.concatenate((ok, ok), axis=1)
+    back = np.broadcast_to(np.asarray(backs_m, dtype=float), (w.shape[0],))[:, None]
+    near = r * r <= float((back * back + w * w).max())
+    if near.any():
+        rn, bn = r[near], beta[:, near]
+        lower = np.maximum(np.degrees(np.arccos(np.minimum(1.0, back / rn))) - spread_deg, 0.0)
+        behind = phi[near] + 180.0
+        okb = lower <= bn
+        lo = np.concatenate((lo, behind - bn, behind + lower), axis=1)
+        hi = np.concatenate((hi, behind - lower, behind + bn), axis=1)
+        valid = np.concatenate((valid, okb, okb), axis=1)
+    return lo, hi, valid
+
+
+def rasterise_free(lo_deg: np.ndarray, hi_deg: np.ndarray, valid: np.ndarray, step_deg: float) -> np.ndarray:
+    """Grid headings ``k·step`` (k = 0..M-1, CCW from the bow) that no interval touches.
+
+    Conservative: a grid heading stands for the sector ``±step/2`` about it, and is not
+    free when any valid interval of its row overlaps that sector.  One ``bincount`` of
+    interval starts and ends for all rows, and a cumulative sum.
+
+    Parameters
+    ----------
+    lo_deg, hi_deg, valid : arrays (L, J)
+        Intervals per row.
+    step_deg : float
+        Grid step; 360 / step_deg = M must be an integer.
+
+    Returns
+    -------
+    np.ndarray of bool, shape (L, M)
+    """
+    rows = lo_deg.shape[0]
+    m = int(round(360.0 / step_deg))
+    inv = 1.0 / step_deg
+    k0 = np.ceil(lo_deg * inv - 0.5)
+    span = np.floor(hi_deg * inv + 0.5)
+    span -= k0
+    np.minimum(span, m - 1, out=span)
+    span[~valid] = -1.0  # -1: start and stop cancel
+    k0 %= m
+    k0 += (np.arange(rows) * (2 * m + 1))[:, None]
+    span += k0
+    span += 1.0
+    size = rows * (2 * m + 1)
+    marks = np.bincount(k0.astype(np.int64).ravel(), minlength=size)
+    marks -= np.bincount(span.astype(np.int64).ravel(), minlength=size)
+    count = marks.reshape(rows, 2 * m + 1).cumsum(axis=1)
+    return (count[:, :m] + count[:, m:2 * m]) == 0
+
+
+def turn_reachable(free_in_place: np.ndarray, overshoot: float = 0.0) -> np.ndarray:
+    """Grid headings the hull can turn to where it stands, the shorter way round.
+
+    ``free_in_place[k]``: the hull turned in place to the grid heading ``k·step`` keeps
+    its margin.  A heading ``j`` bins away is reachable when every grid heading from the
+    bow (k = 0) toward it, the shorter way, for ``j + ceil(overshoot·j)`` bins (a heading
+    controller overshoots), is free.  When the bow itself is not free (the hull is
+    already too close), every heading counts as reachable: there is nothing to keep.
+    """
+    m = free_in_place.size
+    if not free_in_place[0]:
+        return np.ones(m, dtype=bool)
+    half = m // 2
+    ccw = np.logical_and.accumulate(free_in_place[1:])  # ccw[j - 1]: bins 1 .. j all free
+    cw = np.logical_and.accumulate(free_in_place[:0:-1])  # cw[j - 1]: bins m-1 .. m-j all free
+    j = np.arange(1, half + 1)
+    reach = np.minimum(j + np.ceil(overshoot * j).astype(np.int64), m - 1) - 1
+    ok = np.empty(m, dtype=bool)
+    ok[0] = True
+    ok[1:half + 1] = ccw[reach]  # counter-clockwise turns of 1 .. half bins
+    ok[:half:-1] = cw[reach[: m - half - 1]]  # clockwise turns of 1 .. m - half - 1 bins
+    return ok
+
+
+@functools.lru_cache(maxsize=16)
+def _level_arrays_cached(zp: ZoneParams) -> tuple[np.ndarray, np.ndarray]:
+    lv = np.array(zp.levels)
+    margins, looks = lv[:, 0].copy(), lv[:, 1].copy()
+    margins.setflags(write=False)
+    looks.setflags(write=False)
+    return margins, looks
+
+
+def _level_arrays(zp: ZoneParams) -> tuple[np.ndarray, np.ndarray]:
+    """(margins_m, lookaheads_m) of the levels, weakest first (read-only, cached per params)."""
+    return _level_arrays_cached(zp)
+
+
+def _angle_apart_deg(a: np.ndarray | float, b: float) -> np.ndarray:
+    return np.abs((np.asarray(a) - b + 180.0) % 360.0 - 180.0)
+
+
+def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, ...], nearest: float | None,
+               zp: ZoneParams, goal_ccw_deg: float | None, prefer_ccw_deg: float | None,
+               goal_distance_m: float | None, hull_length_m: float, hull_width_m: float,
+               fence_points: tuple[np.ndarray, np.ndarray] | None = None) -> ScanPlan:
+    """The swept-hull heading choice and the speed limit (see :class:`ZoneParams`)."""
+    half_l, half_w = 0.5 * hull_length_m, 0.5 * hull_width_m
+    n_levels = zp.margin_levels
+    margins, looks = _level_arrays(zp)
+    if goal_distance_m is not None:
+        looks = np.minimum(looks, max(goal_distance_m, 0.0))
+    # Farther returns can neither touch a swept hull nor matter to the speed limit.
+    reach = max(float(looks[-1]) + half_l + half_w + zp.margin_m, zp.slow_clearance_m + half_l + half_w,
+                half_l + zp.stop_gap_m + zp.ttc_s * CRUISE_SPEED_M_S)
+    step = zp.heading_step_deg
+    pa, pr = obstacle_points(rec, reach, step)
+    spread = 0.5 * step if rec.spacing_deg < step else 0.0
+    if fence_points is not None and len(fence_points[0]):
+        fa, fr = np.asarray(fence_points[0], dtype=float), np.asarray(fence_points[1], dtype=float)
+        keep = fr <= reach
+        pa, pr = np.concatenate((pa, fa[keep])), np.concatenate((pr, fr[keep]))
+    m = int(round(360.0 / step))
+    seen_lo = seen_width = None
+    if not rec.full_circle:
+        # The unseen sector is unknown: no heading into it, and its arc counts as an
+        # obstacle at the detection range (as an unseen zone edge does in eq. 11).
+        seen_lo = float(rec.angles_deg[0])
+        seen_width = float(rec.angles_deg[-1]) - seen_lo
+        arc = np.arange(seen_lo + seen_width, seen_lo + 360.0 + 0.5 * step, step)
+        pa = np.concatenate((pa, arc))
+        pr = np.concatenate((pr, np.full(arc.size, zp.detection_range_m)))
+
+    # Where to go without obstacles: the goal, or eq. 11 in the widest zone.
+    target = goal_ccw_deg
+    if target is None:
+        widest = max(range(len(zones)), key=lambda j: zones[j].width_deg)
+        target = zone_heading_ccw_deg(zones[widest], zp.heading_weighting)
+
+    if pa.size:
+        # Rows: the levels, then the hull turned where it stands (no look-ahead).
+        # The level's margin abeam and ahead of the swept hull; astern, where the boat
+        # already is, the thinnest margin.
+        pad = np.append(margins, zp.min_margin_m)
+        lo, hi, valid = swept_hull_blocked_deg(pa, pr, half_w + pad, np.append(looks, 0.0) + half_l + pad,
+                                               half_l + zp.min_margin_m, spread)
+        free = rasterise_free(lo, hi, valid, step)
+        level_of = np.where(turn_reachable(free[n_levels], zp.turn_overshoot), free[:n_levels].sum(axis=0) - 1, -1)
+    else:
+        level_of = np.full(m, n_levels - 1)
+    if seen_lo is not None:
+        level_of[(np.arange(m) * step - seen_lo) % 360.0 > seen_width] = -1
+        pa, pr = pa[: pa.size - arc.size], pr[: pr.size - arc.size]  # the hull distances use real returns only
+    ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m)
+    limit = _speed_limit_m_s(ahead, clear_now, zp)
+    if level_of.max() < 0:
+        return ScanPlan(rec, in_range, zones, None, None, None, nearest, -1, None, ahead, clear_now, limit)
+
+    # Each grid heading stands for its sector (a free grid heading means its whole sector
+    # is free); the goal's and the previous choice's sectors stand for those exact headings.
+    cand = np.arange(m) * step
+    for exact in (target, prefer_ccw_deg):
+        if exact is not None:
+            cand[int(round(exact / step)) % m] = exact
+    cost = _angle_apart_deg(cand, target) + zp.level_penalty_deg * (n_levels - 1 - level_of)
+    if zp.turn_weight:
+        cost += zp.turn_weight * _angle_apart_deg(cand, 0.0)  # turning costs time and room
+    if prefer_ccw_deg is not None:
+        cost += np.minimum(zp.hysteresis_deg, 0.5 * _angle_apart_deg(cand, prefer_ccw_deg))
+    cost[level_of < 0] = np.inf
+    k = int(np.argmin(cost))
+    heading = signed_bearing_ccw(float(cand[k]))
+    chosen = None
+    for j, z in enumerate(zones):  # a loop over zones, not beams
+        if (heading - z.start_ccw_deg) % 360.0 <= z.width_deg:
+            chosen = j
+            break
+    top = int(level_of[k])
+    return ScanPlan(rec, in_range, zones, chosen, heading, ccw_from_bow_to_cw_bearing_deg(heading), nearest,
+                    top, float(margins[top]), ahead, clear_now, limit)
+
+
+def signed_bearing_ccw(angle_ccw_deg: float) -> float:
+    """An angle counter-clockwise from the bow, wrapped to (-180, 180]."""
+    wrapped = -((-angle_ccw_deg + 180.0) % 360.0 - 180.0)
+    return 0.0 if wrapped == 0.0 else float(wrapped)
+
+
+def _hull_distances(pa: np.ndarray, pr: np.ndarray, half_l: float, half_w: float,
+                    corridor_half_width_m: float) -> tuple[float | None, float | None]:
+    """(free distance ahead of the bow in the corridor, hull clearance in any direction)."""
+    if pa.size == 0:
+        return None, None
+    th = pa * (1.0 / _DEG)
+    x = pr * np.cos(th)
+    y = np.abs(pr * np.sin(th))
+    qx = np.abs(x) - half_l
+    qy = y - half_w
+    sdf = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
+    ahead = np.where((qx > 0.0) & (x > 0.0) & (y <= corridor_half_width_m), qx, np.inf).min()
+    return (None if ahead == np.inf else float(ahead)), float(sdf.min())
+
+
+def _speed_limit_m_s(ahead_m: float | None, clear_now_m: float | None, zp: ZoneParams) -> float | None:
+    """The speed limit of :class:`ZoneParams` (None: no limit)."""
+    limit = math.inf
+    if ahead_m is not None:
+        limit = max(0.0, ahead_m - zp.stop_gap_m) / zp.ttc_s
+    if clear_now_m is not None and clear_now_m < zp.slow_clearance_m:
+        frac = (clear_now_m - zp.stop_clearance_m) / (zp.slow_clearance_m - zp.stop_clearance_m)
+        limit = min(limit, zp.min_speed_m_s + max(0.0, frac) * (CRUISE_SPEED_M_S - zp.min_speed_m_s))
+    return None if math.isinf(limit) else limit

@@ -12,6 +12,7 @@ from companion.perception.obstacles import ObstacleParams, corridor_clearance_m,
 from companion.planning.guidance import Mission
 from companion.planning.safety_zone import SafetyZone, ZoneParams, plan_scan, usable_interval
 from companion.types import FailsafeParams
+from experiments.harness import with_planner
 
 PARAMS = load_params()
 MISSION = Mission.from_points([(0.0, 30.0)])  # 30 m east
@@ -36,11 +37,37 @@ def test_open_water_cruise_toward_the_waypoint():
 
 
 def test_heading_error_turns_clockwise_and_slows():
-    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=60.0), MISSION, PARAMS)
-    assert out.heading_error_deg == pytest.approx(30.0)
-    assert out.n_pct == pytest.approx(PARAMS.heading_pid.kp_pct_per_deg * 30.0)  # first step: P only
-    assert out.n0_pct == pytest.approx(60.0 * (1.0 - 30.0 / 90.0))  # turn slow-down
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=75.0), MISSION, PARAMS)
+    assert out.heading_error_deg == pytest.approx(15.0)
+    assert out.n_pct == pytest.approx(PARAMS.heading_pid.kp_pct_per_deg * 15.0)  # first step: P only
+    # Turn slow-down to 0 at 30°: half of the 60 % cruise; with the planner "ours" the speed
+    # limit is also half the 1.5 m/s cruise, 0.75 m/s, which Table 5 scaled to rest gives as
+    # 30 % * 0.75 / 1.0 = 22.5 %.
+    assert PARAMS.thrust.turn_slowdown_deg == 30.0
+    assert out.n0_pct == pytest.approx(22.5)
     assert out.thrust.port_pct > out.thrust.stbd_pct
+    paper = with_planner(PARAMS, "paper")  # the paper's n0: no slow-down for the heading error
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=75.0), MISSION, paper)
+    assert out.n0_pct == 60.0
+
+
+def test_sharp_turn_at_speed_brakes_straight_first():
+    # Goal behind (heading 270 for a goal to the east): error 180° while doing 1.2 m/s.
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=270.0, speed_m_s=1.2), MISSION, PARAMS)
+    assert out.n0_pct == pytest.approx(-min(40.0, 30.0 * 1.2))  # astern, in proportion to the excess speed
+    assert out.n_pct == 0.0  # heading held until slow
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=270.0, speed_m_s=0.2), MISSION, PARAMS)
+    assert out.n_pct != 0.0 and out.n0_pct == 0.0  # slow: turn in place
+
+
+def test_line_of_sight_along_the_leg():
+    state, out = autopilot_step(AutopilotState(), inputs(), MISSION, PARAMS)  # the leg starts here, (0, 0)
+    assert state.leg_start_ned_m == (0.0, 0.0)
+    # 1 m north of the leg, 10 m along it: aim 8 m farther along, at (0, 18).
+    _, out = autopilot_step(state, inputs(t_s=11.0, north_m=1.0, east_m=10.0), MISSION, PARAMS)
+    assert out.desired_heading_deg == pytest.approx(90.0 + math.degrees(math.atan2(1.0, 8.0)))
+    _, out = autopilot_step(state, inputs(t_s=11.0, north_m=1.0, east_m=10.0), MISSION, with_planner(PARAMS, "paper"))
+    assert out.desired_heading_deg == pytest.approx(90.0 + math.degrees(math.atan2(1.0, 20.0)))  # eq. 5
 
 
 def test_obstacle_ahead_slows_then_stops():
@@ -107,28 +134,26 @@ def test_gap_too_narrow_for_the_hull_is_no_zone():
     assert paper.chosen_zone is not None
 
 
-def test_ours_picks_the_zone_nearest_the_goal_and_aims_at_it():
+def test_ours_steers_at_the_goal_when_its_corridor_is_free():
     a, r = circle()
     r[20:41] = 3.0
     r[100:301] = 4.0  # zones 40..100 (60°) and 300..380 (80°, the widest)
     plan = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="ours"), goal_ccw_deg=70.0)
-    chosen = plan.zones[plan.chosen_zone]
-    assert chosen.start_ccw_deg == 40.0  # not the widest: the one the goal lies in
-    assert plan.desired_ccw_deg == pytest.approx(70.0)
-    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="ours"), goal_ccw_deg=45.0)
-    lo, _ = usable_interval(plan.zones[plan.chosen_zone], 0.47, 5.0)
-    assert plan.desired_ccw_deg == pytest.approx(lo)  # clamped away from the obstacle edge
+    assert plan.zones[plan.chosen_zone].start_ccw_deg == 40.0  # not the widest: the goal's
+    assert plan.desired_ccw_deg == pytest.approx(70.0)  # the goal itself, not a grid heading
+    assert plan.level == ZoneParams().margin_levels - 1
+    paper = plan_scan(a, r, ObstacleParams(), ZoneParams(planner="paper"), goal_ccw_deg=70.0)
+    assert paper.zones[paper.chosen_zone].start_ccw_deg == 300.0  # the paper: the widest
 
 
-def test_hysteresis_keeps_the_previous_zone():
+def test_hysteresis_keeps_the_previous_side_of_a_buoy():
     a, r = circle()
-    r[20:41] = 3.0
-    r[100:301] = 4.0
-    # Goal at 15° CCW sits in the 300..380 zone; the 40..100 zone is 25°+ away.
-    fresh = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=15.0)
-    assert fresh.zones[fresh.chosen_zone].start_ccw_deg % 360.0 == 300.0
-    sticky = plan_scan(a, r, ObstacleParams(), ZoneParams(hysteresis_deg=60.0), goal_ccw_deg=15.0, prefer_ccw_deg=60.0)
-    assert sticky.zones[sticky.chosen_zone].start_ccw_deg == 40.0
+    r[356:] = 3.0
+    r[:5] = 3.0  # a buoy dead ahead (-4..4°), the goal behind it: left and right cost the same
+    left = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=0.0, prefer_ccw_deg=20.0)
+    right = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=0.0, prefer_ccw_deg=-20.0)
+    assert left.desired_ccw_deg > 0.0 > right.desired_ccw_deg
+    assert left.desired_ccw_deg == pytest.approx(-right.desired_ccw_deg)
 
 
 def test_dropouts_inside_a_wall_are_filled():

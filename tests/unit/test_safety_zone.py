@@ -10,7 +10,16 @@ from numpy.testing import assert_allclose
 from companion.perception.obstacles import ObstacleParams, ScanError, recognise_obstacles, sort_beams
 from companion.planning.mode import select_heading
 from companion.planning.reference_loop import plan_scan_loop
-from companion.planning.safety_zone import SafetyZone, ZoneParams, ZoneParamsError, plan_scan, zone_heading_ccw_deg
+from companion.planning.safety_zone import (
+    SafetyZone,
+    ZoneParams,
+    ZoneParamsError,
+    plan_scan,
+    rasterise_free,
+    swept_hull_blocked_deg,
+    turn_reachable,
+    zone_heading_ccw_deg,
+)
 
 SHARED_LIDAR = Path(__file__).resolve().parents[3] / "shared" / "data" / "lidar"
 PAPER_RULES = ObstacleParams(split_spread_failures=False, fill_gap_beams=0)
@@ -235,13 +244,19 @@ def test_zones_stop_at_the_unseen_sector():
     a = np.arange(-120.0, 120.5, 0.5)
     r = np.full(a.size, np.nan)
     r[(a >= -90.0) & (a <= 100.0)] = 2.0  # a wall in front, open only at the edges of the view
-    plan = plan_scan(a, r)
+    plan = plan_scan(a, r, zone_params=PAPER_ZONES)
     assert [(z.start_ccw_deg, z.end_ccw_deg) for z in plan.zones] == [(-120.0, -90.0), (100.0, 120.0)]
     # The widest (-120..-90) is bounded by the unseen sector at -120: heading midway, -105° CCW.
     assert plan.desired_bearing_deg == pytest.approx(105.0)
+    ours = plan_scan(a, r)  # ours: inside the seen sector, clear of the wall and of the unseen arc
+    assert ours.zones == plan.zones and ours.chosen_zone == 0
+    assert -120.0 < ours.desired_ccw_deg < -90.0
+    for angle in (-130.0, 150.0, 180.0):  # a goal in the unseen sector is not steered at
+        assert -120.0 <= plan_scan(a, r, goal_ccw_deg=angle).desired_ccw_deg <= 120.0
     r[:] = 2.0  # all blocked: the unseen rear must not become an escape route
-    plan = plan_scan(a, r)
-    assert plan.zones == () and plan.desired_bearing_deg is None
+    for zp in (PAPER_ZONES, ZoneParams()):
+        plan = plan_scan(a, r, zone_params=zp)
+        assert plan.zones == () and plan.desired_bearing_deg is None
 
 
 # --- Fig. 10 ------------------------------------------------------------------------------------------------
@@ -334,3 +349,128 @@ def test_every_recorded_scan_goes_through_and_no_zone_crosses_the_unseen_sector(
         if plan.desired_ccw_deg is not None:
             assert lo <= plan.desired_ccw_deg <= hi, (name, sid)
     assert count == 363
+
+
+# --- ours: the swept-hull check ---------------------------------------------------------------------
+
+def test_swept_hull_blocks_a_lobe_around_a_near_point():
+    # A point 2 m away at 30° CCW; hull half width 0.5 m, front end 3 m ahead: the point is
+    # inside the look-ahead, so it blocks every heading within asin(0.5 / 2) = 14.48° of 30°.
+    lo, hi, valid = swept_hull_blocked_deg(np.array([30.0]), np.array([2.0]), np.array([0.5]), np.array([3.0]), 0.6)
+    assert lo.shape == (1, 2) and valid.all()  # too far for the stern: no intervals behind
+    half = math.degrees(math.asin(0.25))
+    assert_allclose(sorted(zip(lo[0], hi[0])), [(30.0 - half, 30.0), (30.0, 30.0 + half)])
+
+
+def test_swept_hull_beyond_the_look_ahead_only_clips_the_corners():
+    # 4 m dead ahead, front end at 3 m: the hull reaches it only at a slant, with its
+    # front corners: acos(3/4) = 41.41° <= |δ| <= asin(w/4); none when w = 1 m (14.48°).
+    lo, hi, valid = swept_hull_blocked_deg(np.array([0.0]), np.array([4.0]), np.array([3.0, 1.0]), np.array([3.0, 3.0]), 0.6)
+    g, b = math.degrees(math.acos(0.75)), math.degrees(math.asin(0.75))
+    assert valid[0].all() and not valid[1].any()
+    assert_allclose(sorted(zip(lo[0], hi[0])), [(-b, -g), (g, b)])
+
+
+def test_swept_hull_behind_the_beam_is_the_stern():
+    # 0.5 m dead ahead (inside the hull's half length 0.6): the stern, turned to face away,
+    # covers it too: blocked within asin(0.32/0.5) = 39.79° of 0° and of 180°.
+    lo, hi, valid = swept_hull_blocked_deg(np.array([0.0]), np.array([0.5]), np.array([0.32]), np.array([0.6]), 0.6)
+    b = math.degrees(math.asin(0.64))
+    assert lo.shape == (1, 4) and valid.all()
+    assert_allclose(sorted(zip(lo[0], hi[0])), [(-b, 0.0), (0.0, b), (180.0 - b, 180.0), (180.0, 180.0 + b)])
+
+
+def test_rasterise_is_conservative_and_wraps():
+    # 2° grid: a heading k·2° stands for [2k - 1, 2k + 1]; [15.5, 44.5] touches 16°..44°.
+    free = rasterise_free(np.array([[15.5, -10.5]]), np.array([[44.5, 10.5]]), np.array([[True, True]]), 2.0)
+    blocked = np.flatnonzero(~free[0])
+    assert blocked.tolist() == list(range(0, 6)) + list(range(8, 23)) + list(range(175, 180))
+    none = rasterise_free(np.array([[15.5]]), np.array([[44.5]]), np.array([[False]]), 2.0)
+    assert none.all()
+
+
+def test_turn_reachable_the_shorter_way_and_with_overshoot():
+    free = np.ones(12, dtype=bool)  # a 30° grid
+    free[4] = False  # 120° CCW is blocked: nothing CCW beyond it; the clockwise way is open
+    assert turn_reachable(free).astype(int).tolist() == [1, 1, 1, 1, 0, 0, 0, 1, 1, 1, 1, 1]
+    # 50 % overshoot: a 90° turn swings on to 135°, past the blocked 120°.
+    assert turn_reachable(free, 0.5).astype(int).tolist() == [1, 1, 1, 0, 0, 0, 0, 0, 1, 1, 1, 1]
+    free[0] = False  # already too close at the bow: nothing to keep
+    assert turn_reachable(free).all()
+
+
+def _swept_clearance_m(points_xy, heading_ccw_deg, lookahead_m, half_l=0.6, half_w=0.32):
+    """Brute force: distance from each point to the hull rectangle turned to a heading and
+    swept straight along it; and whether the point lies astern of that swept hull."""
+    th = math.radians(heading_ccw_deg)
+    x = points_xy[:, 0] * math.cos(th) + points_xy[:, 1] * math.sin(th)
+    y = -points_xy[:, 0] * math.sin(th) + points_xy[:, 1] * math.cos(th)
+    cx, hx = 0.5 * lookahead_m, half_l + 0.5 * lookahead_m
+    qx, qy = np.abs(x - cx) - hx, np.abs(y) - half_w
+    sdf = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
+    return sdf, x < -half_l
+
+
+@pytest.mark.parametrize("n_beams", [360, 1440])
+def test_the_chosen_heading_keeps_its_margin(n_beams):
+    rng = np.random.default_rng(7)
+    zp = ZoneParams()
+    checked = 0
+    for _ in range(60):
+        a = np.arange(n_beams) * 360.0 / n_beams
+        r = np.full(n_beams, np.nan)
+        for _ in range(int(rng.integers(2, 9))):  # buoys of 0.15..0.5 m radius, 1..6 m away
+            bearing, dist, rad = rng.uniform(-180, 180), rng.uniform(1.0, 6.0), rng.uniform(0.15, 0.5)
+            rel = (a - bearing + 180.0) % 360.0 - 180.0
+            hit = np.abs(rel) <= np.degrees(np.arcsin(min(1.0, rad / dist)))
+            r[hit] = np.fmin(r[hit], dist - rad * np.cos(np.radians(rel[hit]) * dist / rad))
+        goal = float(rng.uniform(-180, 180))
+        plan = plan_scan(a, r, ObstacleParams(), zp, goal_ccw_deg=goal, goal_distance_m=20.0)
+        if plan.desired_ccw_deg is None or plan.level < 0:
+            continue
+        rec = plan.recognition
+        on = np.zeros(rec.n_beams, dtype=bool)
+        for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):  # a loop over obstacles
+            on[f : l + 1] = True
+        th = np.radians(rec.angles_deg[on])
+        pts = np.column_stack((rec.ranges_m[on] * np.cos(th), rec.ranges_m[on] * np.sin(th)))
+        margin, look = zp.levels[plan.level]
+        if len(pts):  # the level's margin abeam and ahead; astern the thinnest margin
+            clearance, astern = _swept_clearance_m(pts, plan.desired_ccw_deg, look)
+            need = np.where(astern, zp.min_margin_m, margin)
+            assert (clearance >= need - 1e-9).all(), (plan.desired_ccw_deg, plan.level, clearance.min())
+        checked += 1
+    assert checked >= 50
+
+
+def test_ours_goes_straight_for_a_free_goal_and_slows_near_things():
+    a, r = circle()
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=37.0)
+    assert plan.desired_ccw_deg == 37.0 and plan.speed_limit_m_s is None and plan.hull_clearance_m is None
+    th = np.radians(a)
+    with np.errstate(divide="ignore"):
+        r[:] = 1.12 / np.abs(np.sin(th))  # walls 1.12 m to port and starboard, parallel to the course
+    r[r > 12.0] = np.nan
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=0.0)
+    assert plan.desired_ccw_deg == pytest.approx(0.0)
+    assert plan.ahead_free_m is None  # nothing in the corridor ahead
+    # 0.8 m; thinning to the 2° grid may move a return by 1°, 1-2 cm nearer the hull's corners.
+    assert plan.hull_clearance_m == pytest.approx(1.12 - 0.32, abs=0.015)
+    assert plan.hull_clearance_m <= 1.12 - 0.32
+    assert plan.speed_limit_m_s is None  # 0.8 m from the walls: beyond slow_clearance_m = 0.6
+    r[:] = np.nan
+    r[(a <= 10) | (a >= 350)] = 2.4  # an arc 2.4 m ahead, ±10°: all of it in the corridor (±0.47 m)
+    plan = plan_scan(a, r, ObstacleParams(), ZoneParams(), goal_ccw_deg=90.0)
+    ahead = 2.4 * math.cos(math.radians(10.0)) - 0.6  # its ends are nearest the bow: 1.76 m
+    assert plan.ahead_free_m == pytest.approx(ahead)
+    assert plan.speed_limit_m_s == pytest.approx((ahead - 0.3) / 1.5)  # (free - stop gap) / ttc
+
+
+def test_ours_bad_params_raise():
+    with pytest.raises(ZoneParamsError, match="margin"):
+        ZoneParams(margin_m=0.1, min_margin_m=0.2)
+    with pytest.raises(ZoneParamsError, match="heading_step_deg"):
+        ZoneParams(heading_step_deg=7.0)
+    with pytest.raises(ZoneParamsError, match="stop_clearance_m"):
+        ZoneParams(stop_clearance_m=0.7)
+    assert ZoneParams().levels[0] == (0.05, 1.0) and ZoneParams().levels[-1] == pytest.approx((0.40, 6.0))
