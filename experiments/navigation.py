@@ -495,7 +495,7 @@ def campaign(
     return out
 
 
-# The experiments of this module by name, for ``boat-sitl experiment NAME``.
+# The experiments of this module by name, as plain functions.
 NAVIGATION_EXPERIMENTS: dict[str, Callable[..., dict[str, Any]]] = {
     "towing-tank-1": towing_tank_1,
     "towing-tank-2": towing_tank_2,
@@ -505,18 +505,30 @@ NAVIGATION_EXPERIMENTS: dict[str, Callable[..., dict[str, Any]]] = {
 
 
 # --------------------------------------------------------------------------------------
-# `boat-sitl experiment NAME`: registry entries (experiments/cli.py)
+# ``boat-sitl experiment NAME`` (experiments/cli.py merges EXPERIMENTS)
 # --------------------------------------------------------------------------------------
 
-SCENARIO_KEYS = ("reached", "collisions", "min_clearance_m", "time_s", "max_heading_error_deg")
 PAPER_OUTCOME = {"towing-tank-1": "reached, no collision (Fig. 12)", "towing-tank-2": "reached, no collision (Fig. 13)",
                  "kaboat": "obstacles avoided (Fig. 14-15, KABOAT 2020)"}
+SCENARIO_GOALS = {"reached": "True", "collisions": "0", "min_clearance_m": ">= 0.25"}
 
 
-def _scenario_experiment(name: str):
+def _scenario_arguments(parser: Any) -> None:
+    from experiments.common import add_gains_argument
+
+    add_gains_argument(parser)
+    parser.add_argument("--params", default=None, help="companion parameter file (default: the shipped boat.toml)")
+    parser.add_argument("--max-time", type=float, default=180.0, help="simulated time limit, s (default 180)")
+
+
+def _scenario_experiment(name: str) -> tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]:
     def run(args: Any) -> dict[str, Any]:
-        ours, run_ours, sc = run_navigation(name, "ours", args.seed)
-        paper, run_paper, _ = run_navigation(name, "paper", args.seed)
+        from experiments.common import companion_params
+
+        params = companion_params(args)
+        max_time = getattr(args, "max_time", 180.0)
+        ours, run_ours, sc = run_navigation(name, "ours", args.seed, params, max_time)
+        paper, run_paper, _ = run_navigation(name, "paper", args.seed, params, max_time)
         result = dict(ours)
         result["paper_planner"] = paper
         result["_runs"] = {"ours": run_ours, "paper": run_paper, "scenario": sc}
@@ -526,9 +538,9 @@ def _scenario_experiment(name: str):
         print(f"{name}: the companion's own code in the loop on the SITL's boat, world and sensors")
         print(f"  the paper: {PAPER_OUTCOME[name]}")
         print(f"  {'figure':24s} {'paper planner':>14s} {'ours':>10s}   goal (ours)")
-        goals = {"reached": "True", "collisions": "0", "min_clearance_m": ">= 0.25"}
-        for key in SCENARIO_KEYS:
-            print(f"  {key:24s} {str(result['paper_planner'][key]):>14s} {str(result[key]):>10s}   {goals.get(key, '')}")
+        for key in (*SCENARIO_KEYS, "path_length_m", "left_course"):
+            print(f"  {key:24s} {str(result['paper_planner'][key]):>14s} {str(result[key]):>10s}"
+                  f"   {SCENARIO_GOALS.get(key, '')}")
 
     def plot(result: dict[str, Any], out_path: Path) -> list[Path]:
         runs = result["_runs"]
@@ -542,23 +554,48 @@ def _scenario_experiment(name: str):
 
 
 def _campaign_arguments(parser: Any) -> None:
-    parser.add_argument("--n", type=int, default=50, help="number of random obstacle fields")
+    parser.add_argument("--n", type=int, default=50, help="number of random obstacle fields (2 runs each)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://HOST:8786")
+    parser.add_argument("--max-time", type=float, default=120.0, help="simulated time limit of each run, s")
 
 
 def _campaign_run(args: Any) -> dict[str, Any]:
-    return campaign(args.n, args.seed, args.workers, args.scheduler)
+    runs: list[dict[str, Any]] = []
+    result = campaign(args.n, args.seed, args.workers, args.scheduler, getattr(args, "max_time", 120.0), runs=runs)
+    result["_runs"] = runs
+    return result
 
 
 def _campaign_print(result: dict[str, Any]) -> None:
     print(f"campaign: {result.get('n', '?')} random buoy fields, each with the paper's planner and ours")
-    keys = list(result["ours"])
     print(f"  {'figure':26s} {'paper':>10s} {'ours':>10s}")
-    for key in keys:
+    for key in result["ours"]:
         print(f"  {key:26s} {str(result['paper'].get(key)):>10s} {str(result['ours'].get(key)):>10s}")
     if "wall_time_s" in result:
         print(f"  wall time {result['wall_time_s']} s")
+
+
+def _campaign_plot(result: dict[str, Any], out_path: Path) -> list[Path]:
+    """Histograms of the runs' minimum clearances, ours and the paper's method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for planner, colour in (("paper", "tab:red"), ("ours", "tab:blue")):
+        c = [r["min_clearance_m"] for r in result["_runs"] if r["planner"] == planner]
+        ax.hist(c, bins=40, alpha=0.6, color=colour, label=f"{planner}: success {result[planner]['success_rate']:.1%}")
+    ax.axvline(0.25, color="k", ls=":", lw=1)
+    ax.set_xlabel("minimum hull clearance of a run (m)")
+    ax.set_ylabel("runs")
+    ax.legend()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return [out]
 
 
 def _registry() -> dict[str, Any]:
@@ -567,8 +604,9 @@ def _registry() -> dict[str, Any]:
     entries = {}
     for name in ("towing-tank-1", "towing-tank-2", "kaboat"):
         run, print_table, plot = _scenario_experiment(name)
-        entries[name] = Experiment(run, print_table, plot, None, f"{name}: reached / collisions / clearance, paper planner vs ours")
-    entries["campaign"] = Experiment(_campaign_run, _campaign_print, None, _campaign_arguments,
+        entries[name] = Experiment(run, print_table, plot, _scenario_arguments,
+                                   f"{name}: reached / collisions / clearance, paper planner vs ours")
+    entries["campaign"] = Experiment(_campaign_run, _campaign_print, _campaign_plot, _campaign_arguments,
                                      "random buoy fields: success, collision and timeout rates, paper vs ours")
     return entries
 

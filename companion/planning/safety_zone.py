@@ -24,14 +24,16 @@ edge, which puts the heading midway between a known and an unknown side.
 Beyond the paper (``planner = "ours"``), the heading is chosen among candidate headings
 by a **swept-hull check**: the hull rectangle, turned to the candidate heading where it
 stands and then moved straight ahead for a look-ahead distance, must keep a margin from
-every recognised obstacle return.  The check is graded in levels (a wide margin over a
-long look-ahead down to a thin margin over a short one); the highest level any candidate
-reaches wins, and among those the candidate nearest the goal bearing, with hysteresis
-against the previous choice.  Each return blocks a few intervals of headings, computed in
-closed form, which are rasterised onto the candidate grid with one ``bincount``: no
-Python loop over beams or candidates.  The planner also gives a speed limit: the free
-distance ahead of the bow over a time to collision, and a crawl when the hull is close
-to anything in any direction.
+every recognised obstacle return (and a keep-in line, when the mission has one).  The
+check is graded in levels (a wide margin over a long look-ahead down to a thin margin
+over a short one); a candidate's cost is its angle to the goal bearing plus a penalty per
+level short of the strongest, plus its turn from the bow, plus a switching cost against
+the previous choice (hysteresis); a candidate the hull cannot turn to where it stands is
+out.  Each return blocks a few intervals of headings, computed in closed form, which are
+rasterised onto the candidate grid with one ``bincount``: no Python loop over beams or
+candidates.  The planner also gives a speed limit: the free distance ahead of the bow
+over a time to collision, and a crawl when the hull is close to anything in any
+direction.  :class:`ZoneParams` gives the numbers.
 
 Angles here are counter-clockwise from the bow (the LiDAR's convention, unwrapped:
 ``end_ccw_deg >= start_ccw_deg``); :func:`companion.frames.ccw_from_bow_to_cw_bearing_deg`
@@ -273,7 +275,8 @@ def safety_zones(recognition: Recognition, detection_range_m: float) -> tuple[tu
 
 
 def usable_interval(zone: SafetyZone, clearance_m: float, detection_range_m: float) -> tuple[float, float]:
-    """The part of a zone the hull can steer through: each edge moved in by asin(c / d).
+    """The part of a zone a hull of half width ``clearance_m`` could aim through: each edge
+    moved in by asin(c / d) (for display and diagnosis; ``ours`` uses the swept-hull check).
 
     ``d`` is the range of the bounding obstacle at the edge (an unseen edge counts as an
     obstacle at the detection range).  The interval is empty when ``lo > hi``.
@@ -287,15 +290,6 @@ def usable_interval(zone: SafetyZone, clearance_m: float, detection_range_m: flo
 
     return (zone.start_ccw_deg + margin(zone.start_edge_m, zone.start_range_m),
             zone.end_ccw_deg - margin(zone.end_edge_m, zone.end_range_m))
-
-
-def _distance_to_interval(goal_ccw_deg: float, lo: float, hi: float) -> tuple[float, float]:
-    """(angular distance from the goal to [lo, hi], the goal clamped into it), unwrapped."""
-    g = lo + (goal_ccw_deg - lo) % 360.0
-    if g <= hi:
-        return 0.0, g
-    above, below = g - hi, lo + 360.0 - g
-    return (above, hi) if above <= below else (below, lo)
 
 
 def plan_scan(
