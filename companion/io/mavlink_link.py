@@ -24,7 +24,6 @@ runtime can ask for its message rates again (a new connection starts at the defa
 from __future__ import annotations
 
 import logging
-import os
 import re
 import socket
 import struct
@@ -33,12 +32,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-# The companion speaks MAVLink 2 only: tell pymavlink before its first import, so that it
-# does not also load the MAVLink 1 dialect (about 5 MB of a Raspberry Pi's memory).
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 mavlink = mavlink2
 logger = logging.getLogger(__name__)

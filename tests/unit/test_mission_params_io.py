@@ -92,3 +92,17 @@ def test_save_rewrites_one_line_and_keeps_comments(tmp_path):
     p = load_params(path)
     assert p.heading_pid.kp_pct_per_deg == 0.7 and p.obstacles.split_spread_failures is False
     assert p.heading_pid.ki_pct_per_deg_s == 0.01
+
+
+def test_wpl_loads_in_the_running_companion(tmp_path):
+    # The runtime imports the MAVLink link first; pymavlink's mavwp must still read WPL 110.
+    import companion.app  # noqa: F401
+
+    p = tmp_path / "m.waypoints"
+    p.write_text(WPL)
+    assert len(load_mission_file(p).waypoints) == 2
+
+
+def test_planner_settings_are_in_the_file():
+    p = load_params()
+    assert p.safety_zone.margin_m == 0.4 and p.safety_zone.ttc_s == 1.5 and p.safety_zone.margin_levels == 6
