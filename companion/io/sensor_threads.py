@@ -13,6 +13,7 @@ the latency from a scan to the command does not depend on a polling period.
 """
 from __future__ import annotations
 
+import abc
 import logging
 import os
 import queue
@@ -75,7 +76,7 @@ class ScanItem:
     ranges_m: np.ndarray
 
 
-class _SensorThread(threading.Thread):
+class _SensorThread(threading.Thread, metaclass=abc.ABCMeta):
     name_prefix = "sensor"
 
     def __init__(self, path: str, maxsize: int = 8, waker: Waker | None = None) -> None:
@@ -133,8 +134,9 @@ class _SensorThread(threading.Thread):
                 logger.warning("%s: %s; retrying", self.name, self.last_error)
                 self._stop_event.wait(0.5)
 
-    def _serve(self) -> None:  # pragma: no cover - overridden
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _serve(self) -> None:
+        """Open the device and decode from it until stopped (each sensor defines it)."""
 
 
 class LidarThread(_SensorThread):
