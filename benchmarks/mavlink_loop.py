@@ -43,7 +43,15 @@ from pymavlink import mavutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experiments.demo import command, connect_gcs, evaluate, free_port, upload_mission, wait_ready  # noqa: E402
+from experiments.demo import (  # noqa: E402
+    command,
+    connect_gcs,
+    evaluate,
+    free_port,
+    stop_processes,
+    upload_mission,
+    wait_ready,
+)
 from sitl.world import load_scenario  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -162,13 +170,7 @@ def session(scenario_name: str = "towing-tank-1", speedup: float = 1.0, seed: in
             companion.send_signal(signal.SIGINT)
         out_text = companion.communicate(timeout=20)[0]
     finally:
-        if companion is not None and companion.poll() is None:
-            companion.kill()
-        sitl.send_signal(signal.SIGINT)
-        try:
-            sitl.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
+        stop_processes(companion, sitl, 20.0)
         sitl_log.close()
     logs = sorted(p for p in (work / "companion-log").glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
     tlogs = sorted((work / "companion-log").glob("companion-*.tlog"))

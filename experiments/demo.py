@@ -103,6 +103,17 @@ def command(m, cmd: int, *params: float, timeout_s: float = 3.0) -> None:
     raise RuntimeError(f"command {cmd} not acknowledged")
 
 
+def stop_processes(companion: subprocess.Popen | None, sitl: subprocess.Popen, timeout_s: float = 15.0) -> None:
+    """Kill a companion that did not stop, then stop the SITL with SIGINT (kill if it hangs)."""
+    if companion is not None and companion.poll() is None:
+        companion.kill()
+    sitl.send_signal(signal.SIGINT)
+    try:
+        sitl.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        sitl.kill()
+
+
 def evaluate(truth_csv: Path, goal_ne: tuple[float, float], radius_m: float) -> dict:
     """Outcome from the SITL's ground truth while armed."""
     rows = list(csv.DictReader(open(truth_csv, newline="", encoding="utf-8")))
@@ -205,13 +216,7 @@ def main(argv=None) -> int:
             companion.send_signal(signal.SIGINT)
         companion_out = companion.communicate(timeout=15)[0]
     finally:
-        if companion is not None and companion.poll() is None:
-            companion.kill()
-        sitl.send_signal(signal.SIGINT)
-        try:
-            sitl.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
+        stop_processes(companion, sitl)
     result = evaluate(truth, scenario.mission_ned_m[-1], scenario.arrival_radius_m)
     logs = sorted(p for p in (out / "companion-log").glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
     picture = plot_demo(scenario, truth, out / f"demo-{scenario.name}.png")
