@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -159,3 +160,10 @@ def obstacle_distance_sectors(angles_ccw_deg, ranges_m, range_min_m: float, rang
     np.minimum.at(nearest, sector[ok], ranges[ok])
     out = np.where(np.isfinite(nearest), np.clip(np.round(nearest * 100.0), min_cm, max_cm), max_cm + 1).astype(int)
     return ObstacleDistance(out.tolist(), inc, -0.5 * inc, min_cm, max_cm)
+
+
+def param_id_text(raw: Any) -> str:
+    """A PARAM_* ``param_id`` (bytes or str, NUL-padded to 16) as a plain name."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).rstrip("\x00")

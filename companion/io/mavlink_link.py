@@ -35,6 +35,8 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.io.mavlink_codec import param_id_text
+
 mavlink = mavlink2
 logger = logging.getLogger(__name__)
 
@@ -350,7 +352,7 @@ class FcLink:
             self.send(self.master.mav.param_request_read_encode(self.fc_sysid or 1, self.fc_compid, name.encode(), -1))
             msg = self.wait_for(
                 lambda m: m.get_type() == "PARAM_VALUE" and m.get_srcComponent() == self.fc_compid
-                and _param_id(m.param_id) == name, timeout_s, on_other)
+                and param_id_text(m.param_id) == name, timeout_s, on_other)
             if msg is not None:
                 return float(msg.param_value)
         return None
@@ -380,8 +382,3 @@ class _connect_timeout:
     def __exit__(self, *exc: object) -> None:
         socket.setdefaulttimeout(self._old)
 
-
-def _param_id(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).rstrip("\x00")

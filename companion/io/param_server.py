@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
+from companion.io.mavlink_codec import param_id_text
 from companion.io.params import SCHEMA, THRUST_KEYS, CompanionParams, ParamsError, params_from_mapping
 
 mavlink = mavutil.mavlink
@@ -137,7 +138,7 @@ class ParamServer:
             for i in range(len(ENTRIES)):
                 self._send_value(i)
             return True
-        name = _param_id(msg.param_id)
+        name = param_id_text(msg.param_id)
         if kind == "PARAM_REQUEST_READ":
             if msg.param_index >= 0:
                 if msg.param_index < len(ENTRIES):
@@ -165,8 +166,3 @@ class ParamServer:
         self._send_value(ENTRIES.index(BY_NAME[name]))
         return True
 
-
-def _param_id(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).rstrip("\x00")
