@@ -34,7 +34,9 @@ from sitl.world import random_buoy_field  # noqa: E402
 
 #: Stages of a harness step and the functions that make them (file suffix, function name).
 STAGES: dict[str, tuple[tuple[str, str], ...]] = {
-    "hull clearance (sitl.world.hull_clearance_m, every physics step)": (("sitl/world.py", "hull_clearance_m"),),
+    "hull clearance (sitl.world.HullClearanceTracker, fed every physics step)": (
+        ("sitl/world.py", "update"),
+    ),
     "autopilot (planner, guidance, PID, mixer)": (("companion/autopilot.py", "autopilot_step"),),
     "EKF (filterpy; predict + heading + yaw rate at 50 Hz, GPS at 10 Hz)": (
         ("companion/estimation/kf.py", "predict_to"),
@@ -43,10 +45,14 @@ STAGES: dict[str, tuple[tuple[str, str], ...]] = {
         ("companion/estimation/kf.py", "update_gps"),
         ("companion/estimation/kf.py", "estimate"),
     ),
-    "boat model (sitl.boat_model.boat_step, 100 Hz)": (("sitl/boat_model.py", "boat_step"),),
-    "LiDAR ray casting (sitl.sensors.lidar_scan, 10 Hz)": (("sitl/sensors.py", "lidar_scan"),),
-    "IMU and GPS models": (("sitl/sensors.py", "imu_measure"), ("sitl/sensors.py", "gps_error_step")),
+    "boat model (sitl.boat_model.boat_steps, 100 Hz)": (("sitl/boat_model.py", "boat_steps"),),
+    "LiDAR ray casting (sitl.sensors.lidar_scan_from_variates, 10 Hz)": (
+        ("sitl/sensors.py", "lidar_scan_from_variates"),
+    ),
+    "IMU and GPS models": (("sitl/sensors.py", "imu_measure_series"), ("sitl/sensors.py", "gps_error_from_normals")),
 }
+#: Stages that run the SITL's models (the rest of the run is the companion and the loop).
+SITL_STAGES = tuple(k for k in STAGES if k.startswith(("hull", "boat", "LiDAR", "IMU")))
 
 
 def _one_run(scenario: Any, seed: int) -> tuple[float, float, bool, float]:
@@ -134,7 +140,9 @@ def harness_profile(scenario: str = "towing-tank-1", seed: int = 0) -> dict[str,
         ``stages``: stage -> share of the run (0..1), sorted largest first, plus
         ``"harness loop and the rest"``; ``cpu_ms_per_sim_s``: CPU milliseconds per
         simulated second without the profiler; ``calls_per_sim_s``: calls of each stage's first
-        function per simulated second.
+        function per simulated second; ``sitl_cpu_ms_per_sim_s``: the SITL's models' part of
+        ``cpu_ms_per_sim_s`` (their profile share times it), and
+        ``sitl_and_loop_cpu_ms_per_sim_s`` the same with the harness loop added.
     """
     sim_s, _wall_s, _, cpu_s = _one_run(scenario, seed)
     profiler = cProfile.Profile()
@@ -157,7 +165,11 @@ def harness_profile(scenario: str = "towing-tank-1", seed: int = 0) -> dict[str,
         calls[stage] = n / sim_s
     shares["harness loop and the rest"] = max(0.0, 1.0 - sum(shares.values()))
     ordered = dict(sorted(shares.items(), key=lambda kv: -kv[1]))
-    return {"scenario": scenario, "stages": ordered, "cpu_ms_per_sim_s": 1000.0 * cpu_s / sim_s, "calls_per_sim_s": calls}
+    cpu_ms = 1000.0 * cpu_s / sim_s
+    sitl_share = sum(shares[k] for k in SITL_STAGES)
+    return {"scenario": scenario, "stages": ordered, "cpu_ms_per_sim_s": cpu_ms, "calls_per_sim_s": calls,
+            "sitl_cpu_ms_per_sim_s": cpu_ms * sitl_share,
+            "sitl_and_loop_cpu_ms_per_sim_s": cpu_ms * (sitl_share + shares["harness loop and the rest"])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     c = out["campaign"]
     print(f"campaign: {c['runs_per_s']:.2f} runs/s on {c['workers']} processes, {c['serial_runs_per_s']:.2f} on one "
           f"(x{c['speedup']:.2f})")
-    print(f"profile ({out['profile']['cpu_ms_per_sim_s']:.1f} CPU ms per simulated second):")
+    prof = out["profile"]
+    print(f"profile ({prof['cpu_ms_per_sim_s']:.1f} CPU ms per simulated second; SITL models "
+          f"{prof['sitl_cpu_ms_per_sim_s']:.2f}, with the harness loop {prof['sitl_and_loop_cpu_ms_per_sim_s']:.2f}):")
     for stage, share in out["profile"]["stages"].items():
         print(f"  {100 * share:5.1f} %  {stage}")
     return 0

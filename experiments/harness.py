@@ -1,7 +1,7 @@
 """Closed loop in one process: the companion's own code against the SITL's models.
 
 This is the one place that joins ``companion`` and ``sitl``.  Each run drives the
-SITL's boat model (:func:`sitl.boat_model.boat_step`) with the companion's
+SITL's boat model (:func:`sitl.boat_model.boat_steps`) with the companion's
 :func:`companion.autopilot.autopilot_step`, fed by the SITL's sensor models (GPS error,
 IMU, ray-cast LiDAR) through the companion's estimators (the paper's LPF and the EKF),
 on fixed steps of simulated time — fast and deterministic for a seed.  The MAVLink path
@@ -9,6 +9,14 @@ on fixed steps of simulated time — fast and deterministic for a seed.  The MAV
 thrust percent goes straight to the thrusters.
 
 Rates: physics 100 Hz, IMU 50 Hz, GPS 10 Hz, LiDAR 10 Hz, one control step per scan.
+
+The loop runs a block at a time: the physics steps up to the next scan in one
+:func:`sitl.boat_model.boat_steps` call (the commands are held between control steps),
+then the block's IMU samples, the GPS fix and the scan, with the block's random variates
+drawn at once in the order the step-by-step loop drew them, so a seed gives the same run.
+The hull clearance of every physics step is tracked by
+:class:`sitl.world.HullClearanceTracker`, which evaluates only what can change the
+smallest clearance, the collision count or (when recording) a record's window minimum.
 """
 from __future__ import annotations
 
@@ -23,23 +31,27 @@ from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
 from companion.planning.guidance import Mission, Waypoint
 from companion.types import FailsafeParams
-from sitl.boat_model import BoatParams, BoatState, boat_step
+from sitl.boat_model import BoatParams, BoatState, boat_steps
 from sitl.sensors import (
+    GPS_NORMALS_PER_FIX,
+    IMU_NORMALS_PER_SAMPLE,
     GpsErrorState,
     GpsNoiseParams,
     ImuNoiseParams,
     ImuState,
     LidarParams,
-    gps_error_step,
-    imu_measure,
-    lidar_scan,
+    gps_error_from_normals,
+    imu_measure_series,
+    lidar_scan_from_variates,
 )
-from sitl.world import Scenario, hull_clearance_m, load_scenario
+from sitl.world import HullClearanceTracker, Scenario, load_scenario
 
 PHYSICS_DT_S = 0.01
 IMU_EVERY = 2  # 50 Hz
 GPS_EVERY = 10  # 10 Hz
 LIDAR_EVERY = 10  # 10 Hz
+if LIDAR_EVERY % IMU_EVERY or GPS_EVERY != LIDAR_EVERY:  # the block loop below relies on it
+    raise RuntimeError("the harness needs IMU samples to divide a scan period and one GPS fix per scan")
 
 
 @dataclass
@@ -120,103 +132,118 @@ def run_scenario(
         kf = None
     ap = AutopilotState()
     failsafe = FailsafeParams()
+    clearance = HullClearanceTracker(sc.world, windows=record)
+    n_beams = lidar.n_beams
+    imu_dt_s = IMU_EVERY * PHYSICS_DT_S
+    gps_dt_s = GPS_EVERY * PHYSICS_DT_S
     cmd_port = cmd_stbd = 0.0
     pos_raw = pos_lpf = None
     gps_t = None
     scan = None
     scan_t = None
     heading_meas = yaw_rate_meas = None
-    min_clear = math.inf
-    collisions = 0
-    in_collision = False
     max_err = 0.0
     reached = False
     done_t = math.inf
     path = 0.0
     rec: dict[str, list] = {k: [] for k in ("t", "n", "e", "h", "d", "err", "u", "p", "s", "en", "ee", "c", "n0", "near")}
-    window_clear = math.inf  # smallest clearance since the last recorded step
     modes: list[str] = []
     steps = int(round(max_time_s / PHYSICS_DT_S))
     t = 0.0
-    for k in range(1, steps + 1):
-        prev = state
-        state = boat_step(state, cmd_port, cmd_stbd, boat, PHYSICS_DT_S)
-        t = k * PHYSICS_DT_S
-        path += math.hypot(state.north_m - prev.north_m, state.east_m - prev.east_m)
-        clear = hull_clearance_m(sc.world, t, state.north_m, state.east_m, state.heading_rad)
-        min_clear = min(min_clear, clear)
-        window_clear = min(window_clear, clear)
-        if clear <= 0.0 and not in_collision:
-            collisions += 1
-        in_collision = clear <= 0.0
-        if k % IMU_EVERY == 0:
-            imu_state, reading = imu_measure(imu_state, imu_params, IMU_EVERY * PHYSICS_DT_S, rng, 0.0, 0.0,
-                                             state.heading_rad, state.yaw_rate_rad_s, state.surge_accel_m_s2,
-                                             state.sway_accel_m_s2)
-            heading_meas = reading.compass_heading_rad
-            yaw_rate_meas = reading.gyro_frd_rad_s[2]
+    k0 = 0  # physics steps done
+    while k0 < steps:
+        # One block: the physics steps up to the next scan, with the commands held.
+        n_block = min(LIDAR_EVERY, steps - k0)
+        prev_n, prev_e = state.north_m, state.east_m
+        state, track = boat_steps(state, cmd_port, cmd_stbd, boat, PHYSICS_DT_S, n_block, sample_every=IMU_EVERY)
+        ts = [(k0 + i) * PHYSICS_DT_S for i in range(1, n_block + 1)]
+        for n_m, e_m in zip(track.north_m, track.east_m):
+            path += math.hypot(n_m - prev_n, e_m - prev_e)
+            prev_n, prev_e = n_m, e_m
+        clearance.update(ts, track.north_m, track.east_m, track.heading_rad)
+        k0 += n_block
+        t = k0 * PHYSICS_DT_S
+        full = n_block == LIDAR_EVERY
+        # The block's random draws in the order of the step-by-step loop: the IMU's normals,
+        # then the GPS's, then the LiDAR's (noise, dropout, water) at the scan.
+        n_imu = len(track.yaw_rate_rad_s)
+        n_norm = IMU_NORMALS_PER_SAMPLE * n_imu + ((GPS_NORMALS_PER_FIX + n_beams) if full else 0)
+        normals = rng.standard_normal(n_norm)
+        imu_w = normals[: IMU_NORMALS_PER_SAMPLE * n_imu].tolist()
+        imu_state, imu = imu_measure_series(imu_state, imu_params, imu_dt_s, imu_w, 0.0, 0.0,
+                                            track.heading_rad[IMU_EVERY - 1 :: IMU_EVERY], track.yaw_rate_rad_s,
+                                            track.surge_accel_m_s2, track.sway_accel_m_s2)
+        for i in range(n_imu):
+            t_imu = ts[(i + 1) * IMU_EVERY - 1]
+            heading_meas = imu.compass_heading_rad[i]
+            yaw_rate_meas = imu.gyro_frd_rad_s[i][2]
             if kf is not None and kf.initialised:
-                kf.predict_to(t, reading.accel_frd_m_s2[:2])
+                kf.predict_to(t_imu, imu.accel_frd_m_s2[i][:2])
+                kf.update_heading(t_imu, heading_meas)
+                kf.update_yaw_rate(t_imu, yaw_rate_meas)
+        if not full:
+            break
+        o = IMU_NORMALS_PER_SAMPLE * n_imu
+        gps_state, (en, ee) = gps_error_from_normals(gps_state, gps, gps_dt_s,
+                                                     normals[o : o + GPS_NORMALS_PER_FIX].tolist())
+        pos_raw = (state.north_m + en, state.east_m + ee)
+        pos_lpf = lpf.update(*pos_raw)
+        gps_t = t
+        if kf is not None:
+            kf.update_gps(t, pos_raw[0], pos_raw[1])
+            if not kf.initialised and heading_meas is not None:
                 kf.update_heading(t, heading_meas)
-                kf.update_yaw_rate(t, yaw_rate_meas)
-        if k % GPS_EVERY == 0:
-            gps_state, (en, ee) = gps_error_step(gps_state, gps, GPS_EVERY * PHYSICS_DT_S, rng)
-            pos_raw = (state.north_m + en, state.east_m + ee)
-            pos_lpf = lpf.update(*pos_raw)
-            gps_t = t
-            if kf is not None:
-                kf.update_gps(t, pos_raw[0], pos_raw[1])
-                if not kf.initialised and heading_meas is not None:
-                    kf.update_heading(t, heading_meas)
-        if k % LIDAR_EVERY == 0:
-            scan = lidar_scan(sc.world, t, state.north_m, state.east_m, state.heading_rad, lidar, rng)
-            scan_t = t
-            if heading_meas is None or pos_raw is None:
-                continue
-            src = params.estimation.position_source
-            if src == "kf" and kf is not None and kf.initialised:
-                est = kf.estimate()
-                pos = (est.north_m, est.east_m)
-            elif src in ("kf", "lpf"):
-                pos = pos_lpf
-            else:
-                pos = pos_raw
-            speed = surge = None
-            if kf is not None and kf.initialised:
-                est = kf.estimate()
-                speed = est.speed_m_s
-                surge = est.vel_north_m_s * math.cos(heading_meas) + est.vel_east_m_s * math.sin(heading_meas)
-            inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),
-                                     scan, t - scan_t, t - gps_t, speed, surge)
-            ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
-            cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
-            if observer is not None:
-                observer(t, state, inputs, out)
-            if out.heading_error_deg is not None:
-                max_err = max(max_err, abs(out.heading_error_deg))
-            if record:
-                rec["t"].append(t)
-                rec["n"].append(state.north_m)
-                rec["e"].append(state.east_m)
-                rec["h"].append(math.degrees(state.heading_rad) % 360.0)
-                rec["d"].append(out.desired_heading_deg if out.desired_heading_deg is not None else math.nan)
-                rec["err"].append(out.heading_error_deg if out.heading_error_deg is not None else math.nan)
-                rec["u"].append(math.hypot(state.surge_m_s, state.sway_m_s))
-                rec["p"].append(state.thrust_port_pct)
-                rec["s"].append(state.thrust_stbd_pct)
-                rec["en"].append(pos[0])
-                rec["ee"].append(pos[1])
-                rec["c"].append(window_clear)
-                rec["n0"].append(out.n0_pct)
-                rec["near"].append(out.nearest_obstacle_m if out.nearest_obstacle_m is not None else math.nan)
-                window_clear = math.inf
-                modes.append(out.mode)
-            if out.mode == "done" and not reached:
-                goal = sc.mission_ned_m[-1]
-                reached = math.hypot(state.north_m - goal[0], state.east_m - goal[1]) < (sc.arrival_radius_m or 2.5) + 1.0
-                done_t = t
-            if reached and t - done_t > 5.0:  # keep simulating while it brakes and settles
-                break
+        uniforms = rng.random(2 * n_beams)
+        scan = lidar_scan_from_variates(sc.world, t, state.north_m, state.east_m, state.heading_rad, lidar,
+                                        normals[o + GPS_NORMALS_PER_FIX :], uniforms[:n_beams], uniforms[n_beams:])
+        scan_t = t
+        if heading_meas is None or pos_raw is None:
+            continue
+        src = params.estimation.position_source
+        if src == "kf" and kf is not None and kf.initialised:
+            est = kf.estimate()
+            pos = (est.north_m, est.east_m)
+        elif src in ("kf", "lpf"):
+            pos = pos_lpf
+        else:
+            pos = pos_raw
+        speed = surge = None
+        if kf is not None and kf.initialised:
+            est = kf.estimate()
+            speed = est.speed_m_s
+            surge = est.vel_north_m_s * math.cos(heading_meas) + est.vel_east_m_s * math.sin(heading_meas)
+        inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),
+                                 scan, t - scan_t, t - gps_t, speed, surge)
+        ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
+        cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
+        if observer is not None:
+            observer(t, state, inputs, out)
+        if out.heading_error_deg is not None:
+            max_err = max(max_err, abs(out.heading_error_deg))
+        if record:
+            rec["t"].append(t)
+            rec["n"].append(state.north_m)
+            rec["e"].append(state.east_m)
+            rec["h"].append(math.degrees(state.heading_rad) % 360.0)
+            rec["d"].append(out.desired_heading_deg if out.desired_heading_deg is not None else math.nan)
+            rec["err"].append(out.heading_error_deg if out.heading_error_deg is not None else math.nan)
+            rec["u"].append(math.hypot(state.surge_m_s, state.sway_m_s))
+            rec["p"].append(state.thrust_port_pct)
+            rec["s"].append(state.thrust_stbd_pct)
+            rec["en"].append(pos[0])
+            rec["ee"].append(pos[1])
+            rec["c"].append(clearance.take_window_min())
+            rec["n0"].append(out.n0_pct)
+            rec["near"].append(out.nearest_obstacle_m if out.nearest_obstacle_m is not None else math.nan)
+            modes.append(out.mode)
+        if out.mode == "done" and not reached:
+            goal = sc.mission_ned_m[-1]
+            reached = math.hypot(state.north_m - goal[0], state.east_m - goal[1]) < (sc.arrival_radius_m or 2.5) + 1.0
+            done_t = t
+        if reached and t - done_t > 5.0:  # keep simulating while it brakes and settles
+            break
+    min_clear = clearance.min_clearance_m
+    collisions = clearance.collisions
     arr = {k: np.asarray(v) for k, v in rec.items()}
     return RunResult(sc.name, reached, collisions, float(min_clear), t, max_err, path,
                      arr["t"], arr["n"], arr["e"], arr["h"], arr["d"], arr["err"], arr["u"], arr["p"], arr["s"],

@@ -40,13 +40,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import Any, NamedTuple
 
 __all__ = [
     "BoatModelError",
     "BoatParams",
     "BoatState",
+    "BoatTrack",
     "WaveParams",
     "boat_step",
+    "boat_steps",
     "effective_thrust_pct",
     "wave_attitude",
     "wrap_pi",
@@ -69,6 +72,8 @@ def _is_finite_number(value: object) -> bool:
 
 
 def _check_finite(name: str, value: float) -> None:
+    if type(value) is float and math.isfinite(value):  # the common case, quickly
+        return
     if not _is_finite_number(value):
         raise BoatModelError(f"{name} must be a finite number, got {value!r}")
 
@@ -424,6 +429,264 @@ def boat_step(
         thrust_port_pct=tp,
         thrust_stbd_pct=ts,
     )
+
+
+class BoatTrack(NamedTuple):
+    """The boat after the steps of :func:`boat_steps`.
+
+    A named tuple rather than a frozen dataclass: it is made once per call in loops
+    where building a dataclass would cost as much as a few steps of integration.
+
+    ``north_m``, ``east_m``, ``heading_rad`` have one entry per step: entry ``i`` is
+    what the ``i + 1``-th of the equivalent :func:`boat_step` calls returns (position in
+    local NED, m; heading clockwise from north, wrapped to [-pi, pi), rad).
+    ``yaw_rate_rad_s``, ``surge_accel_m_s2`` and ``sway_accel_m_s2`` (clockwise positive,
+    rad/s; mean inertial acceleration over the step along body x and y, m/s²) have one
+    entry per sample: after steps ``k * sample_every``, ``k = 1, 2, ...``.
+    """
+
+    north_m: list[float]
+    east_m: list[float]
+    heading_rad: list[float]
+    yaw_rate_rad_s: list[float]
+    surge_accel_m_s2: list[float]
+    sway_accel_m_s2: list[float]
+
+
+_last_constants: list[Any] = [None, None, ()]  # params, dt_s, constants of the last call
+
+
+def _step_constants(params: BoatParams, dt_s: float) -> tuple[float, ...]:
+    """Per-step constants of :func:`boat_step`'s integration, for one ``(params, dt_s)``.
+
+    The last ``(params, dt_s)`` is remembered by identity: hashing the parameters for a
+    general cache would cost more than computing the constants.
+    """
+    last = _last_constants
+    if last[0] is params and last[1] == dt_s:
+        return last[2]
+    consts = _compute_step_constants(params, dt_s)
+    last[0], last[1], last[2] = params, dt_s, consts
+    return consts
+
+
+def _compute_step_constants(params: BoatParams, dt_s: float) -> tuple[float, ...]:
+    steps = max(1, math.ceil(dt_s / params.max_step_s - 1e-9))
+    h = dt_s / steps
+    tau = params.thruster_time_constant_s
+    ahead = params.max_thrust_n / 100.0
+    return (
+        float(steps), h, 0.5 * h, h / 6.0, math.exp(-h / tau) if tau > 0.0 else 0.0,
+        -params.surge_mass_kg, params.sway_mass_kg, 1.0 / params.surge_mass_kg, 1.0 / params.sway_mass_kg,
+        1.0 / params.yaw_total_inertia_kg_m2,
+        params.surge_linear_drag_n_s_m, params.surge_quadratic_drag_n_s2_m2,
+        params.sway_linear_drag_n_s_m, params.sway_quadratic_drag_n_s2_m2,
+        params.yaw_linear_drag_n_m_s_rad, params.yaw_quadratic_drag_n_m_s2_rad2,
+        ahead, ahead * params.reverse_thrust_ratio, params.thruster_half_spacing_m,
+    )
+
+
+def boat_steps(
+    state: BoatState,
+    cmd_port_pct: float,
+    cmd_stbd_pct: float,
+    params: BoatParams,
+    dt_s: float,
+    n_steps: int,
+    current_ned_m_s: tuple[float, float] = (0.0, 0.0),
+    disturbance_yaw_moment_n_m: float = 0.0,
+    sample_every: int = 1,
+) -> tuple[BoatState, BoatTrack]:
+    """``n_steps`` calls of :func:`boat_step` with the same commands, in one call.
+
+    The arithmetic is that of :func:`boat_step`, operation for operation (the heading is
+    wrapped after every step, as it is when each step starts from the returned state), so
+    the states are the same numbers; only the Python overhead of the separate calls is
+    saved.  With no current, the water-relative velocity is the velocity over ground
+    itself, which differs from subtracting a zero current at most in the sign of an
+    exact zero.
+
+    Parameters
+    ----------
+    state : BoatState
+        State at the start of the first step.
+    cmd_port_pct, cmd_stbd_pct : float
+        Thrust commands held over all the steps, percent (see :func:`boat_step`).
+    params : BoatParams
+    dt_s : float
+        Length of each step, s (> 0); cut into sub-steps as :func:`boat_step` does.
+    n_steps : int
+        Number of steps (>= 1).
+    current_ned_m_s : (float, float)
+        Velocity of the water (north, east), m/s.
+    disturbance_yaw_moment_n_m : float
+        Extra yaw moment, N·m, clockwise positive.
+    sample_every : int
+        The track keeps the yaw rate and the acceleration after every ``sample_every``-th
+        step (an IMU's samples); the acceleration, an output only, is computed only
+        there and after the last step.
+
+    Returns
+    -------
+    state : BoatState
+        State after the last step.
+    track : BoatTrack
+        Pose after each step; yaw rate and acceleration after each sample.
+
+    Raises
+    ------
+    BoatModelError
+        As :func:`boat_step`, or if ``n_steps`` or ``sample_every`` is not an int >= 1.
+    """
+    _check_finite("dt_s", dt_s)
+    if dt_s <= 0.0:
+        raise BoatModelError(f"dt_s must be > 0, got {dt_s!r}")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
+        raise BoatModelError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    if isinstance(sample_every, bool) or not isinstance(sample_every, int) or sample_every < 1:
+        raise BoatModelError(f"sample_every must be an int >= 1, got {sample_every!r}")
+    _check_finite("cmd_port_pct", cmd_port_pct)
+    _check_finite("cmd_stbd_pct", cmd_stbd_pct)
+    cur_n, cur_e = current_ned_m_s
+    _check_finite("current_ned_m_s[0]", cur_n)
+    _check_finite("current_ned_m_s[1]", cur_e)
+    _check_finite("disturbance_yaw_moment_n_m", disturbance_yaw_moment_n_m)
+    dt_s = float(dt_s)
+    cur_n = float(cur_n)
+    cur_e = float(cur_e)
+    still_water = cur_n == 0.0 and cur_e == 0.0
+    dist = float(disturbance_yaw_moment_n_m)
+    (n_sub, h, half_h, sixth_h, keep, neg_m11, m22, inv_m11, inv_m22, inv_m33,
+     xu, xuu, yv, yvv, nr, nrr, ahead, astern, lever_m) = _step_constants(params, dt_s)
+    sub_steps = range(int(n_sub))
+    target_port = effective_thrust_pct(float(cmd_port_pct), params)
+    target_stbd = effective_thrust_pct(float(cmd_stbd_pct), params)
+    cos = math.cos
+    sin = math.sin
+    pi = math.pi
+    two_pi = _TWO_PI
+
+    north = state.north_m
+    east = state.east_m
+    heading = state.heading_rad
+    u = state.surge_m_s
+    v = state.sway_m_s
+    r = state.yaw_rate_rad_s
+    tp = state.thrust_port_pct
+    ts = state.thrust_stbd_pct
+    out_n: list[float] = []
+    out_e: list[float] = []
+    out_h: list[float] = []
+    out_r: list[float] = []
+    out_ax: list[float] = []
+    out_ay: list[float] = []
+    acc_x = state.surge_accel_m_s2
+    acc_y = state.sway_accel_m_s2
+    countdown = sample_every
+    last = n_steps - 1
+    for i in range(n_steps):
+        psi0 = psi = heading
+        vel_n0 = None
+        for _ in sub_steps:
+            tp = target_port + (tp - target_port) * keep
+            ts = target_stbd + (ts - target_stbd) * keep
+            f_port = tp * (ahead if tp >= 0.0 else astern)
+            f_stbd = ts * (ahead if ts >= 0.0 else astern)
+            x_t = f_port + f_stbd
+            n_t = (f_port - f_stbd) * lever_m + dist
+            # k1 .. k4 of boat_step's deriv(), written out (same operations, same order).
+            c = cos(psi)
+            s = sin(psi)
+            if still_water:
+                ur, vr = u, v
+            else:
+                ur = u - (cur_n * c + cur_e * s)
+                vr = v - (-cur_n * s + cur_e * c)
+            k1n = u * c - v * s
+            k1e = u * s + v * c
+            k1u = (x_t + m22 * v * r - (xu + xuu * abs(ur)) * ur) * inv_m11
+            k1v = (neg_m11 * u * r - (yv + yvv * abs(vr)) * vr) * inv_m22
+            k1r = (n_t - (nr + nrr * abs(r)) * r) * inv_m33
+            if vel_n0 is None:
+                vel_n0, vel_e0 = k1n, k1e
+            p2 = psi + half_h * r
+            u2 = u + half_h * k1u
+            v2 = v + half_h * k1v
+            r2 = r + half_h * k1r
+            c = cos(p2)
+            s = sin(p2)
+            if still_water:
+                ur, vr = u2, v2
+            else:
+                ur = u2 - (cur_n * c + cur_e * s)
+                vr = v2 - (-cur_n * s + cur_e * c)
+            k2n = u2 * c - v2 * s
+            k2e = u2 * s + v2 * c
+            k2u = (x_t + m22 * v2 * r2 - (xu + xuu * abs(ur)) * ur) * inv_m11
+            k2v = (neg_m11 * u2 * r2 - (yv + yvv * abs(vr)) * vr) * inv_m22
+            k2r = (n_t - (nr + nrr * abs(r2)) * r2) * inv_m33
+            p3 = psi + half_h * r2
+            u3 = u + half_h * k2u
+            v3 = v + half_h * k2v
+            r3 = r + half_h * k2r
+            c = cos(p3)
+            s = sin(p3)
+            if still_water:
+                ur, vr = u3, v3
+            else:
+                ur = u3 - (cur_n * c + cur_e * s)
+                vr = v3 - (-cur_n * s + cur_e * c)
+            k3n = u3 * c - v3 * s
+            k3e = u3 * s + v3 * c
+            k3u = (x_t + m22 * v3 * r3 - (xu + xuu * abs(ur)) * ur) * inv_m11
+            k3v = (neg_m11 * u3 * r3 - (yv + yvv * abs(vr)) * vr) * inv_m22
+            k3r = (n_t - (nr + nrr * abs(r3)) * r3) * inv_m33
+            p4 = psi + h * r3
+            u4 = u + h * k3u
+            v4 = v + h * k3v
+            r4 = r + h * k3r
+            c = cos(p4)
+            s = sin(p4)
+            if still_water:
+                ur, vr = u4, v4
+            else:
+                ur = u4 - (cur_n * c + cur_e * s)
+                vr = v4 - (-cur_n * s + cur_e * c)
+            k4n = u4 * c - v4 * s
+            k4e = u4 * s + v4 * c
+            k4u = (x_t + m22 * v4 * r4 - (xu + xuu * abs(ur)) * ur) * inv_m11
+            k4v = (neg_m11 * u4 * r4 - (yv + yvv * abs(vr)) * vr) * inv_m22
+            k4r = (n_t - (nr + nrr * abs(r4)) * r4) * inv_m33
+            north += sixth_h * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
+            east += sixth_h * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
+            psi += sixth_h * (r + 2.0 * r2 + 2.0 * r3 + r4)
+            u += sixth_h * (k1u + 2.0 * k2u + 2.0 * k3u + k4u)
+            v += sixth_h * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            r += sixth_h * (k1r + 2.0 * k2r + 2.0 * k3r + k4r)
+        countdown -= 1
+        if countdown == 0 or i == last:
+            c = cos(psi)
+            s = sin(psi)
+            acc_n = (u * c - v * s - vel_n0) / dt_s
+            acc_e = (u * s + v * c - vel_e0) / dt_s
+            psi_mid = 0.5 * (psi0 + psi)
+            cm = cos(psi_mid)
+            sm = sin(psi_mid)
+            acc_x = acc_n * cm + acc_e * sm
+            acc_y = -acc_n * sm + acc_e * cm
+            if countdown == 0:
+                countdown = sample_every
+                out_r.append(r)
+                out_ax.append(acc_x)
+                out_ay.append(acc_y)
+        heading = (psi + pi) % two_pi - pi  # wrap_pi, inlined
+        if heading >= pi:
+            heading = -pi
+        out_n.append(north)
+        out_e.append(east)
+        out_h.append(heading)
+    final = BoatState(north, east, heading, u, v, r, acc_x, acc_y, tp, ts)
+    return final, BoatTrack(out_n, out_e, out_h, out_r, out_ax, out_ay)
 
 
 @dataclass(frozen=True, slots=True)

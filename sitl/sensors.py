@@ -37,26 +37,34 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from sitl.world import World, raycast_detailed
 
 __all__ = [
+    "GPS_NORMALS_PER_FIX",
     "GRAVITY_M_S2",
+    "IMU_NORMALS_PER_SAMPLE",
     "GpsErrorState",
     "GpsNoiseParams",
     "ImuNoiseParams",
     "ImuReading",
+    "ImuSeries",
     "ImuState",
     "LidarParams",
     "SensorError",
+    "gps_error_from_normals",
     "gps_error_step",
     "gps_stationary_state",
     "imu_measure",
+    "imu_measure_series",
     "lidar_beam_angles_ccw_deg",
     "lidar_scan",
+    "lidar_scan_from_variates",
     "lidar_skip_scan",
     "stationary_gps_figures",
 ]
@@ -65,6 +73,12 @@ GRAVITY_M_S2 = 9.80665
 """Standard gravity, m/s^2 (the magnitude an accelerometer at rest reads)."""
 
 MAX_LIDAR_BEAMS = 8000
+
+IMU_NORMALS_PER_SAMPLE = 17
+"""Standard normals :func:`imu_measure` draws per sample."""
+
+GPS_NORMALS_PER_FIX = 4
+"""Standard normals :func:`gps_error_step` draws per fix."""
 
 
 class SensorError(ValueError):
@@ -196,7 +210,18 @@ def gps_error_step(
         ``(north, east)`` error of this fix, m: the reported position is truth plus this.
     """
     _check_dt(dt_s)
-    w = rng.standard_normal(4)
+    return gps_error_from_normals(state, params, dt_s, rng.standard_normal(GPS_NORMALS_PER_FIX).tolist())
+
+
+def gps_error_from_normals(
+    state: GpsErrorState, params: GpsNoiseParams, dt_s: float, w: Sequence[float]
+) -> tuple[GpsErrorState, tuple[float, float]]:
+    """:func:`gps_error_step` with its four standard normals given.
+
+    ``w`` holds, in order, the normals that :func:`gps_error_step` would draw (bias north,
+    bias east, white north, white east); with them the result is the same.
+    """
+    _check_dt(dt_s)
     phi, q = _gauss_markov_coeffs(dt_s, params.bias_tau_s, params.bias_sigma_m)
     bias_n = phi * state.bias_north_m + q * float(w[0])
     bias_e = phi * state.bias_east_m + q * float(w[1])
@@ -410,44 +435,142 @@ def imu_measure(
         ("sway_accel_m_s2", sway_accel_m_s2),
     ):
         _check_finite(name, value)
-    w = rng.standard_normal(17).tolist()  # plain floats: the same IEEE arithmetic, faster
+    w = rng.standard_normal(IMU_NORMALS_PER_SAMPLE).tolist()  # plain floats: the same IEEE arithmetic, faster
+    state, series = imu_measure_series(state, params, dt_s, w, roll_rad, pitch_rad, (heading_rad,),
+                                       (yaw_rate_rad_s,), (surge_accel_m_s2,), (sway_accel_m_s2,))
+    reading = ImuReading(
+        roll_rad=series.roll_rad[0],
+        pitch_rad=series.pitch_rad[0],
+        heading_rad=series.heading_rad[0],
+        gyro_frd_rad_s=series.gyro_frd_rad_s[0],
+        accel_frd_m_s2=series.accel_frd_m_s2[0],
+        compass_heading_rad=series.compass_heading_rad[0],
+    )
+    return state, reading
+
+
+class ImuSeries(NamedTuple):
+    """Consecutive IMU samples, one list entry per sample (fields as in :class:`ImuReading`).
+
+    A named tuple of lists rather than one frozen dataclass per sample: it is built in
+    the harness's inner loop, where a dataclass per sample would cost more than the model.
+    """
+
+    roll_rad: list[float]
+    pitch_rad: list[float]
+    heading_rad: list[float]
+    gyro_frd_rad_s: list[tuple[float, float, float]]
+    accel_frd_m_s2: list[tuple[float, float, float]]
+    compass_heading_rad: list[float]
+
+
+def imu_measure_series(
+    state: ImuState,
+    params: ImuNoiseParams,
+    dt_s: float,
+    normals: Sequence[float],
+    roll_rad: float,
+    pitch_rad: float,
+    heading_rad: Sequence[float],
+    yaw_rate_rad_s: Sequence[float],
+    surge_accel_m_s2: Sequence[float],
+    sway_accel_m_s2: Sequence[float],
+) -> tuple[ImuState, ImuSeries]:
+    """Consecutive :func:`imu_measure` samples ``dt_s`` apart, with their normals given.
+
+    Sample ``i`` uses ``normals[17 * i : 17 * (i + 1)]``, the 17 standard normals that
+    :func:`imu_measure` would draw for it, and the true motion at index ``i`` of each
+    sequence; roll and pitch are the same for all.  The results are those of the
+    equivalent :func:`imu_measure` calls (which are this function with one sample).
+
+    Parameters
+    ----------
+    state : ImuState
+        Biases before the first sample.
+    params : ImuNoiseParams
+    dt_s : float
+        Time between samples (and from ``state`` to the first), s (>= 0).
+    normals : sequence of float
+        ``17 * n`` standard normals, in the order :func:`imu_measure` draws them.
+    roll_rad, pitch_rad : float
+        True roll and pitch, rad.
+    heading_rad, yaw_rate_rad_s, surge_accel_m_s2, sway_accel_m_s2 : sequence of float
+        True motion at each sample (``n`` each), as in :func:`imu_measure`.
+
+    Returns
+    -------
+    state : ImuState
+        Biases after the last sample.
+    series : ImuSeries
+        The ``n`` readings.
+    """
+    _check_dt(dt_s)
+    n = len(heading_rad)
+    if not len(yaw_rate_rad_s) == len(surge_accel_m_s2) == len(sway_accel_m_s2) == n:
+        raise SensorError(
+            f"heading, yaw rate and accelerations need one value per sample, got lengths {n}, "
+            f"{len(yaw_rate_rad_s)}, {len(surge_accel_m_s2)}, {len(sway_accel_m_s2)}"
+        )
+    if len(normals) != IMU_NORMALS_PER_SAMPLE * n:
+        raise SensorError(f"normals must hold {IMU_NORMALS_PER_SAMPLE} per sample ({IMU_NORMALS_PER_SAMPLE * n}), got {len(normals)}")
+    _check_finite("roll_rad", roll_rad)
+    _check_finite("pitch_rad", pitch_rad)
+    for name, values in (
+        ("heading_rad", heading_rad),
+        ("yaw_rate_rad_s", yaw_rate_rad_s),
+        ("surge_accel_m_s2", surge_accel_m_s2),
+        ("sway_accel_m_s2", sway_accel_m_s2),
+    ):
+        if not all(map(math.isfinite, values)):
+            raise SensorError(f"{name} must be finite, got {list(values)!r}")
     phi_g, q_g = _gauss_markov_coeffs(dt_s, params.gyro_bias_tau_s, params.gyro_bias_sigma_rad_s)
     phi_a, q_a = _gauss_markov_coeffs(dt_s, params.accel_bias_tau_s, params.accel_bias_sigma_m_s2)
     phi_c, q_c = _gauss_markov_coeffs(
         dt_s, params.compass_bias_tau_s, params.compass_bias_sigma_rad
     )
-    gb = state.gyro_bias_frd_rad_s
-    ab = state.accel_bias_frd_m_s2
-    gyro_bias = (phi_g * gb[0] + q_g * w[0], phi_g * gb[1] + q_g * w[1], phi_g * gb[2] + q_g * w[2])
-    accel_bias = (phi_a * ab[0] + q_a * w[3], phi_a * ab[1] + q_a * w[4], phi_a * ab[2] + q_a * w[5])
-    compass_bias = phi_c * state.compass_bias_rad + q_c * w[6]
-
+    gb0, gb1, gb2 = state.gyro_bias_frd_rad_s
+    ab0, ab1, ab2 = state.accel_bias_frd_m_s2
+    cb = state.compass_bias_rad
     sr, cr = math.sin(roll_rad), math.cos(roll_rad)
     sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
     g = params.gravity_m_s2
-    true_gyro = (-sp * yaw_rate_rad_s, sr * cp * yaw_rate_rad_s, cr * cp * yaw_rate_rad_s)
-    true_accel = (surge_accel_m_s2 + g * sp, sway_accel_m_s2 - g * sr * cp, -g * cr * cp)
+    gyro_x_per_rate, gyro_y_per_rate, gyro_z_per_rate = -sp, sr * cp, cr * cp
+    accel_x_grav, accel_y_grav, accel_z = g * sp, g * sr * cp, -g * cr * cp
     s_g = params.gyro_noise_sigma_rad_s
     s_a = params.accel_noise_sigma_m_s2
-    gyro = tuple(true_gyro[k] + gyro_bias[k] + s_g * w[7 + k] for k in range(3))
-    accel = tuple(true_accel[k] + accel_bias[k] + s_a * w[10 + k] for k in range(3))
     s_att = params.attitude_noise_sigma_rad
-    reading = ImuReading(
-        roll_rad=roll_rad + s_att * w[13],
-        pitch_rad=pitch_rad + s_att * w[14],
-        heading_rad=_wrap_pi(heading_rad + s_att * w[15]),
-        gyro_frd_rad_s=gyro,  # type: ignore[arg-type]
-        accel_frd_m_s2=accel,  # type: ignore[arg-type]
-        compass_heading_rad=_wrap_pi(
-            heading_rad + compass_bias + params.compass_noise_sigma_rad * w[16]
-        ),
-    )
-    new_state = ImuState(
-        gyro_bias_frd_rad_s=gyro_bias,
-        accel_bias_frd_m_s2=accel_bias,
-        compass_bias_rad=compass_bias,
-    )
-    return new_state, reading
+    s_c = params.compass_noise_sigma_rad
+    pi = math.pi
+    two_pi = 2.0 * math.pi
+    out_roll: list[float] = []
+    out_pitch: list[float] = []
+    out_heading: list[float] = []
+    out_gyro: list[tuple[float, float, float]] = []
+    out_accel: list[tuple[float, float, float]] = []
+    out_compass: list[float] = []
+    for i in range(n):
+        w = normals[IMU_NORMALS_PER_SAMPLE * i : IMU_NORMALS_PER_SAMPLE * (i + 1)]
+        gb0 = phi_g * gb0 + q_g * w[0]
+        gb1 = phi_g * gb1 + q_g * w[1]
+        gb2 = phi_g * gb2 + q_g * w[2]
+        ab0 = phi_a * ab0 + q_a * w[3]
+        ab1 = phi_a * ab1 + q_a * w[4]
+        ab2 = phi_a * ab2 + q_a * w[5]
+        cb = phi_c * cb + q_c * w[6]
+        rate = yaw_rate_rad_s[i]
+        psi = heading_rad[i]
+        out_gyro.append((gyro_x_per_rate * rate + gb0 + s_g * w[7], gyro_y_per_rate * rate + gb1 + s_g * w[8],
+                         gyro_z_per_rate * rate + gb2 + s_g * w[9]))
+        out_accel.append((surge_accel_m_s2[i] + accel_x_grav + ab0 + s_a * w[10],
+                          sway_accel_m_s2[i] - accel_y_grav + ab1 + s_a * w[11], accel_z + ab2 + s_a * w[12]))
+        out_roll.append(roll_rad + s_att * w[13])
+        out_pitch.append(pitch_rad + s_att * w[14])
+        h = (psi + s_att * w[15] + pi) % two_pi - pi  # _wrap_pi, inlined
+        out_heading.append(-pi if h >= pi else h)
+        h = (psi + cb + s_c * w[16] + pi) % two_pi - pi
+        out_compass.append(-pi if h >= pi else h)
+    new_state = ImuState(gyro_bias_frd_rad_s=(gb0, gb1, gb2), accel_bias_frd_m_s2=(ab0, ab1, ab2), compass_bias_rad=cb)
+    return new_state, ImuSeries(out_roll, out_pitch, out_heading, out_gyro, out_accel, out_compass)
 
 
 # --------------------------------------------------------------------------------------
@@ -564,7 +687,37 @@ def lidar_scan(
     ranges_m : np.ndarray, shape (n_beams,)
         Measured range per beam, m, ``nan`` where there is no return.
     """
-    angles_deg = lidar_beam_angles_ccw_deg(params.n_beams)
+    noise, u_drop, u_water = _lidar_variates(params.n_beams, rng)
+    return lidar_scan_from_variates(world, t_s, north_m, east_m, heading_rad, params, noise, u_drop, u_water,
+                                    roll_rad, pitch_rad)
+
+
+def lidar_scan_from_variates(
+    world: World,
+    t_s: float,
+    north_m: float,
+    east_m: float,
+    heading_rad: float,
+    params: LidarParams,
+    noise: np.ndarray,
+    u_drop: np.ndarray,
+    u_water: np.ndarray,
+    roll_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lidar_scan` with its variates given.
+
+    ``noise`` (standard normal), ``u_drop`` and ``u_water`` (uniform in [0, 1)), each of
+    shape ``(n_beams,)``, are what :func:`lidar_scan` draws, in that order; with them the
+    scan is the same.
+    """
+    n = params.n_beams
+    if not (np.shape(noise) == np.shape(u_drop) == np.shape(u_water) == (n,)):
+        raise SensorError(
+            f"noise, u_drop and u_water must have shape ({n},), got {np.shape(noise)}, "
+            f"{np.shape(u_drop)}, {np.shape(u_water)}"
+        )
+    angles_deg = lidar_beam_angles_ccw_deg(n)
     true_m, water = raycast_detailed(
         world,
         t_s,
@@ -576,7 +729,6 @@ def lidar_scan(
         pitch_rad=pitch_rad,
         mount_height_m=params.mount_height_m,
     )
-    noise, u_drop, u_water = _lidar_variates(params.n_beams, rng)
     ranges = true_m + params.range_sigma_m * noise
     lost = (
         ~np.isfinite(true_m)

@@ -23,7 +23,10 @@ than an obstacle's top where it reaches the obstacle passes over it (a beam fall
 the top of a low obstacle hits the top face).
 
 :func:`hull_clearance_m` gives the exact distance between the hull rectangle and the
-nearest wall or obstacle, and a value <= 0 when they touch or overlap.
+nearest wall or obstacle, and a value <= 0 when they touch or overlap;
+:func:`hull_clearance_fast_m` is the same in plain floats, and
+:class:`HullClearanceTracker` keeps a run's smallest clearance and collision count while
+evaluating only the steps and obstacles that can change them.
 
 Scenarios are TOML files in ``sitl/scenarios/`` (format: ``docs/scenarios.md``), loaded and
 validated by :func:`load_scenario`; :func:`random_buoy_field` draws random variants of the
@@ -57,6 +60,8 @@ __all__ = [
     "ScenarioGps",
     "World",
     "WorldError",
+    "HullClearanceTracker",
+    "hull_clearance_fast_m",
     "hull_clearance_m",
     "hull_corners_ned_m",
     "list_scenarios",
@@ -789,6 +794,362 @@ def hull_clearance_m(
         if _points_in_polygon(np.array([[n0, e0]]), world.polygons[i].vertices_at(t))[0]:
             best = min(best, -min(hx, hy))
     return best
+
+
+# --------------------------------------------------------------------------------------
+# Hull clearance in plain floats, element by element, and the clearance tracker
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class _Elements:
+    """A world's walls, obstacles and polygon interiors as plain-float tuples (built once).
+
+    ``segments``: ``(north, east, d_north, d_east, vel_north, vel_east)`` of each wall
+    and polygon edge at ``t = 0``; ``circles``: ``(north, east, radius, vel_north,
+    vel_east)``; ``polygons``: ``(vertices, vel_north, vel_east)``.
+    """
+
+    segments: tuple[tuple[float, float, float, float, float, float], ...]
+    circles: tuple[tuple[float, float, float, float, float], ...]
+    polygons: tuple[tuple[tuple[tuple[float, float], ...], float, float], ...]
+    max_speed_m_s: float
+
+
+@functools.lru_cache(maxsize=64)
+def _elements(world: World) -> _Elements:
+    segments = []
+    for wall in world.walls:
+        for (an, ae), (bn, be) in zip(wall[:-1], wall[1:], strict=True):
+            segments.append((an, ae, bn - an, be - ae, 0.0, 0.0))
+    speeds = [0.0]
+    for poly in world.polygons:
+        vn, ve = poly.velocity_ned_m_s
+        speeds.append(math.hypot(vn, ve))
+        v = poly.vertices_ned_m
+        for i, (an, ae) in enumerate(v):
+            bn, be = v[(i + 1) % len(v)]
+            segments.append((an, ae, bn - an, be - ae, vn, ve))
+    circles = []
+    for c in world.circles:
+        vn, ve = c.velocity_ned_m_s
+        speeds.append(math.hypot(vn, ve))
+        circles.append((c.center_ned_m[0], c.center_ned_m[1], c.radius_m, vn, ve))
+    polygons = tuple((p.vertices_ned_m, p.velocity_ned_m_s[0], p.velocity_ned_m_s[1]) for p in world.polygons)
+    return _Elements(tuple(segments), tuple(circles), polygons, max(speeds))
+
+
+def _box_sdf_f(x: float, y: float, hx: float, hy: float) -> float:
+    """:func:`_box_sdf` of one point, in floats."""
+    qx = abs(x) - hx
+    qy = abs(y) - hy
+    if qx > 0.0:
+        return math.hypot(qx, qy) if qy > 0.0 else qx
+    if qy > 0.0:
+        return qy
+    return qx if qx > qy else qy
+
+
+def _point_segment_dist_f(x: float, y: float, px: float, py: float, dx: float, dy: float, dd: float) -> float:
+    """Distance from ``(x, y)`` to the segment ``p -> p + d`` (``dd = |d|²``)."""
+    tt = ((x - px) * dx + (y - py) * dy) / dd if dd > 0.0 else 0.0
+    tt = 0.0 if tt < 0.0 else (1.0 if tt > 1.0 else tt)
+    return math.hypot(x - (px + tt * dx), y - (py + tt * dy))
+
+
+def _segment_box_clearance_f(px: float, py: float, qx: float, qy: float, hx: float, hy: float) -> float:
+    """Signed clearance between the box ``|x| <= hx, |y| <= hy`` and the segment ``p -> q``.
+
+    The same quantity as :func:`_segments_clearance` for one body-frame segment: the
+    distance when they are apart, minus the depth of the segment's deepest point when it
+    reaches into the box.
+    """
+    dx = qx - px
+    dy = qy - py
+    apart = (px > hx and qx > hx) or (px < -hx and qx < -hx) or (py > hy and qy > hy) or (py < -hy and qy < -hy)
+    if not apart:
+        # the segment's line misses the box: |d x p| beyond the box's support along d's normal
+        apart = abs(dx * py - dy * px) > abs(dy) * hx + abs(dx) * hy
+    if not apart:
+        # Inside the box its signed distance is max of the four affine terms; along the
+        # segment the smallest maximum is at an end or where two terms cross.
+        alpha = (px - hx, -px - hx, py - hy, -py - hy)
+        beta = (dx, -dx, dy, -dy)
+        g = math.inf
+        for u in (0.0, 1.0):
+            m = max(alpha[0] + beta[0] * u, alpha[1] + beta[1] * u, alpha[2] + beta[2] * u, alpha[3] + beta[3] * u)
+            g = m if m < g else g
+        for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
+            den = beta[i] - beta[j]
+            if den == 0.0:
+                continue
+            u = (alpha[j] - alpha[i]) / den
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            m = max(alpha[0] + beta[0] * u, alpha[1] + beta[1] * u, alpha[2] + beta[2] * u, alpha[3] + beta[3] * u)
+            g = m if m < g else g
+        if g <= 0.0:
+            return g
+    # Apart: the distance of two disjoint convex sets is reached at a vertex of one.
+    best = _box_sdf_f(px, py, hx, hy)
+    d = _box_sdf_f(qx, qy, hx, hy)
+    best = d if d < best else best
+    dd = dx * dx + dy * dy
+    if dd > 0.0:
+        # A corner's distance to the segment is its distance to the line where the foot
+        # falls inside the segment, else to an end, which the ends' distances bound.
+        for cx, cy in ((hx, hy), (hx, -hy), (-hx, -hy), (-hx, hy)):
+            rx = cx - px
+            ry = cy - py
+            along = rx * dx + ry * dy
+            if 0.0 < along < dd:
+                d = abs(rx * dy - ry * dx) / math.sqrt(dd)
+                best = d if d < best else best
+    return best
+
+
+def _point_in_polygon_f(x: float, y: float, vertices: tuple[tuple[float, float], ...], sn: float, se: float) -> bool:
+    """Even-odd test of one point against ``vertices`` shifted by ``(sn, se)``."""
+    inside = False
+    n = len(vertices)
+    for i in range(n):
+        x1, y1 = vertices[i]
+        x2, y2 = vertices[(i + 1) % n]
+        x1 += sn
+        x2 += sn
+        y1 += se
+        y2 += se
+        if y1 == y2:
+            continue
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+def _polygon_boundary_dist_f(x: float, y: float, vertices: tuple[tuple[float, float], ...], sn: float, se: float) -> float:
+    """Distance from a point to the edges of ``vertices`` shifted by ``(sn, se)``."""
+    best = math.inf
+    n = len(vertices)
+    for i in range(n):
+        an, ae = vertices[i]
+        bn, be = vertices[(i + 1) % n]
+        dx = bn - an
+        dy = be - ae
+        d = _point_segment_dist_f(x, y, an + sn, ae + se, dx, dy, dx * dx + dy * dy)
+        best = d if d < best else best
+    return best
+
+
+class _Pose:
+    """The hull's pose at one time, with the body-frame transform (floats)."""
+
+    __slots__ = ("t", "n", "e", "c", "s")
+
+    def __init__(self, t_s: float, north_m: float, east_m: float, heading_rad: float) -> None:
+        self.t = t_s
+        self.n = north_m
+        self.e = east_m
+        self.c = math.cos(heading_rad)
+        self.s = math.sin(heading_rad)
+
+
+def _segment_clearance_at(seg: tuple[float, ...], pose: _Pose, hx: float, hy: float) -> float:
+    an, ae, dn, de, vn, ve = seg
+    if vn != 0.0 or ve != 0.0:
+        an += pose.t * vn
+        ae += pose.t * ve
+    c, s = pose.c, pose.s
+    rn = an - pose.n
+    re_ = ae - pose.e
+    px = c * rn + s * re_
+    py = -s * rn + c * re_
+    rn = an + dn - pose.n
+    re_ = ae + de - pose.e
+    return _segment_box_clearance_f(px, py, c * rn + s * re_, -s * rn + c * re_, hx, hy)
+
+
+def _circle_clearance_at(cir: tuple[float, ...], pose: _Pose, hx: float, hy: float) -> float:
+    cn, ce, radius, vn, ve = cir
+    if vn != 0.0 or ve != 0.0:
+        cn += pose.t * vn
+        ce += pose.t * ve
+    rn = cn - pose.n
+    re_ = ce - pose.e
+    return _box_sdf_f(pose.c * rn + pose.s * re_, -pose.s * rn + pose.c * re_, hx, hy) - radius
+
+
+def hull_clearance_fast_m(
+    world: World,
+    t_s: float,
+    north_m: float,
+    east_m: float,
+    heading_rad: float,
+    length_m: float = 1.2,
+    width_m: float = 0.64,
+) -> float:
+    """:func:`hull_clearance_m` in plain floats, one wall, edge or buoy at a time.
+
+    The same quantity by the same construction (it agrees to rounding, about 1e-15 m);
+    for the small worlds of the scenarios it is several times faster than the vectorized
+    :func:`hull_clearance_m`, which stays the reference.
+    """
+    hx = 0.5 * _positive("length_m", length_m)
+    hy = 0.5 * _positive("width_m", width_m)
+    pose = _Pose(_finite("t_s", t_s), _finite("north_m", north_m), _finite("east_m", east_m),
+                 _finite("heading_rad", heading_rad))
+    el = _elements(world)
+    best = math.inf
+    for seg in el.segments:
+        d = _segment_clearance_at(seg, pose, hx, hy)
+        best = d if d < best else best
+    for cir in el.circles:
+        d = _circle_clearance_at(cir, pose, hx, hy)
+        best = d if d < best else best
+    for vertices, vn, ve in el.polygons:
+        if _point_in_polygon_f(pose.n, pose.e, vertices, pose.t * vn, pose.t * ve):
+            best = min(best, -min(hx, hy))
+    return best
+
+
+class HullClearanceTracker:
+    """Smallest hull clearance and collision count over a run, evaluating only what can matter.
+
+    Feeding it every physics step's pose gives the numbers that evaluating
+    :func:`hull_clearance_fast_m` at every step gives -- the smallest clearance, the
+    number of collisions (clearance <= 0, counted on entry) and, with ``windows=True``,
+    the smallest clearance of each window between :meth:`take_window_min` calls -- without
+    evaluating most steps.
+
+    The bound: each wall segment, polygon edge and buoy keeps the clearance ``c`` it had
+    when last evaluated; since then every point of the hull has moved at most ``D`` (the
+    sum over the steps of translation plus rotation times the hull's circumradius) and
+    every obstacle at most its speed times the elapsed time, so that element's clearance
+    is now at least ``c - D - v_max·Δt``.  An element is evaluated again only when this
+    bound reaches the level that decides something: the smallest clearance so far (or of
+    the window), or zero for a collision.  A polygon's interior (the hull's centre inside
+    it) is checked again only when the centre may have crossed its boundary.
+
+    Parameters
+    ----------
+    world : World
+        Walls and obstacles.
+    length_m, width_m : float
+        Hull length and width, m.
+    windows : bool
+        Also keep the exact smallest clearance of each window (costs more evaluations:
+        a window's minimum has to be found even where it is far from the run's).
+    """
+
+    #: Slack on every comparison of a bound, m: far above rounding, far below anything seen.
+    EPS_M = 1e-9
+
+    def __init__(self, world: World, length_m: float = 1.2, width_m: float = 0.64, windows: bool = False) -> None:
+        self._hx = 0.5 * _positive("length_m", length_m)
+        self._hy = 0.5 * _positive("width_m", width_m)
+        el = _elements(world)
+        self._segments = el.segments
+        self._circles = el.circles
+        self._polygons = el.polygons
+        self._n_seg = len(el.segments)
+        self._radius_m = math.hypot(self._hx, self._hy)
+        self._v_max = el.max_speed_m_s
+        self._windows = windows
+        n_el = len(el.segments) + len(el.circles)
+        self._keys = [-math.inf] * n_el  # clearance at last evaluation + motion then, m
+        self._poly_keys = [-math.inf] * len(el.polygons)  # centre-to-boundary distance + motion
+        self._poly_inside = [False] * len(el.polygons)
+        self._inside_value = math.inf  # -min(hx, hy) while the centre is inside a polygon
+        self._min_key = -math.inf
+        self._min_poly_key = -math.inf if el.polygons else math.inf
+        self._moved_m = 0.0
+        self._last: tuple[float, float, float, float] | None = None
+        self.min_clearance_m = math.inf
+        self.collisions = 0
+        self.in_collision = False
+        self.window_min_m = math.inf
+        self.evaluations = 0  # element evaluations, for the benchmarks
+
+    def take_window_min(self) -> float:
+        """The smallest clearance since the last call (or the start), and start a new window."""
+        if not self._windows:
+            raise WorldError("take_window_min needs a tracker made with windows=True")
+        out = self.window_min_m
+        self.window_min_m = math.inf
+        return out
+
+    def update(self, t_s: list[float], north_m: list[float], east_m: list[float], heading_rad: list[float]) -> None:
+        """Feed consecutive poses (one per physics step, in order)."""
+        eps = self.EPS_M
+        radius = self._radius_m
+        v_max = self._v_max
+        pi = math.pi
+        two_pi = 2.0 * math.pi
+        hypot = math.hypot
+        moved = self._moved_m
+        last = self._last
+        for t, n, e, h in zip(t_s, north_m, east_m, heading_rad, strict=True):
+            if last is not None:
+                lt, ln, le, lh = last
+                dh = h - lh
+                if dh > pi or dh < -pi:
+                    dh = (dh + pi) % two_pi - pi
+                moved += hypot(n - ln, e - le) + radius * abs(dh) + v_max * abs(t - lt)
+            last = (t, n, e, h)
+            level = self.window_min_m if self._windows else self.min_clearance_m
+            level = (level if level > 0.0 else 0.0) + eps
+            if self._min_key - moved > level and self._min_poly_key - moved > eps:
+                # Nothing can be at or below ``level``, and no polygon's interior changed:
+                # the clearance is minus the half width inside one, else above ``level``.
+                inside = self._inside_value
+                if inside < self.window_min_m:
+                    self.window_min_m = inside
+                self.in_collision = inside <= 0.0
+                continue
+            self._moved_m = moved
+            self._evaluate(_Pose(t, n, e, h), level)
+        self._moved_m = moved
+        self._last = last
+
+    def _evaluate(self, pose: _Pose, level: float) -> None:
+        moved = self._moved_m
+        hx, hy = self._hx, self._hy
+        keys = self._keys
+        n_seg = self._n_seg
+        best = math.inf
+        for j, key in enumerate(keys):
+            if key - moved > level:
+                continue
+            if j < n_seg:
+                d = _segment_clearance_at(self._segments[j], pose, hx, hy)
+            else:
+                d = _circle_clearance_at(self._circles[j - n_seg], pose, hx, hy)
+            self.evaluations += 1
+            keys[j] = d + moved
+            best = d if d < best else best
+        self._min_key = min(keys) if keys else math.inf
+        if self._polygons:
+            for i, key in enumerate(self._poly_keys):
+                if key - moved > self.EPS_M:
+                    continue
+                vertices, vn, ve = self._polygons[i]
+                sn, se = pose.t * vn, pose.t * ve
+                self._poly_inside[i] = _point_in_polygon_f(pose.n, pose.e, vertices, sn, se)
+                self._poly_keys[i] = _polygon_boundary_dist_f(pose.n, pose.e, vertices, sn, se) + moved
+            self._min_poly_key = min(self._poly_keys)
+            self._inside_value = -min(hx, hy) if any(self._poly_inside) else math.inf
+            best = min(best, self._inside_value)
+        # Elements not evaluated are above ``level``, so ``best`` is the exact clearance
+        # whenever it is at or below ``level``; above it, this step decides nothing.
+        if best <= level:
+            if best < self.min_clearance_m:
+                self.min_clearance_m = best
+            if best < self.window_min_m:
+                self.window_min_m = best
+            hit = best <= 0.0
+            if hit and not self.in_collision:
+                self.collisions += 1
+            self.in_collision = hit
+        else:
+            self.in_collision = False
 
 
 def _point_segments_distance(
