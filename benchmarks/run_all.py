@@ -1,4 +1,4 @@
-"""All the benchmarks of issue 5, as one table (or one JSON object with ``--json``).
+"""All the benchmarks, as one table (or one JSON object with ``--json``).
 
     python benchmarks/run_all.py [--json] [--repeats 3] [--quick] [--skip-mavlink]
 
@@ -12,14 +12,15 @@ Figures, each the median of ``--repeats`` runs:
 - ``rss_mb``: the companion's largest resident memory during those runs;
 - ``fast_time_factor`` {in_process, mavlink}: simulated seconds per wall second of the
   in-process harness (:mod:`benchmarks.in_process`) and of the SITL with the companion
-  attached over MAVLink at the SITL's full speed (``--fast``); with the outcome of those
-  runs (the SITL does not wait for the companion, so at full speed the loop may fall
-  behind), and the fastest fixed pace (of 5, 10, 15, 20, 30, 40) at which the companion
-  still completes the mission without a collision (``mavlink_closed_loop_x``);
+  attached over MAVLink at the SITL's full speed in lockstep with it (``--fast
+  --lockstep``: each LiDAR revolution waits for the companion's command, so the loop
+  stays honest however fast it goes), with the outcome of those runs; and the fastest
+  fixed pace without lockstep (of 5, 10, 15, 20, 30, 40) at which the companion still
+  completes the mission without a collision (``mavlink_closed_loop_x``);
 - ``campaign_runs_per_s``: in-process harness runs per second on random buoy fields on all
   cores (process pool), with one process as the baseline in the same run.
 
-The goals (issue 5, on this 2-core machine) are printed beside them.  The machine's load
+The goals (on this 2-core machine) are printed beside them.  The machine's load
 average is recorded before and after: on a shared machine the wall-clock figures mean
 little, and the in-process factor is also given per CPU second.  When the in-process factor
 is below its goal, a profile of one harness run by stage is printed.

@@ -13,8 +13,17 @@
 The loop is paced by the data: one step per new LiDAR scan, or per new ATTITUDE when there
 is no LiDAR (and also while the LiDAR is silent, so its failsafe acts).  All the cores'
 times are the flight controller's clock (``time_boot_ms``), so the loop runs as fast as a
-``--speedup`` SITL feeds it; the host's monotonic clock is used only to measure latency
-and to notice a silent link.
+``--speedup`` SITL feeds it.  The timers of the loop (the flight controller's heartbeat
+timeout, the command resend and its staleness, the companion's own heartbeat) run on the
+flight controller's clock and on the host's monotonic clock both, whichever expires
+first: the host clock alone would stretch them in simulated time by the speedup, and the
+flight controller's clock alone stops when its messages stop.  Otherwise the host clock
+only measures latency.
+
+Each step's command is the answer to its scan: a lockstep SITL (``boat-sitl --lockstep``)
+holds simulated time after a scan until that command arrives.  A resend of the last
+command therefore waits while steps keep their pace (until two step intervals have passed
+on the flight controller's clock), so that it never stands in for the next step's answer.
 """
 from __future__ import annotations
 
@@ -24,6 +33,7 @@ import logging
 import math
 import threading
 import time
+from array import array
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -115,7 +125,7 @@ class RunOptions:
 class LoopStats:
     steps: int = 0
     commands_sent: int = 0
-    latencies_ms: list[float] = field(default_factory=list)
+    latencies_ms: array[float] = field(default_factory=lambda: array("d"))  # 8 bytes a step (a float object is 32)
     arrived: list[int] = field(default_factory=list)
     mission_complete: bool = False
     statustexts: list[str] = field(default_factory=list)
@@ -152,6 +162,7 @@ class Companion:
         self.clock = _Clock()
         self.hb: Any = None
         self.hb_wall = -math.inf
+        self.hb_fc = -math.inf  # flight-controller time of the newest heartbeat
         self.hb_connection = 0  # the link's connection (FcLink.reconnects) the heartbeat came on
         self.rc_channels: list[int] = []
         self.ap_state = AutopilotState()
@@ -177,10 +188,13 @@ class Companion:
         self.last_send_fc = -math.inf
         self.last_step_wall = 0.0  # when a step last made a command (the resend renews nothing)
         self.last_step_fc = -math.inf
+        self.step_interval_fc = 0.0  # flight-controller time between the last two steps that made a command
         self.last_heartbeat_wall = 0.0
+        self.last_heartbeat_fc = -math.inf
         self.last_named_wall = 0.0
         self.last_obstacle_wall = 0.0
         self.last_engage_wall = -math.inf
+        self.last_engage_fc = -math.inf
         self.done_t_s = 0.0  # flight-controller time the mission was completed
         self.done_speed_m_s: float | None = None
         self.mission_signature: tuple[int, int] | None = None  # (mission_id, total) of MISSION_CURRENT
@@ -514,8 +528,9 @@ class Companion:
             old = self.hb
             self.hb = decode_heartbeat(msg)
             self.hb_wall = time.monotonic()
+            self.hb_fc = self.clock.t_s if self.clock.t_s is not None else -math.inf
             self.hb_connection = link.reconnects if link is not None else 0
-            self.last_engage_wall = -math.inf  # re-evaluate engagement at the next pass
+            self.last_engage_wall = self.last_engage_fc = -math.inf  # re-evaluate engagement at the next pass
             if self._running and (old is None or (old.armed, old.custom_mode) != (self.hb.armed, self.hb.custom_mode)):
                 # The pilot or the GCS changed mode or arming: act now, not after the rest of a
                 # backlog of messages or a mission download that is reading them.
@@ -665,6 +680,8 @@ class Companion:
             self._send_command(actuation_command(out.thrust, self.actuation))
             latency = (time.monotonic() - arrival_s) * 1000.0
             self.stats.latencies_ms.append(latency)
+            if math.isfinite(self.last_step_fc) and t > self.last_step_fc:
+                self.step_interval_fc = t - self.last_step_fc
             self.last_step_wall, self.last_step_fc = time.monotonic(), t
         # Everything below is for people and logs: after the command is out.
         if out.plan is not None:
@@ -762,14 +779,17 @@ class Companion:
 
     def _update_engagement(self) -> None:
         now = time.monotonic()
-        if now - self.last_engage_wall < 0.02:
+        t = self.clock.t_s if self.clock.t_s is not None else -math.inf
+        if now - self.last_engage_wall < 0.02 and t - self.last_engage_fc < 0.02:
             return
-        self.last_engage_wall = now
+        self.last_engage_wall, self.last_engage_fc = now, t
         link = self.link
         # A heartbeat counts only on the connection it came on: after a reconnect the old
-        # one says nothing about the (perhaps rebooted, disarmed) autopilot.
+        # one says nothing about the (perhaps rebooted, disarmed) autopilot.  Its age is
+        # checked on both clocks (module docstring).
+        timeout_s = self.params.failsafe.fc_heartbeat_timeout_s
         link_alive = (link is not None and link.connected and self.hb_connection == link.reconnects
-                      and (now - self.hb_wall) <= self.params.failsafe.fc_heartbeat_timeout_s)
+                      and (now - self.hb_wall) <= timeout_s and not (t - self.hb_fc > timeout_s))
         rc = None
         ch = self.params.engage.rc_channel
         if ch and len(self.rc_channels) >= ch and self.rc_channels[ch - 1] not in (0, 65535):
@@ -792,18 +812,20 @@ class Companion:
     def _periodic(self) -> None:
         assert self.link is not None
         now = time.monotonic()
-        if now - self.last_heartbeat_wall >= 1.0:
-            self.last_heartbeat_wall = now
+        t = self.clock.t_s if self.clock.t_s is not None else -math.inf
+        if now - self.last_heartbeat_wall >= 1.0 or t - self.last_heartbeat_fc >= 1.0:
+            self.last_heartbeat_wall, self.last_heartbeat_fc = now, t
             self.link.heartbeat()
         engaged = self.engagement is not None and self.engagement.engaged
         if engaged and self.last_cmd is not None:
             period = 1.0 / self.actuation.resend_hz
-            t = self.clock.t_s if self.clock.t_s is not None else -math.inf
             if now - self.last_step_wall > STALE_COMMAND_S or t - self.last_step_fc > STALE_COMMAND_S:
                 # No step renewed it (no attitude, no position, no mission): resending the
                 # last thrust forever would be a failsafe hole.
                 if self.release("no fresh command"):
                     self._say("No fresh command: thrusters released", mavlink.MAV_SEVERITY_WARNING)
+            elif self._step_due(t, period):
+                pass  # the next step renews it (module docstring)
             elif now - self.last_send_wall >= period or t - self.last_send_fc >= period:
                 self._send_command(self.last_cmd)
         out = self.last_out
@@ -821,6 +843,17 @@ class Companion:
             self.link.send(self.link.master.mav.obstacle_distance_encode(
                 int((self.clock.t_s or 0.0) * 1e6), mavlink.MAV_DISTANCE_SENSOR_LASER, od.distances_cm, 0,
                 od.min_distance_cm, od.max_distance_cm, od.increment_deg, od.angle_offset_deg, mavlink.MAV_FRAME_BODY_FRD))
+
+    def _step_due(self, t_s: float, period_s: float) -> bool:
+        """Whether steps keep their pace at flight-controller time ``t_s``: the next one is due.
+
+        True while less than two step intervals (at least two resend periods) have passed
+        since the last step that made a command; a resend then waits for that step.
+        """
+        interval = self.step_interval_fc
+        if not 0.0 < interval <= STALE_COMMAND_S:
+            return False
+        return 0.0 <= t_s - self.last_step_fc < 2.0 * max(interval, period_s)
 
     def _log_row(self, t: float, out: AutopilotOutput, engaged: bool, latency: float | None, kf: Any,
                  pos: tuple[float, float] | None) -> None:
@@ -880,7 +913,6 @@ class Companion:
             gc.collect()
             gc.freeze()  # start-up objects never need collecting: shorter pauses in the loop
             self._running = True
-            lidar = self.lidar_thread
             while not self.stop_event.is_set():
                 self._wait_for_data(0.002)
                 arrival = time.monotonic()
@@ -889,8 +921,10 @@ class Companion:
                 while msg is not None:
                     self._on_message(msg)
                     count += 1
-                    if count >= MAX_MESSAGES_PER_PASS or (lidar is not None and lidar.pending()):
-                        break  # a new scan waits: step first, read the rest on the next pass
+                    if count >= MAX_MESSAGES_PER_PASS:
+                        break  # then the loop looks at its sensors and the clock again
+                    # Messages that arrived before a waiting scan are older than it: they are
+                    # read first, so that the step sees the state at the scan's instant.
                     msg = link.recv(0.0)
                 trigger = False
                 if self._drain_sensor_threads():

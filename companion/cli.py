@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from dataclasses import replace
 from typing import Any, Sequence
@@ -143,7 +144,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _percentile(values: list[float], q: float) -> float | None:
+def _percentile(values: Sequence[float], q: float) -> float | None:
     if not values:
         return None
     ordered = sorted(values)
@@ -161,10 +162,29 @@ def _rss_mb() -> float | None:
     return None
 
 
+def lean_pymavlink() -> None:
+    """Load only the MAVLink dialect the companion speaks (MAVLink 2, ``ardupilotmega``).
+
+    On import, pymavlink's ``mavutil`` loads its MAVLink 1 "all" dialect (every message
+    set, for PyInstaller's sake; it tolerates its absence), then the dialect named by
+    ``MAVLINK_DIALECT`` (default "all") in the wire version ``MAVLINK20`` selects; and a
+    connection opened with ``dialect="ardupilotmega"`` loads that dialect for MAVLink 1
+    too.  The companion parses with the MAVLink 2 ``ardupilotmega`` module it imports
+    itself, so the others are some 20 MB of resident memory it never uses.  Called by
+    ``companion run`` before anything imports pymavlink (a variable set by the user wins).
+    """
+    if "pymavlink.mavutil" in sys.modules:
+        return
+    os.environ.setdefault("MAVLINK20", "1")
+    os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
+    sys.modules.setdefault("pymavlink.dialects.v10.all", None)  # the import fails; mavutil goes on
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
     from pathlib import Path
 
+    lean_pymavlink()
     from companion.app import Companion, RunOptions, StartupError
     from companion.io.mavlink_link import validate_fc_url
     from companion.io.mission_io import MissionFileError, load_mission_file

@@ -20,6 +20,10 @@ The cycle of a scan::
     bytes --RplidarNodeParser / RplidarCapsuleParser--> RplidarNode
           --ScanAssembler--> RplidarScan(angle_cw_deg, range_m, quality), one revolution
 
+The client takes standard-scan nodes in columns (:meth:`RplidarNodeParser.feed_columns`,
+:meth:`ScanAssembler.push_columns`): the same nodes and revolutions as the per-node
+objects, decoded with numpy for the runs of nodes that pass every check at once.
+
 Resynchronisation.  Nodes carry no checksum, only the S/!S pair and the check bit, so
 any 5 bytes pass with probability 1/8.  The parser therefore also requires an angle
 below 360 deg and a step from the previous node below ``max_step_deg`` (and S only near
@@ -48,6 +52,7 @@ __all__ = [
     "RplidarError",
     "RplidarHealth",
     "RplidarInfo",
+    "NodeColumns",
     "RplidarCapsuleParser",
     "RplidarNode",
     "RplidarNodeParser",
@@ -166,6 +171,32 @@ class RplidarNode:
     quality: int
     angle_cw_deg: float
     range_m: float
+
+
+class NodeColumns(NamedTuple):
+    """Nodes in columns, in stream order (what :class:`RplidarNode` holds, one array each)."""
+
+    start_flag: np.ndarray  # bool
+    quality: np.ndarray  # int64
+    angle_cw_deg: np.ndarray  # float64
+    range_m: np.ndarray  # float64
+
+    @classmethod
+    def of_nodes(cls, nodes: list[RplidarNode]) -> NodeColumns:
+        return cls(
+            np.array([n.start_flag for n in nodes], dtype=bool),
+            np.array([n.quality for n in nodes], dtype=np.int64),
+            np.array([n.angle_cw_deg for n in nodes], dtype=float),
+            np.array([n.range_m for n in nodes], dtype=float),
+        )
+
+    @classmethod
+    def concat(cls, parts: list[NodeColumns]) -> NodeColumns:
+        if len(parts) == 1:
+            return parts[0]
+        if not parts:
+            return cls.of_nodes([])
+        return cls(*(np.concatenate(column) for column in zip(*parts)))
 
 
 class RplidarScan(NamedTuple):
@@ -291,33 +322,99 @@ class RplidarNodeParser:
         self._buf.clear()
         return nodes
 
+    def feed_columns(self, data: bytes) -> NodeColumns:
+        """:meth:`feed`, with the nodes in columns (the same nodes, decoded in bulk)."""
+        self._buf += data
+        buf = self._buf
+        parts: list[NodeColumns] = []
+        single: list[RplidarNode] = []
+        pos = 0
+        while len(buf) - pos >= NODE_BYTES:
+            run = self._good_run(buf, pos)
+            if run is not None:
+                if single:
+                    parts.append(NodeColumns.of_nodes(single))
+                    single = []
+                parts.append(run)
+                pos += NODE_BYTES * len(run.angle_cw_deg)
+                continue
+            pos, node, stop = self._decide(buf, pos, final=False)
+            if node is not None:
+                single.append(node)
+            if stop:
+                break
+        if single:
+            parts.append(NodeColumns.of_nodes(single))
+        del buf[:pos]
+        out = NodeColumns.concat(parts)
+        self.nodes_ok += len(out.angle_cw_deg)
+        return out
+
+    def _good_run(self, buf: bytearray, pos: int) -> NodeColumns | None:
+        """The nodes from ``pos`` on that each pass every check against the one before
+        (what :meth:`_decide` would take one by one); None when the first does not."""
+        n = (len(buf) - pos) // NODE_BYTES
+        raw = np.frombuffer(bytes(buf[pos:pos + n * NODE_BYTES]), dtype=np.uint8).reshape(n, NODE_BYTES).astype(np.int64)
+        b0 = raw[:, 0]
+        word = raw[:, 1] | (raw[:, 2] << 8)
+        q6 = word >> 1
+        angle = q6 / 64.0
+        start = (b0 & 1) == 1
+        good = ((((b0 >> 1) ^ b0) & 1) == 1) & ((word & 1) == 1) & (q6 < _ANGLE_Q6_FULL)
+        prev = np.empty(n)
+        prev[1:] = angle[:-1]
+        prev[0] = self._last.angle_cw_deg if self._last is not None else 0.0
+        step = np.mod(angle - prev, 360.0)
+        near_zero = (angle < self.max_step_deg) | (angle > 360.0 - self.max_step_deg)
+        consistent = ((step < self.max_step_deg) | (step > 360.0 - self.BACK_TOLERANCE_DEG)) & (~start | near_zero)
+        if self._last is None:
+            consistent[0] = True
+        good &= consistent
+        k = n if good.all() else int(np.argmin(good))
+        if k == 0:
+            return None
+        dist = raw[:k, 3] | (raw[:k, 4] << 8)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            range_m = np.where(dist > 0, dist / 4000.0, math.nan)
+        run = NodeColumns(start[:k], b0[:k] >> 2, angle[:k], range_m)
+        self._last = RplidarNode(bool(run.start_flag[-1]), int(run.quality[-1]), float(run.angle_cw_deg[-1]),
+                                 float(run.range_m[-1]))
+        self._in_sync = True
+        return run
+
+    def _decide(self, buf: bytearray, pos: int, final: bool) -> tuple[int, RplidarNode | None, bool]:
+        """One decision at ``pos``: (next position, the node taken or None, wait for more bytes)."""
+        node = _decode_node(buf, pos)
+        accept = node is not None and (self._last is None or self._consistent(self._last, node))
+        if node is not None and not accept:
+            if len(buf) - pos < 2 * NODE_BYTES and not final:
+                return pos, None, True  # wait for the window that could confirm it
+            nxt = (
+                _decode_node(buf, pos + NODE_BYTES)
+                if len(buf) - pos >= 2 * NODE_BYTES
+                else None
+            )
+            accept = nxt is not None and self._consistent(node, nxt)
+        if accept and node is not None:
+            self._last = node
+            self._in_sync = True
+            return pos + NODE_BYTES, node, False
+        if self._in_sync:
+            self.nodes_bad += 1
+            self._in_sync = False
+        self.bytes_skipped += 1
+        return pos + 1, None, False
+
     def _run(self, final: bool) -> list[RplidarNode]:
         buf = self._buf
         nodes: list[RplidarNode] = []
         pos = 0
         while len(buf) - pos >= NODE_BYTES:
-            node = _decode_node(buf, pos)
-            accept = node is not None and (self._last is None or self._consistent(self._last, node))
-            if node is not None and not accept:
-                if len(buf) - pos < 2 * NODE_BYTES and not final:
-                    break  # wait for the window that could confirm it
-                nxt = (
-                    _decode_node(buf, pos + NODE_BYTES)
-                    if len(buf) - pos >= 2 * NODE_BYTES
-                    else None
-                )
-                accept = nxt is not None and self._consistent(node, nxt)
-            if accept and node is not None:
+            pos, node, stop = self._decide(buf, pos, final)
+            if node is not None:
                 nodes.append(node)
-                self._last = node
-                self._in_sync = True
-                pos += NODE_BYTES
-                continue
-            if self._in_sync:
-                self.nodes_bad += 1
-                self._in_sync = False
-            self.bytes_skipped += 1
-            pos += 1
+            if stop:
+                break
         del buf[:pos]
         self.nodes_ok += len(nodes)
         return nodes
@@ -432,39 +529,63 @@ class ScanAssembler:
     """
 
     def __init__(self) -> None:
-        self._angles: list[float] = []
-        self._ranges: list[float] = []
-        self._qualities: list[int] = []
+        self._parts: list[NodeColumns] = []  # the revolution so far
         self._started = False
         self._last_angle: float | None = None
         self.nodes_dropped = 0
 
     def push(self, nodes: list[RplidarNode]) -> list[RplidarScan]:
         """Add nodes in stream order; return the revolutions they complete."""
+        return self.push_columns(NodeColumns.of_nodes(nodes))
+
+    def push_columns(self, nodes: NodeColumns) -> list[RplidarScan]:
+        """:meth:`push` for nodes in columns."""
+        angle = nodes.angle_cw_deg
+        n = len(angle)
+        if n == 0:
+            return []
+        prev = np.empty(n)
+        prev[1:] = angle[:-1]
+        prev[0] = self._last_angle if self._last_angle is not None else math.nan
+        with np.errstate(invalid="ignore"):
+            wrapped = angle < prev - 180.0  # nan (no node before): False
+        self._last_angle = float(angle[-1])
+        boundary = nodes.start_flag.copy()
+        if self._started:
+            boundary |= wrapped
+        elif boundary.any():  # a wrap counts once a revolution has started
+            first = int(np.argmax(boundary))
+            boundary[first + 1:] |= wrapped[first + 1:]
         scans: list[RplidarScan] = []
-        for node in nodes:
-            wrapped = self._last_angle is not None and node.angle_cw_deg < self._last_angle - 180.0
-            self._last_angle = node.angle_cw_deg
-            if node.start_flag or (self._started and wrapped):
-                if self._started and self._angles:
+        begin = 0
+        for b in np.flatnonzero(boundary).tolist():
+            if self._started:
+                if b > begin:
+                    self._parts.append(_cut(nodes, begin, b))
+                if self._parts:
                     scans.append(self._take())
-                self._started = True
-            if not self._started:
-                self.nodes_dropped += 1
-                continue
-            self._angles.append(node.angle_cw_deg)
-            self._ranges.append(node.range_m)
-            self._qualities.append(node.quality)
+            else:
+                self.nodes_dropped += b - begin
+            self._started = True
+            begin = b
+        if self._started:
+            self._parts.append(_cut(nodes, begin, n))
+        else:
+            self.nodes_dropped += n - begin
         return scans
 
     def _take(self) -> RplidarScan:
-        scan = RplidarScan(
-            np.asarray(self._angles, dtype=float),
-            np.asarray(self._ranges, dtype=float),
-            np.asarray(self._qualities, dtype=np.int16),
+        nodes = NodeColumns.concat(self._parts)
+        self._parts = []
+        return RplidarScan(
+            np.asarray(nodes.angle_cw_deg, dtype=float),
+            np.asarray(nodes.range_m, dtype=float),
+            np.asarray(nodes.quality, dtype=np.int16),
         )
-        self._angles, self._ranges, self._qualities = [], [], []
-        return scan
+
+
+def _cut(nodes: NodeColumns, begin: int, end: int) -> NodeColumns:
+    return NodeColumns(*(column[begin:end] for column in nodes))
 
 
 class RplidarClient:
@@ -685,11 +806,14 @@ class RplidarClient:
         deadline = time.monotonic() + self.timeout_s
         while max_scans is None or count < max_scans:
             if self._rx:
-                nodes = parser.feed(bytes(self._rx))
+                if isinstance(parser, RplidarNodeParser):
+                    nodes = parser.feed_columns(bytes(self._rx))
+                else:
+                    nodes = NodeColumns.of_nodes(parser.feed(bytes(self._rx)))
                 self._rx.clear()
-                if nodes:
+                if len(nodes.angle_cw_deg):
                     deadline = time.monotonic() + self.timeout_s
-                for scan in self._assembler.push(nodes):
+                for scan in self._assembler.push_columns(nodes):
                     yield scan
                     count += 1
                     if max_scans is not None and count >= max_scans:

@@ -9,9 +9,13 @@ instead: it handles ``experiment ...`` itself and hands every other command line
     boat-sitl experiment --list
     boat-sitl --scenario towing-tank-1 ...      # the SITL, exactly as sitl.cli
 
-``--json`` prints one JSON object (the experiment's keys, issue 5); otherwise a table puts
+``--json`` prints one JSON object (the experiment's keys); otherwise a table puts
 our figures next to the paper's.  ``--plot OUT`` draws the experiment's figures into
 ``OUT`` (a PNG file; an experiment that draws several names them after it).
+The scenario experiments (``towing-tank-1``, ``towing-tank-2``, ``kaboat``) also take
+``--mavlink``: the same run over real MAVLink, the SITL (lockstep, as fast as it goes) and
+``companion run`` as processes, next to the in-process figures of the same seed
+(:func:`experiments.navigation.mavlink_navigation`).
 
 The registry
 ------------

@@ -10,6 +10,10 @@
    with the LiDAR and stops when it is done;
 4. stops the SITL and reads its ground truth: reached, collisions, minimum clearance
    between the hull and any wall or obstacle, time; prints them and draws the picture.
+
+:func:`run_session` is that sequence as a function (the SITL at a pace, or as fast as it
+goes in lockstep with the companion), for ``boat-sitl experiment NAME --mavlink`` and
+``benchmarks/mavlink_loop.py``.
 """
 from __future__ import annotations
 
@@ -24,7 +28,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TextIO
 
 from pymavlink import mavutil
 
@@ -45,15 +52,20 @@ def _gcs_heartbeat(m) -> None:
 
 
 def connect_gcs(port: int, timeout_s: float = 20.0):
+    """The ground station's TCP link to the SITL, once it listens (retried quietly).
+
+    One ``connect()`` per attempt (``retries=0``): pymavlink's own retries print
+    "Connection refused sleeping" and wait a second each.
+    """
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255, source_component=190)
+            m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255, source_component=190, retries=0)
             break
         except OSError:
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.2)
+            time.sleep(0.05)
     if m.wait_heartbeat(timeout=timeout_s) is None:
         raise RuntimeError("no heartbeat from the SITL")
     return m
@@ -133,6 +145,233 @@ def evaluate(truth_csv: Path, goal_ne: tuple[float, float], radius_m: float) -> 
         "time_s": round((t_reach if t_reach is not None else float(armed[-1]["t_s"])) - t0, 2),
         "closest_to_goal_m": round(min(dist), 2),
     }
+
+
+def max_heading_error_deg(companion_csv: Path) -> float | None:
+    """The largest |heading error| in the companion's log while it drove (engaged rows), deg."""
+    with open(companion_csv, newline="", encoding="utf-8") as fh:
+        errors = [abs(float(r["heading_error_deg"])) for r in csv.DictReader(fh)
+                  if r.get("engaged") == "1" and r.get("heading_error_deg")]
+    return round(max(errors), 1) if errors else None
+
+
+def _status_kb(pid: int, key: str) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process so far, s (from ``/proc``)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _last_line(path: Path, max_bytes: int = 4096) -> str | None:
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(max(0, size - max_bytes))
+            lines = fh.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return None
+    return lines[-1] if len(lines) >= 2 else None
+
+
+@dataclass
+class Session:
+    """What :func:`run_session` leaves: the files, the companion's output, its memory."""
+
+    workdir: Path
+    truth_csv: Path
+    companion_csv: Path | None
+    companion_tlog: Path | None
+    companion_stdout: str
+    companion_status: int | None
+    launched_wall_s: float  # time.time() when ``companion run`` was started
+    wall_s: float  # from the companion's start to its exit
+    rss_peak_kb: int = 0
+    hwm_kb: int = 0
+    sitl_stdout: str = ""
+    notes: dict[str, Any] = field(default_factory=dict)  # companion_cpu_s, sitl_cpu_s while it ran
+
+
+def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: float = 0.0, lockstep: bool = True,
+                timeout_s: float = 120.0, workdir: Path | None = None, progress: TextIO | None = None,
+                on_sample: Callable[[subprocess.Popen], None] | None = None) -> Session:
+    """The SITL and the companion as processes over loopback MAVLink and a LiDAR pty.
+
+    Parameters
+    ----------
+    scenario_name : str
+        SITL scenario with a mission.
+    seed : int
+        Seed of the SITL's noise.
+    speedup : float
+        SITL pace, simulated s per wall s; 0 = as fast as it goes.
+    lockstep : bool
+        ``boat-sitl --lockstep``: each scan waits for the companion's command.
+    timeout_s : float
+        Wall seconds the companion may run (``--max-runtime``).
+    workdir : Path, optional
+        Where the logs go (default: a new temporary directory, left for the caller).
+    progress : text stream, optional
+        Where a one-line progress display goes (simulated time, mode, waypoint).
+    on_sample : callable, optional
+        Called with the companion's process every 0.1 s while it runs.
+    """
+    scenario = load_scenario(scenario_name)
+    bindir = Path(sys.executable).parent
+    work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="pass-session-"))
+    work.mkdir(parents=True, exist_ok=True)
+    fc_port, gcs_port = free_port(), free_port()
+    lidar_link = work / "lidar"
+    truth = work / "truth.csv"
+    pace = ["--fast"] if speedup == 0 else ["--speedup", str(speedup)]
+    sitl_cmd = [str(bindir / "boat-sitl"), "--scenario", scenario.name, "--seed", str(seed),
+                "--mavlink", f"tcpin:127.0.0.1:{fc_port}", "--mavlink", f"tcpin:127.0.0.1:{gcs_port}",
+                *pace, *(["--lockstep"] if lockstep else []), "--duration", "100000",
+                "--lidar-link", str(lidar_link), "--log", str(truth)]
+    sitl_log_path = work / "sitl.log"
+    companion = None
+    logdir = work / "companion-log"
+    with open(sitl_log_path, "w", encoding="utf-8") as sitl_log:
+        sitl = subprocess.Popen(sitl_cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
+        rss_peak = hwm = 0
+        notes: dict[str, Any] = {}
+        out_text = ""
+        status = None
+        launched = time.time()
+        t0 = time.monotonic()
+        try:
+            gcs = connect_gcs(gcs_port)
+            wait_ready(gcs)
+            frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
+            points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
+            upload_mission(gcs, (scenario.home_lat_deg, scenario.home_lon_deg), points)
+            command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
+            command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            gcs.close()  # reading it would cost the SITL time; FS_GCS_ENABLE is 0
+            companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}",
+                             "--lidar", str(lidar_link), "--log", str(logdir), "--exit-when-done",
+                             "--max-runtime", str(timeout_s)]
+            launched = time.time()
+            t0 = time.monotonic()
+            with open(work / "companion.err", "w", encoding="utf-8") as err:
+                companion = subprocess.Popen(companion_cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+            deadline = t0 + timeout_s + 30.0
+            next_line = 0.0
+            cpu_start = (_cpu_s(companion.pid) or 0.0, _cpu_s(sitl.pid) or 0.0)
+            while companion.poll() is None and time.monotonic() < deadline:
+                cpu = (_cpu_s(companion.pid), _cpu_s(sitl.pid))
+                if cpu[0] is not None and cpu[1] is not None:
+                    notes["companion_cpu_s"], notes["sitl_cpu_s"] = cpu[0] - cpu_start[0], cpu[1] - cpu_start[1]
+                rss_peak = max(rss_peak, _status_kb(companion.pid, "VmRSS") or 0)
+                hwm = max(hwm, _status_kb(companion.pid, "VmHWM") or 0)
+                if on_sample is not None:
+                    on_sample(companion)
+                if progress is not None and time.monotonic() >= next_line:
+                    next_line = time.monotonic() + 0.5
+                    _progress_line(progress, scenario.name, logdir, time.monotonic() - t0)
+                time.sleep(0.1)
+            if companion.poll() is None:
+                companion.send_signal(signal.SIGINT)
+            out_text = companion.communicate(timeout=20)[0]
+            status = companion.returncode
+        finally:
+            stop_processes(companion, sitl, 20.0)
+    wall = time.monotonic() - t0
+    if progress is not None:
+        progress.write("\n")
+        progress.flush()
+    logs = sorted(p for p in logdir.glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
+    tlogs = sorted(logdir.glob("companion-*.tlog"))
+    return Session(work, truth, logs[-1] if logs else None, tlogs[-1] if tlogs else None, out_text, status,
+                   launched, wall, rss_peak, hwm, sitl_log_path.read_text(encoding="utf-8", errors="replace"), notes)
+
+
+def _progress_line(stream: TextIO, name: str, logdir: Path, wall_s: float) -> None:
+    """``name: t = 12.3 s simulated, 1.0 s wall, mode avoid, waypoint 1`` from the newest log row."""
+    logs = sorted(p for p in logdir.glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
+    line = _last_line(logs[-1]) if logs else None
+    text = f"{name}: {wall_s:5.1f} s wall, companion starting"
+    if line:
+        with open(logs[-1], encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+        row = dict(zip(header, line.split(",")))
+        try:
+            t_s = float(row.get("t_s") or "nan")
+        except ValueError:
+            t_s = math.nan
+        waypoint = row.get("waypoint", "")
+        text = (f"{name}: t = {t_s:7.1f} s simulated, {wall_s:5.1f} s wall, mode {row.get('mode', '?')}, "
+                f"waypoint {int(waypoint) + 1 if waypoint.isdigit() else '-'}")
+    stream.write("\r" + text.ljust(78))
+    stream.flush()
+
+
+def tlog_figures(tlog: Path, launched_wall_s: float) -> dict[str, Any]:
+    """Start-up and pace from the companion's ``.tlog``.
+
+    ``startup_s``: from ``launched_wall_s`` (``time.time()``) to the first RC override
+    carrying a PWM value; ``fast_time_factor``: simulated seconds per wall second while
+    the companion drives, from the ``time_boot_ms`` of the ATTITUDE messages it received
+    and their receive time stamps, between its first and its last command (None when it
+    did not drive).
+    """
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    first_cmd = last_cmd = None
+    attitude: list[tuple[float, float]] = []  # (receive wall s, time_boot s)
+    try:
+        while True:
+            msg = log.recv_match(type=["RC_CHANNELS_OVERRIDE", "ATTITUDE"])
+            if msg is None:
+                break
+            stamp = getattr(msg, "_timestamp", None)
+            if stamp is None:
+                continue
+            if msg.get_type() == "RC_CHANNELS_OVERRIDE":
+                values = [getattr(msg, f"chan{i}_raw") for i in range(1, 9)]
+                if any(800 <= v <= 2200 for v in values):
+                    first_cmd = stamp if first_cmd is None else first_cmd
+                    last_cmd = stamp
+            elif msg.get_srcComponent() == 1:
+                attitude.append((stamp, msg.time_boot_ms / 1000.0))
+    finally:
+        log.close()
+    out: dict[str, Any] = {"startup_s": None if first_cmd is None else first_cmd - launched_wall_s,
+                           "fast_time_factor": None}
+    if first_cmd is not None and last_cmd is not None and last_cmd > first_cmd:
+        inside = [(w, s) for w, s in attitude if first_cmd <= w <= last_cmd]
+        if len(inside) >= 2 and inside[-1][0] > inside[0][0]:
+            out["fast_time_factor"] = (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+    return out
+
+
+def session_outcome(session: Session, scenario_name: str) -> dict[str, Any]:
+    """The scenario keys of a session from the SITL's ground truth and the companion's log.
+
+    ``reached``, ``collisions``, ``min_clearance_m``, ``time_s`` as :func:`evaluate`
+    (``time_s``: from the first thrust to the arrival circle of the last waypoint),
+    ``max_heading_error_deg`` from the companion's log (:func:`max_heading_error_deg`).
+    """
+    scenario = load_scenario(scenario_name)
+    if session.truth_csv.exists():
+        out = evaluate(session.truth_csv, scenario.mission_ned_m[-1], scenario.arrival_radius_m)
+    else:
+        out = {"reached": False, "collisions": 0, "min_clearance_m": None, "time_s": 0.0}
+    out["max_heading_error_deg"] = max_heading_error_deg(session.companion_csv) if session.companion_csv else None
+    return out
 
 
 def plot_demo(scenario, truth_csv: Path, out_png: Path) -> Path:

@@ -16,6 +16,16 @@ Extra keys: ``path_length_m``, ``left_course`` (the hull centre left the course'
 keep-in polygon, where the scenario has one: KABOAT's sides are a failure line the
 LiDAR cannot see) and ``planner``.
 
+Over real MAVLink (``--mavlink``, :func:`mavlink_navigation`): the same scenario with
+the SITL and ``companion run`` as processes (:func:`experiments.demo.run_session`, the
+SITL as fast as it goes in lockstep with the companion), figured from the SITL's ground
+truth (``experiments.demo.evaluate``) and the companion's log, next to the in-process
+run of the same seed.  The two paths share the models and the companion's code, not the
+noise draws or the start-up (the processes spend simulated time connecting), so they
+agree in outcome, not to the centimetre.  ``time_s`` differs by definition: in process
+the end of the run (5 s after arrival), over MAVLink from the first thrust to the
+arrival circle; ``time_to_goal_s`` is that same figure for both.
+
 ``campaign(n, seed, workers, scheduler)`` draws ``n`` random buoy fields
 (:func:`campaign_field`) and runs each with the paper's planner and with ours, on the
 same field and the same sensor noise.  The runs go to a
@@ -161,6 +171,62 @@ def run_navigation(
     if plot is not None:
         plot_run(run, sc, plot, f"{sc.name}, planner {planner}, seed {seed}")
     return result, run, sc
+
+
+def time_to_goal_s(run: RunResult, scenario: Scenario) -> float | None:
+    """Simulated time from the start to the first step inside the last waypoint's arrival circle."""
+    goal = scenario.mission_ned_m[-1]
+    if run.t_s.size == 0:
+        return None
+    inside = np.hypot(run.north_m - goal[0], run.east_m - goal[1]) < scenario.arrival_radius_m
+    return round(float(run.t_s[np.argmax(inside)]), 2) if inside.any() else None
+
+
+def mavlink_navigation(name: str, seed: int = 0, timeout_s: float = 120.0,
+                       progress: TextIO | None = sys.stderr) -> dict[str, Any]:
+    """Scenario ``name`` over real MAVLink (module docstring): the :data:`SCENARIO_KEYS` and more.
+
+    Extra keys: ``time_to_goal_s``, ``closest_to_goal_m``, ``fast_time_factor`` (simulated
+    s per wall s while the companion drove, from its ``.tlog``:
+    :func:`experiments.demo.tlog_figures`), ``wall_s`` (the companion's start to its
+    exit), ``latency_ms`` (p50, p99 of the companion's log), ``companion_status`` (its
+    exit status) and ``_sitl_log`` (what the SITL printed).
+
+    Raises
+    ------
+    ExperimentError
+        When the processes cannot be started or the SITL does not answer.
+    """
+    import shutil
+    import subprocess
+
+    from experiments.demo import run_session, session_outcome, tlog_figures
+
+    try:
+        session = run_session(name, seed=seed, speedup=0.0, lockstep=True, timeout_s=timeout_s, progress=progress)
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        raise ExperimentError(f"the run over MAVLink failed: {exc}") from exc
+    try:
+        result = session_outcome(session, name)
+        result["time_to_goal_s"] = result["time_s"] if result["reached"] else None
+        latencies: list[float] = []
+        if session.companion_csv is not None:
+            import csv
+
+            with open(session.companion_csv, newline="", encoding="utf-8") as fh:
+                latencies = [float(row["latency_ms"]) for row in csv.DictReader(fh) if row.get("latency_ms")]
+        lat = np.asarray(latencies)
+        result["latency_ms"] = {"p50": round(float(np.percentile(lat, 50)), 3) if lat.size else None,
+                                "p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None}
+        pace = tlog_figures(session.companion_tlog, session.launched_wall_s) if session.companion_tlog else {}
+        factor = pace.get("fast_time_factor")
+        result["fast_time_factor"] = round(factor, 1) if factor is not None else None
+        result["wall_s"] = round(session.wall_s, 2)
+        result["companion_status"] = session.companion_status
+        result["_sitl_log"] = session.sitl_stdout
+    finally:
+        shutil.rmtree(session.workdir, ignore_errors=True)
+    return result
 
 
 def towing_tank_1(seed: int = 0, planner: str = "ours", plot: str | Path | None = None,
@@ -519,6 +585,10 @@ def _scenario_arguments(parser: Any) -> None:
     add_gains_argument(parser)
     parser.add_argument("--params", default=None, help="companion parameter file (default: the shipped boat.toml)")
     parser.add_argument("--max-time", type=float, default=180.0, help="simulated time limit, s (default 180)")
+    parser.add_argument("--mavlink", action="store_true",
+                        help="also run it over real MAVLink: the SITL and the companion as processes (lockstep), "
+                             "next to the in-process run")
+    parser.add_argument("--timeout", type=float, default=120.0, help="--mavlink: wall seconds the companion may run")
 
 
 def _scenario_experiment(name: str) -> tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]:
@@ -528,13 +598,38 @@ def _scenario_experiment(name: str) -> tuple[Callable[..., Any], Callable[..., A
         params = companion_params(args)
         max_time = getattr(args, "max_time", 180.0)
         ours, run_ours, sc = run_navigation(name, "ours", args.seed, params, max_time)
+        if getattr(args, "mavlink", False):
+            if getattr(args, "params", None) is not None or getattr(args, "gains", "params") != "params":
+                raise ExperimentError("--mavlink runs the companion with its shipped parameters: "
+                                      "leave out --params and --gains")
+            ours["time_to_goal_s"] = time_to_goal_s(run_ours, sc)
+            over = mavlink_navigation(name, args.seed, getattr(args, "timeout", 120.0))
+            result = {"path": "mavlink", **over}
+            result["in_process"] = ours
+            result["_runs"] = {"ours": run_ours, "scenario": sc}
+            return result
         paper, run_paper, _ = run_navigation(name, "paper", args.seed, params, max_time)
         result = dict(ours)
         result["paper_planner"] = paper
         result["_runs"] = {"ours": run_ours, "paper": run_paper, "scenario": sc}
         return result
 
+    def print_mavlink_table(result: dict[str, Any]) -> None:
+        print(f"{name}: the companion over real MAVLink (SITL and companion as processes, lockstep) "
+              f"and in process, same seed")
+        print(f"  the paper: {PAPER_OUTCOME[name]}")
+        print(f"  {'figure':24s} {'in process':>12s} {'MAVLink':>10s}   goal")
+        inproc = result["in_process"]
+        for key in (*SCENARIO_KEYS, "time_to_goal_s"):
+            print(f"  {key:24s} {str(inproc.get(key)):>12s} {str(result.get(key)):>10s}   {SCENARIO_GOALS.get(key, '')}")
+        lat = result.get("latency_ms") or {}
+        print(f"  MAVLink: x{result.get('fast_time_factor')} fast time, {result.get('wall_s')} s wall, "
+              f"latency p50 {lat.get('p50')} ms, p99 {lat.get('p99')} ms")
+
     def print_table(result: dict[str, Any]) -> None:
+        if result.get("path") == "mavlink":
+            print_mavlink_table(result)
+            return
         print(f"{name}: the companion's own code in the loop on the SITL's boat, world and sensors")
         print(f"  the paper: {PAPER_OUTCOME[name]}")
         print(f"  {'figure':24s} {'paper planner':>14s} {'ours':>10s}   goal (ours)")
@@ -546,6 +641,8 @@ def _scenario_experiment(name: str) -> tuple[Callable[..., Any], Callable[..., A
         runs = result["_runs"]
         out = Path(out_path)
         ours_png = plot_run(runs["ours"], runs["scenario"], out, f"{name}, planner ours")
+        if "paper" not in runs:
+            return [ours_png]
         paper_png = plot_run(runs["paper"], runs["scenario"], out.with_name(out.stem + "-paper" + out.suffix),
                              f"{name}, planner paper")
         return [ours_png, paper_png]

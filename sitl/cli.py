@@ -4,6 +4,7 @@ Plain form (runs until Ctrl-C, SIGTERM or ``--duration``)::
 
     boat-sitl --scenario towing-tank-1 --mavlink tcpin:127.0.0.1:5760 \\
               --mavlink udpout:127.0.0.1:14550 --speedup 1 [--seed N] [--duration S] \\
+              [--lockstep [--lockstep-timeout S]] \\
               [--log FILE] [--params FILE.parm] [--signing-key FILE] \\
               [--lidar-link PATH] [--gps-link PATH] [--imu-link PATH] [--lidar-beams N] \\
               [--no-mission] [--gps-outage START:DURATION]... [--lidar-outage START:DURATION]...
@@ -100,6 +101,18 @@ def build_parser() -> argparse.ArgumentParser:
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=_nonneg_float, default=1.0, help="simulated s per wall s; 0 = as fast as possible")
     pace.add_argument("--fast", action="store_true", help="as fast as possible (same as --speedup 0)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="after each LiDAR revolution, hold simulated time until the companion's command arrives",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=_positive_float,
+        default=0.5,
+        metavar="S",
+        help="wall seconds to wait for that command before running on (default 0.5)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S simulated seconds")
     p.add_argument("--log", metavar="FILE", help="write ground truth as CSV")
@@ -164,6 +177,8 @@ def _config(args: argparse.Namespace) -> SimConfig:
         preload_mission=not args.no_mission,
         gps_outages=tuple(args.gps_outage),
         lidar_outages=tuple(args.lidar_outage),
+        lockstep=args.lockstep,
+        lockstep_timeout_s=args.lockstep_timeout,
     )
 
 
@@ -199,6 +214,8 @@ def run_main(argv: Sequence[str]) -> int:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, _on_signal)
         pace = "as fast as possible" if config.speedup == 0 else f"speedup {config.speedup:g}"
+        if config.lockstep:
+            pace += f", lockstep with the companion (timeout {config.lockstep_timeout_s:g} s)"
         print(f"{PROG}: scenario {sim.scenario.name}, seed {config.seed}, {pace}", flush=True)
         for endpoint in config.endpoints:
             print(f"{PROG}: MAVLink {endpoint} (sysid {sim.fc.sysid}, compid 1)", flush=True)
@@ -223,7 +240,9 @@ def run_main(argv: Sequence[str]) -> int:
     if summary is not None:
         print(
             f"{PROG}: stopped at t = {summary.sim_time_s:.1f} s after {summary.wall_time_s:.1f} s wall "
-            f"(x{summary.realtime_factor:.1f})",
+            f"(x{summary.realtime_factor:.1f})"
+            + (f"; {sim.lockstep_holds} lockstep holds ({sim.lockstep_wait_s:.1f} s wall), "
+               f"{sim.lockstep_timeouts} timed out" if config.lockstep else ""),
             flush=True,
         )
     return 0

@@ -15,6 +15,11 @@ pairs it hears; a message with a target goes to the links that know the target (
 processed here when it is for this vehicle); a message without a target, or to sysid 0,
 goes to every other link and is processed here too.
 
+Output is batched: what a link sends during one :meth:`MavlinkServer.poll` or
+:meth:`MavlinkServer.update` (streams, replies, forwarded messages, in that order) goes
+out in one write at its end, one system call per link and step instead of one per
+message.
+
 Streams run on simulated time: each message at 1 Hz by default, changed per link with
 ``MAV_CMD_SET_MESSAGE_INTERVAL`` or ``REQUEST_DATA_STREAM``; ``time_boot_ms`` and
 ``time_usec`` are simulated time since boot.  GCS-facing protocol timeouts (mission
@@ -196,6 +201,25 @@ class Telemetry:
     compass_heading_rad: float
 
 
+class _Batch:
+    """The file a link's MAVLink encoder writes to: bytes wait here until :meth:`flush`."""
+
+    __slots__ = ("conn", "buf")
+
+    def __init__(self, conn: Any) -> None:
+        self.conn = conn
+        self.buf = bytearray()
+
+    def write(self, data: bytes) -> None:
+        self.buf += data
+
+    def flush(self) -> None:
+        if self.buf:
+            data = bytes(self.buf)
+            self.buf.clear()
+            self.conn.write(data)
+
+
 @dataclass(slots=True)
 class _Link:
     index: int
@@ -205,6 +229,7 @@ class _Link:
     intervals_s: dict[int, float | None]
     next_due_s: dict[int, float]
     param_queue: deque[int]
+    out: _Batch
     earliest_due_s: float = -math.inf  # min of next_due_s; -inf: recompute on the next update
 
     @property
@@ -332,6 +357,9 @@ class MavlinkServer:
         self._last_telem: Telemetry | None = None
         self.received_count = 0
         self.rejected_count = 0
+        #: Commands that drive the outputs received so far (RC_CHANNELS_OVERRIDE, and
+        #: DO_SET_SERVO in COMMAND_LONG / COMMAND_INT): what a lockstep simulation waits for.
+        self.drive_commands = 0
         try:
             for i, endpoint in enumerate(checked):
                 self._links.append(self._open(i, endpoint))
@@ -345,8 +373,10 @@ class MavlinkServer:
             conn = mavutil.mavlink_connection(endpoint, source_system=self.sysid, source_component=self.compid)
         except OSError as exc:
             raise EndpointError(f"cannot open MAVLink endpoint {endpoint!r}: {exc.strerror or exc}") from None
-        # speak MAVLink 2 from the first byte, without touching pymavlink's global dialect
-        conn.mav = mavlink2.MAVLink(conn, srcSystem=self.sysid, srcComponent=self.compid)
+        # speak MAVLink 2 from the first byte, without touching pymavlink's global dialect;
+        # the encoder writes to a batch that flush() sends in one write
+        out = _Batch(conn)
+        conn.mav = mavlink2.MAVLink(out, srcSystem=self.sysid, srcComponent=self.compid)
         conn.mav.robust_parsing = True
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
@@ -358,7 +388,7 @@ class MavlinkServer:
                 link_id=index + 1,
             )
         logger.info("MAVLink link %d on %s", index, endpoint)
-        return _Link(index, endpoint, conn, set(), {m: 1.0 for m in DEFAULT_STREAMS}, {}, deque())
+        return _Link(index, endpoint, conn, set(), {m: 1.0 for m in DEFAULT_STREAMS}, {}, deque(), out)
 
     @staticmethod
     def _accept_unsigned(mav: Any, msg_id: int) -> bool:
@@ -369,8 +399,17 @@ class MavlinkServer:
     def endpoints(self) -> tuple[str, ...]:
         return tuple(link.endpoint for link in self._links)
 
+    def flush(self) -> None:
+        """Send what every link has batched."""
+        for link in self._links:
+            try:
+                link.out.flush()
+            except OSError as exc:
+                logger.warning("link %s: %s", link.endpoint, exc)
+
     def close(self) -> None:
         """Close every link (idempotent)."""
+        self.flush()
         for link in self._links:
             try:
                 link.conn.close()
@@ -409,7 +448,28 @@ class MavlinkServer:
                 handled += 1
                 self.received_count += 1
                 self._route(link, msg)
+        if handled:
+            self.flush()
         return handled
+
+    def wait_input(self, timeout_s: float) -> bool:
+        """Block until a link has bytes (or a connection) to read, at most ``timeout_s`` (wall).
+
+        True when something is readable or already buffered; a link whose descriptor
+        cannot be selected on counts as readable (the caller polls it).
+        """
+        fds = []
+        for link in self._links:
+            fd = getattr(link.conn, "fd", None)
+            if not (isinstance(fd, int) and fd >= 0) or link.conn.mav.buf_len() > 0:
+                return True
+            fds.append(fd)
+        if not fds:
+            return False
+        try:
+            return bool(select.select(fds, [], [], max(0.0, timeout_s))[0])
+        except (OSError, ValueError):  # a descriptor closed under us: let the caller poll
+            return True
 
     def _links_with_input(self) -> list[_Link]:
         """Links with bytes to read, or a message already buffered by pymavlink's parser.
@@ -451,7 +511,7 @@ class MavlinkServer:
                 if broadcast_sys or any(
                     s == target_sys and (broadcast_comp or c == target_comp) for s, c in other.routes
                 ):
-                    other.conn.write(buf)
+                    other.out.write(buf)
                     forwarded = True
         if local or (not forwarded and match_sys):
             self._handle(link, msg)
@@ -471,6 +531,7 @@ class MavlinkServer:
         del link
         values = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
         self.fc.handle_rc_override(self._t_s, msg.get_srcSystem(), values)
+        self.drive_commands += 1
 
     def _on_set_mode(self, link: _Link, msg: Any) -> None:
         ok = bool(msg.base_mode & MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.fc.set_mode(self._t_s, msg.custom_mode)
@@ -487,6 +548,8 @@ class MavlinkServer:
 
     def _command(self, link: _Link, msg: Any, command: int, params: list[float]) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if command == MSG.MAV_CMD_DO_SET_SERVO:
+            self.drive_commands += 1
         then: int | None = None  # a message to send after the ACK, as ArduPilot defers it
         if command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_message_interval(link, int(params[0]), params[1])
@@ -770,12 +833,14 @@ class MavlinkServer:
             if link.param_queue:
                 self._stream_params(link)
         self._mission_timeouts()
+        self.flush()
 
     def _flush_statustexts(self) -> None:
         for text in self.fc.drain_statustexts():
             self.send_statustext(text)
 
     def send_statustext(self, text: StatusText) -> None:
+        """Queue a STATUSTEXT on every link (sent at the next flush: the end of this poll or update)."""
         for link in self._links:
             link.mav.statustext_send(text.severity, text.text.encode("ascii", "replace")[:50])
 

@@ -947,6 +947,27 @@ class _PtyPort:
         finally:
             os.close(fd)
 
+    def unread_bytes(self) -> int | None:
+        """Bytes written that the client has not read yet: the pty's queue and :attr:`pending`.
+
+        The kernel's queue is the slave's, so it is asked through a short-lived descriptor
+        of the slave (only while a client has it open; None when there is none, or the
+        slave cannot be opened).
+        """
+        if self.closed or not self.client_open:
+            return None
+        try:
+            fd = os.open(self.slave_name, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError:
+            return None
+        try:
+            queued = struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+        except OSError:
+            return None
+        finally:
+            os.close(fd)
+        return queued + len(self.pending)
+
     def ready(self) -> bool:
         """Whether a new frame would be written: a client has the device open and keeps up.
 
@@ -1170,6 +1191,16 @@ class SerialDevices:
             elif self._lidar_outage and not active:
                 _log.info("lidar: outage ends")
             self._lidar_outage = active
+
+    def lidar_unread_bytes(self) -> int | None:
+        """Bytes of LiDAR output its client has not read yet (None: no client, no LiDAR)."""
+        port = self._ports.get("lidar")
+        if port is None:
+            return None
+        with self._lock:
+            if port.pending:
+                port.flush()
+            return port.unread_bytes()
 
     def lidar_wants_scan(self) -> bool:
         """Whether :meth:`publish_scan` would write a revolution now.

@@ -12,7 +12,23 @@ One fixed physics step ``dt_s`` (0.02 s) at a time, on a simulated clock ``t_s``
 
 Pacing: ``speedup`` N keeps simulated time N times faster than the wall clock (sleeping
 when ahead, never trying to catch up more than half a second); N = 0 runs as fast as
-possible.  Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
+possible.
+
+Lockstep (``lockstep``): a companion computer steps once per LiDAR revolution and answers
+each with a command to the outputs (RC_CHANNELS_OVERRIDE, or DO_SET_SERVO).  In lockstep,
+the revolution goes to the LiDAR pty after the MAVLink messages of its instant (so they
+are older than it on arrival, as they are in real time), and then simulated time does
+not advance until such a command arrives: however fast the simulation runs, the
+companion's step sees the world of its scan.  Lockstep engages with the first command
+received (until then the pace is at most ``LOCKSTEP_IDLE_SPEEDUP``, 10x, and each
+revolution waits briefly for its reader, so that a starting companion keeps up with its
+streams and scans); when none comes within ``lockstep_timeout_s`` of wall time (the
+companion stopped, crashed or gave the thrusters back), the simulation says so once (log
+and STATUSTEXT) and runs on, so the flight controller's own failsafes act; the next
+command engages it again.  A LiDAR instant without a revolution (an outage, no reader)
+is not a sync point.
+
+Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
 split (``spawn``) into one stream per sensor, each drawn in a fixed order, so the same
 seed gives the same run whatever devices are enabled and however fast it runs (MAVLink
 input, of course, arrives when it arrives).
@@ -47,7 +63,16 @@ from typing import IO, Any
 import numpy as np
 
 from sitl.boat_model import BoatParams, BoatState, WaveParams, boat_step, wave_attitude
-from sitl.fc import CMD_NAV_WAYPOINT, DEG_E7, EARTH_RADIUS_M, FlightController, GpsFix, MissionItem
+from sitl.fc import (
+    CMD_NAV_WAYPOINT,
+    DEG_E7,
+    EARTH_RADIUS_M,
+    MAV_SEVERITY_WARNING,
+    FlightController,
+    GpsFix,
+    MissionItem,
+    StatusText,
+)
 from sitl.fc_params import ParamStore
 from sitl.mavlink_server import MavlinkServer, Telemetry
 from sitl.sensors import (
@@ -66,6 +91,7 @@ from sitl.serial_devices import DEVICE_NAMES, SerialDevices
 from sitl.world import Scenario, hull_clearance_m, load_scenario, point_clearance_m
 
 __all__ = [
+    "LOCKSTEP_IDLE_SPEEDUP",
     "LOG_COLUMNS",
     "Outage",
     "OutageError",
@@ -94,6 +120,10 @@ LOG_COLUMNS: tuple[str, ...] = (
     "nearest_obstacle_m",
 )
 _MAX_LAG_S = 0.5
+#: Lockstep, until a command engages it (or after a timeout): the fastest pace, simulated s
+#: per wall s, so that a companion that is starting up keeps up with its streams.
+LOCKSTEP_IDLE_SPEEDUP = 10.0
+_READ_WAIT_S = 0.05  # lockstep, not engaged: the longest wait for the LiDAR's reader
 _NO_FIX_SATELLITES = 3
 _FIX_SATELLITES = 12
 _FIX_HDOP = 0.9
@@ -215,6 +245,11 @@ class SimConfig:
         NAV_WAYPOINT items with the arrival radius in param2); False leaves it empty.
     gps_outages, lidar_outages : tuple of Outage
         Windows of simulated time with no GPS fix / a silent LiDAR.
+    lockstep : bool
+        After each LiDAR revolution, hold simulated time until a command to the outputs
+        arrives over MAVLink (module docstring); needs ``endpoints``.
+    lockstep_timeout_s : float
+        Wall seconds to wait for that command before running on (> 0).
     """
 
     scenario: str = "towing-tank-1"
@@ -242,6 +277,8 @@ class SimConfig:
     preload_mission: bool = True
     gps_outages: tuple[Outage, ...] = ()
     lidar_outages: tuple[Outage, ...] = ()
+    lockstep: bool = False
+    lockstep_timeout_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
@@ -265,6 +302,10 @@ class SimConfig:
             if bad:
                 raise SimError(f"{name} must hold Outage values, got {bad[0]!r}")
             object.__setattr__(self, name, outages)
+        if not (math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0):
+            raise SimError(f"lockstep_timeout_s must be > 0 s, got {self.lockstep_timeout_s}")
+        if self.lockstep and not self.endpoints:
+            raise SimError("lockstep needs a MAVLink endpoint (the companion's commands end each step)")
         if self.lidar_outages and "lidar" not in self.serial:
             raise SimError(f"a LiDAR outage needs the lidar serial device, got serial = {list(self.serial)}")
 
@@ -346,6 +387,15 @@ class Simulation:
         self._telemetry: Telemetry | None = None
         self._in_contact = False
         self._vel_ne = (0.0, 0.0)
+        self._scan_written = False  # this step wrote a LiDAR revolution
+        self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._lockstep_engaged = False
+        self._lockstep_seen = 0  # drive commands counted when lockstep last looked
+        self._lockstep_warned = False
+        #: Lockstep holds so far, and those that ended by the timeout.
+        self.lockstep_holds = 0
+        self.lockstep_timeouts = 0
+        self.lockstep_wait_s = 0.0  # wall time spent holding
         self.server: MavlinkServer | None = None
         self.devices: SerialDevices | None = None
         self._log_file: IO[str] | None = None
@@ -450,13 +500,75 @@ class Simulation:
         self.boat = boat_step(self.boat, port_pct, stbd_pct, cfg.boat, cfg.dt_s)
         self._step_count += 1
         self.t_s = self._step_count * cfg.dt_s
+        self._scan_written = False
         self._sensors(self._step_count, self.t_s)
         if self.server is not None:
             self.server.update(self.t_s, self._telemetry)
+        if self._held_scan is not None and self.devices is not None:
+            self.devices.publish_scan(*self._held_scan)
+        self._held_scan = None
         if self.devices is not None:
             self.devices.poll()
         if self._log is not None and self._log_every.due(self._step_count):
             self._write_log()
+        if cfg.lockstep and self._scan_written:
+            self._lockstep_hold()
+
+    def _lockstep_hold(self) -> None:
+        """Hold simulated time at this scan until a command answers it (module docstring).
+
+        Before lockstep engages (no command yet, or none since a timeout) the hold only
+        waits, briefly, for the LiDAR's reader to take the revolution, so that no backlog
+        of old scans builds up in the pty while the companion starts.  Engaged, it waits
+        for a command that comes once the revolution has been read (a command that comes
+        while it is still unread answers an older scan).
+        """
+        server = self.server
+        if server is None:
+            return
+        if not self._lockstep_engaged and server.drive_commands != self._lockstep_seen:
+            self._lockstep_engaged = True
+            logger.info("t=%.2f s: lockstep engaged (a command arrived)", self.t_s)
+        if not self._lockstep_engaged:
+            self._wait_lidar_read(_READ_WAIT_S)
+            return
+        self._lockstep_seen = server.drive_commands
+        self.lockstep_holds += 1
+        start = self._wall()
+        deadline = start + self.config.lockstep_timeout_s
+        while not self._stop.is_set():
+            server.poll(self.t_s)
+            if server.drive_commands != self._lockstep_seen:
+                self._lockstep_seen = server.drive_commands
+                if not self._lidar_unread():
+                    self.lockstep_wait_s += self._wall() - start
+                    return
+            left = deadline - self._wall()
+            if left <= 0.0:
+                break
+            server.wait_input(min(left, 0.05))
+        self.lockstep_wait_s += self._wall() - start
+        if self._stop.is_set():
+            return
+        self.lockstep_timeouts += 1
+        self._lockstep_engaged = False
+        text = f"lockstep: no command in {self.config.lockstep_timeout_s:g} s wall; running on"
+        if not self._lockstep_warned:
+            self._lockstep_warned = True
+            logger.warning("t=%.2f s: %s", self.t_s, text)
+            server.send_statustext(StatusText(MAV_SEVERITY_WARNING, text[:50]))
+            server.flush()
+        else:
+            logger.info("t=%.2f s: %s", self.t_s, text)
+
+    def _lidar_unread(self) -> int:
+        """Bytes of LiDAR output not read yet (0 when nobody has the device open)."""
+        return (self.devices.lidar_unread_bytes() or 0) if self.devices is not None else 0
+
+    def _wait_lidar_read(self, timeout_s: float) -> None:
+        deadline = self._wall() + timeout_s
+        while self._lidar_unread() and self._wall() < deadline and not self._stop.is_set():
+            self._sleep(0.0005)
 
     def _sensors(self, step: int, t_s: float) -> None:
         cfg = self.config
@@ -481,7 +593,11 @@ class Simulation:
             if self._lidar_every.due(step):
                 if self.devices.lidar_wants_scan():
                     angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
-                    self.devices.publish_scan(t_s, angles, ranges)
+                    if cfg.lockstep:
+                        self._held_scan = (t_s, angles, ranges)  # written after this instant's MAVLink
+                    else:
+                        self.devices.publish_scan(t_s, angles, ranges)
+                    self._scan_written = True
                 else:
                     lidar_skip_scan(self._lidar, self._rng_lidar)
         fix, imu = self._last_fix, self._last_imu
@@ -579,18 +695,30 @@ class Simulation:
         ref_wall, ref_t = wall0, self.t_s
         steps0 = self._step_count
         lag_warned = False
+        speedup = self._pace()
         while not self._stop.is_set():
             if end_step is not None and self._step_count >= end_step:
                 break
             self.step()
-            if cfg.speedup > 0:
-                target = ref_wall + (self.t_s - ref_t) / cfg.speedup
+            if self._pace() != speedup:  # lockstep engaged or let go: a new reference
+                speedup = self._pace()
+                ref_wall, ref_t = self._wall(), self.t_s
+            if speedup > 0:
+                target = ref_wall + (self.t_s - ref_t) / speedup
                 ahead = target - self._wall()
                 if ahead > 0:
                     self._sleep(ahead)
                 elif ahead < -_MAX_LAG_S:
                     if not lag_warned:
-                        logger.warning("simulation cannot keep up with speedup %g; running as fast as it can", cfg.speedup)
+                        logger.warning("simulation cannot keep up with speedup %g; running as fast as it can", speedup)
                         lag_warned = True
                     ref_wall, ref_t = self._wall(), self.t_s
         return SimSummary(self.t_s, self._wall() - wall0, self._step_count - steps0)
+
+    def _pace(self) -> float:
+        """The speedup to keep now: ``speedup``, but in lockstep, until a command engages it,
+        at most :data:`LOCKSTEP_IDLE_SPEEDUP`."""
+        cfg = self.config
+        if not cfg.lockstep or self._lockstep_engaged:
+            return cfg.speedup
+        return LOCKSTEP_IDLE_SPEEDUP if cfg.speedup == 0 else min(cfg.speedup, LOCKSTEP_IDLE_SPEEDUP)

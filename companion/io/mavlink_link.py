@@ -16,6 +16,11 @@ a frame that fails: pymavlink alone consumes a failed frame whole, so a corrupte
 byte, or a false start byte in line noise, swallows the good frames that follow it.
 :class:`ResyncingMAVLink` scans those bytes again from the one after the false start.
 
+Reading.  On a TCP or UDP link the socket is read in chunks of up to
+``RECV_CHUNK_BYTES`` and not at all while a whole frame is already buffered: pymavlink
+alone reads each frame in two ``recv`` calls (header, then the rest), two system calls
+and two parser passes per message.
+
 Reconnection.  A TCP link that the flight controller closes (a reboot, a crash) is
 reopened by the link itself, one attempt every ``RECONNECT_PERIOD_S`` and never
 blocking the loop for long; :attr:`FcLink.reconnects` counts the successes so that the
@@ -43,6 +48,7 @@ logger = logging.getLogger(__name__)
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 RECONNECT_PERIOD_S = 0.5  # between attempts to reopen a closed TCP link
 CONNECT_ATTEMPT_TIMEOUT_S = 1.0  # one TCP connect() may block this long
+RECV_CHUNK_BYTES = 65536  # one socket read takes up to this much
 _URL_RE = re.compile(r"^(tcp|tcpin|udp|udpin|udpout|udpbcast):[^:\s]+:\d{1,5}$")
 _SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(,\d+)?$")
 
@@ -104,6 +110,40 @@ class ResyncingMAVLink(mavlink2.MAVLink):
         return m
 
 
+def frame_buffered(mav: Any) -> bool:
+    """Whether the parser's buffer holds a whole frame (or bytes it will skip without more).
+
+    MAVLink 2: 12 bytes + payload (+ 13 signature bytes when flagged); MAVLink 1: 8 bytes
+    + payload; anything else is noise the parser skips.
+    """
+    buf, i = mav.buf, mav.buf_index
+    avail = len(buf) - i
+    if avail < 3:
+        return False
+    magic = buf[i]
+    if magic == mavlink2.PROTOCOL_MARKER_V2:
+        signed = buf[i + 2] & mavlink2.MAVLINK_IFLAG_SIGNED
+        need = 12 + buf[i + 1] + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
+    elif magic == mavlink2.PROTOCOL_MARKER_V1:
+        need = 8 + buf[i + 1]
+    else:
+        return True
+    return avail >= need
+
+
+def _chunked_recv(master: Any) -> None:
+    """Make a socket link read in chunks, and only when no whole frame is buffered."""
+    raw_recv = master.recv
+
+    def recv(n: int | None = None) -> Any:
+        del n  # pymavlink asks for the bytes of the next parsing stage only
+        if frame_buffered(master.mav):
+            return b""
+        return raw_recv(RECV_CHUNK_BYTES)
+
+    master.recv = recv
+
+
 def _as_mavlink2(master: Any, srcSystem: int, srcComponent: int) -> ResyncingMAVLink:
     """Give a pymavlink connection the resynchronising MAVLink 2 parser, from the first byte.
 
@@ -154,6 +194,8 @@ class FcLink:
             self.master.handle_eof = self._on_disconnect
             self.master.handle_disconnect = self._on_disconnect
         _as_mavlink2(self.master, 1, COMPANION_COMPID)
+        if isinstance(self.master, (mavutil.mavtcp, mavutil.mavudp)):
+            _chunked_recv(self.master)
         self.connected = True
         self.reconnects = 0
         self._next_reconnect_s = 0.0
@@ -240,8 +282,7 @@ class FcLink:
 
     def has_buffered(self) -> bool:
         """Bytes already read from the port but not yet parsed (do not wait on the port)."""
-        mav = self.master.mav
-        return mav.buf_len() > 0 and mav.buf_len() >= mav.expected_length
+        return frame_buffered(self.master.mav)
 
     def wait_heartbeat(self, timeout_s: float = 10.0, abort: Callable[[], bool] | None = None) -> Any:
         """Wait for the autopilot's heartbeat; learn its system id."""
