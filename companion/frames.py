@@ -80,6 +80,31 @@ def cw_bearing_to_ccw_from_bow_deg(bearing_cw_deg: float) -> float:
     return float(wrap_360_deg(-bearing_cw_deg))
 
 
+def scan_to_ned(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, north_m: float, east_m: float,
+                heading_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """LiDAR returns (angles counter-clockwise from the bow, ranges) as local NED points.
+
+    The beam at α (CCW) points at x_fwd = r·cos α, y_stbd = −r·sin α in the body frame
+    (FRD); the body frame is turned by the heading ψ (clockwise from north) and put at the
+    boat's position: north = n + x·cos ψ − y·sin ψ, east = e + x·sin ψ + y·cos ψ.
+    """
+    a = np.radians(np.asarray(angles_ccw_deg, dtype=float))
+    r = np.asarray(ranges_m, dtype=float)
+    psi = math.radians(heading_deg)
+    # bearing clockwise from north of each beam: ψ − α
+    bearing = psi - a
+    return north_m + r * np.cos(bearing), east_m + r * np.sin(bearing)
+
+
+def ned_to_scan(north_m: np.ndarray, east_m: np.ndarray, boat_north_m: float, boat_east_m: float,
+                heading_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`scan_to_ned`: NED points as (angles CCW from the bow in [0, 360), ranges)."""
+    dn = np.asarray(north_m, dtype=float) - boat_north_m
+    de = np.asarray(east_m, dtype=float) - boat_east_m
+    bearing_deg = np.degrees(np.arctan2(de, dn))  # clockwise from north
+    return (heading_deg - bearing_deg) % 360.0, np.hypot(dn, de)
+
+
 class GeodesyError(ValueError):
     """A position outside the domain of the chosen projection, or a bad coordinate."""
 

@@ -1,0 +1,350 @@
+"""Moving obstacles: compact LiDAR clusters tracked across scans, and their predicted sweep.
+
+The paper handles static obstacles only (its first named limit): a buoy drifting across the
+track is planned around where it *is*, and the boat steers into where it *will be*.  Here,
+with no clock and no I/O like the other cores:
+
+1. :func:`scan_clusters` cuts a scan into clusters of neighbouring returns (a range jump of
+   more than ``cluster_gap_m`` or more than ``bridge_beams`` beams in a row with no return
+   ends one: a lost beam does not split a buoy in two) and keeps the compact ones
+   (chord no longer than ``max_extent_m``: buoys, boats, swimmers — walls and quays are
+   structures and are not tracked; the chord is widened by one beam's arc, as the outermost
+   hits lie inside the silhouette) that stand in front of what is beside them (the beams
+   next to both edges return nothing or something farther: a wall seen at a slant breaks
+   into short pieces, each nearer than the next, which must not be taken for objects).  A
+   cluster's centre lies along the middle of its silhouette, a radius ρ (half the chord)
+   beyond its nearest return: where a round object's centre is.
+2. :func:`track_step` places the clusters in local NED with the boat's estimated pose and
+   keeps one constant-velocity Kalman filter per track and per axis (closed form:
+   four numbers per axis; a few microseconds a track), associating each cluster with the
+   nearest predicted track within ``gate_m``.  A track unseen for ``max_age_s`` is dropped.
+3. :func:`moving_tracks` keeps the confirmed tracks (``min_hits`` updates) whose speed is
+   at least ``min_speed_m_s`` and known to better than ``max_speed_sigma_m_s``: a static
+   buoy seen from a boat whose position estimate wanders must not look like a moving one.
+4. :func:`inject_predicted` adds, to a copy of the scan, the positions a moving obstacle
+   will pass through from now until the boat could get there (the straight-line time at the
+   boat's speed, times ``horizon_factor``, at most ``horizon_s``), sampled every
+   ``sample_s`` and widened by its radius plus ``margin_m`` (but not the part of the path
+   within ``clear_of_boat_m`` of the boat: a head-on obstacle must not box the boat in on
+   its own path).  Any planner downstream then
+   avoids the obstacle's path as it avoids a wall: it passes behind a crossing buoy, not in
+   front of it, and slows down when the path lies across its way.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from companion.frames import ned_to_scan, scan_to_ned
+
+
+class TrackingParamsError(ValueError):
+    """A tracking parameter out of its range."""
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingParams:
+    """Parameters of moving-obstacle tracking (all ours: the paper has none)."""
+
+    enabled: bool = True
+    cluster_gap_m: float = 0.5
+    bridge_beams: int = 2
+    max_extent_m: float = 2.0
+    gate_m: float = 1.2
+    accel_sigma_m_s2: float = 0.3
+    meas_sigma_m: float = 0.2
+    min_hits: int = 10
+    min_speed_m_s: float = 0.3
+    max_speed_sigma_m_s: float = 0.2
+    max_age_s: float = 1.0
+    horizon_s: float = 30.0
+    horizon_factor: float = 10.0
+    sample_s: float = 0.25
+    margin_m: float = 0.3
+    clear_of_boat_m: float = 1.5
+
+    def __post_init__(self) -> None:
+        positive = ("cluster_gap_m", "max_extent_m", "gate_m", "accel_sigma_m_s2", "meas_sigma_m",
+                    "max_speed_sigma_m_s", "max_age_s", "sample_s", "horizon_factor")
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise TrackingParamsError(f"{name} must be > 0, got {v}")
+        for name in ("min_speed_m_s", "horizon_s", "margin_m", "clear_of_boat_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise TrackingParamsError(f"{name} must be >= 0, got {v}")
+        if not 0 <= self.bridge_beams <= 10:
+            raise TrackingParamsError(f"bridge_beams must be within 0..10, got {self.bridge_beams}")
+        if self.min_hits < 1:
+            raise TrackingParamsError(f"min_hits must be >= 1, got {self.min_hits}")
+
+
+class Clusters(NamedTuple):
+    """The compact clusters of one scan, in local NED: estimated centres and radii (arrays)."""
+
+    north_m: np.ndarray
+    east_m: np.ndarray
+    radius_m: np.ndarray
+
+    def __len__(self) -> int:  # type: ignore[override]
+        return int(self.north_m.size)
+
+
+NO_CLUSTERS = Clusters(np.empty(0), np.empty(0), np.empty(0))
+
+
+class Track(NamedTuple):
+    """One tracked obstacle: a constant-velocity filter per axis, in local NED.
+
+    ``p_north``/``p_east`` are the axes' covariances (position², position·velocity,
+    velocity²) in m², m²/s, m²/s².
+    """
+
+    track_id: int
+    t_s: float
+    north_m: float
+    east_m: float
+    vel_north_m_s: float
+    vel_east_m_s: float
+    p_north: tuple[float, float, float]
+    p_east: tuple[float, float, float]
+    radius_m: float
+    hits: int
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.hypot(self.vel_north_m_s, self.vel_east_m_s)
+
+    @property
+    def speed_sigma_m_s(self) -> float:
+        """A scalar bound on the speed's standard deviation (the larger axis)."""
+        return math.sqrt(max(self.p_north[2], self.p_east[2]))
+
+
+class TrackSet(NamedTuple):
+    """All tracks and the next free id (the tracker's whole state)."""
+
+    tracks: tuple[Track, ...] = ()
+    next_id: int = 1
+
+
+def scan_clusters(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, north_m: float, east_m: float,
+                  heading_deg: float, range_min_m: float, range_max_m: float,
+                  params: TrackingParams = TrackingParams()) -> Clusters:
+    """Compact clusters of a scan (sorted by angle), as centres in local NED.
+
+    Returns beyond ``[range_min_m, range_max_m]``, 0, NaN and inf are no return.  In a full
+    circle a cluster straddling the end and the start of the array is one cluster.  No
+    Python loop over beams or clusters.
+    """
+    a = np.asarray(angles_ccw_deg, dtype=float)
+    r = np.asarray(ranges_m, dtype=float)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(r) & (r >= range_min_m) & (r <= range_max_m)
+    idx = np.flatnonzero(valid)
+    if idx.size == 0:
+        return NO_CLUSTERS
+    n_beams = a.size
+    rv = r[idx]
+    # a new cluster starts where beams were skipped or the range jumps
+    brk = np.empty(idx.size, dtype=bool)
+    brk[0] = True
+    brk[1:] = (np.diff(idx) > 1 + params.bridge_beams) | (np.abs(np.diff(rv)) > params.cluster_gap_m)
+    starts = np.flatnonzero(brk)
+    span = (a[-1] - a[0]) * n_beams / max(n_beams - 1, 1)
+    full = n_beams > 1 and span >= 359.0
+    if (full and starts.size > 1 and idx[0] <= params.bridge_beams and idx[-1] >= n_beams - 1 - params.bridge_beams
+            and abs(rv[-1] - rv[0]) <= params.cluster_gap_m):
+        # the last cluster runs on into the first: put its points in front
+        k = int(starts[-1])
+        order = np.r_[k:idx.size, 0:k]
+        idx, rv = idx[order], rv[order]
+        starts = np.r_[0, starts[1:-1] + (idx.size - k)]
+    ends = np.r_[starts[1:], idx.size] - 1
+    xn, xe = scan_to_ned(a[idx], rv, north_m, east_m, heading_deg)
+    chord = np.hypot(xn[ends] - xn[starts], xe[ends] - xe[starts])
+    # the beams next to both edges return nothing or something farther: the cluster stands in front
+    r_all = np.where(valid, r, np.inf)
+    prev_beam, next_beam = idx[starts] - 1, idx[ends] + 1
+    if full:
+        prev_r, next_r = r_all[prev_beam % n_beams], r_all[next_beam % n_beams]
+    else:
+        prev_r = np.where(prev_beam >= 0, r_all[np.maximum(prev_beam, 0)], np.inf)
+        next_r = np.where(next_beam < n_beams, r_all[np.minimum(next_beam, n_beams - 1)], np.inf)
+    keep = ((chord <= params.max_extent_m) & (prev_r > rv[starts] + params.cluster_gap_m)
+            & (next_r > rv[ends] + params.cluster_gap_m))
+    if not keep.any():
+        return NO_CLUSTERS
+    s_k, e_k = starts[keep], ends[keep]
+    # the centre: along the middle of the silhouette (between its edge points), one radius
+    # beyond the nearest return, which for a round object lies on that line
+    mid_n = 0.5 * (xn[s_k] + xn[e_k]) - north_m
+    mid_e = 0.5 * (xe[s_k] + xe[e_k]) - east_m
+    mid_d = np.maximum(np.hypot(mid_n, mid_e), 1e-9)
+    nearest = np.minimum.reduceat(rv, starts)[keep]
+    # the outermost hits lie up to a beam inside the silhouette's edges: add one beam's arc
+    spacing_rad = math.radians(span / n_beams) if n_beams > 1 else 0.0
+    rho = 0.5 * (chord[keep] + spacing_rad * nearest)
+    reach = (nearest + rho) / mid_d
+    return Clusters(north_m + mid_n * reach, east_m + mid_e * reach, rho)
+
+
+def _predict_axis(x: float, v: float, p: tuple[float, float, float], dt: float, q: float) -> tuple[float, float, tuple[float, float, float]]:
+    """Constant-velocity prediction of one axis over ``dt`` with white acceleration of variance ``q``."""
+    p00, p01, p11 = p
+    dt2 = dt * dt
+    return (x + v * dt, v,
+            (p00 + 2.0 * dt * p01 + dt2 * p11 + 0.25 * q * dt2 * dt2,
+             p01 + dt * p11 + 0.5 * q * dt2 * dt,
+             p11 + q * dt2))
+
+
+def _update_axis(x: float, v: float, p: tuple[float, float, float], z: float, r: float) -> tuple[float, float, tuple[float, float, float]]:
+    """Kalman update of one constant-velocity axis with a position measurement ``z`` of variance ``r``."""
+    p00, p01, p11 = p
+    s = p00 + r
+    k0, k1 = p00 / s, p01 / s
+    y = z - x
+    return x + k0 * y, v + k1 * y, (p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01)
+
+
+def track_step(tracks: TrackSet, clusters: Clusters, t_s: float, params: TrackingParams = TrackingParams()) -> TrackSet:
+    """Predict every track to ``t_s``, associate the clusters, update, start and drop tracks.
+
+    Association is greedy nearest-neighbour within ``gate_m``, the closest pairs first.
+    """
+    if not tracks.tracks and len(clusters) == 0:
+        return tracks
+    q = params.accel_sigma_m_s2 ** 2
+    r = params.meas_sigma_m ** 2
+    predicted = []
+    for tr in tracks.tracks:
+        dt = t_s - tr.t_s
+        if dt < 0.0:  # time went back (a log replayed, a clock reset): start over
+            return TrackSet((), tracks.next_id)
+        n, vn, pn = _predict_axis(tr.north_m, tr.vel_north_m_s, tr.p_north, dt, q)
+        e, ve, pe = _predict_axis(tr.east_m, tr.vel_east_m_s, tr.p_east, dt, q)
+        predicted.append((tr, n, vn, pn, e, ve, pe))
+    cn, ce, cr = clusters.north_m.tolist(), clusters.east_m.tolist(), clusters.radius_m.tolist()
+    pairs: list[tuple[float, int, int]] = []
+    if predicted and cn:
+        pn_arr = np.array([p[1] for p in predicted])
+        pe_arr = np.array([p[4] for p in predicted])
+        dist = np.hypot(clusters.north_m[None, :] - pn_arr[:, None], clusters.east_m[None, :] - pe_arr[:, None])
+        jj, ii = np.nonzero(dist <= params.gate_m)
+        pairs = sorted(zip(dist[jj, ii].tolist(), jj.tolist(), ii.tolist()))
+    used_t: set[int] = set()
+    used_c: set[int] = set()
+    out: list[Track] = []
+    for _d, j, i in pairs:
+        if j in used_t or i in used_c:
+            continue
+        used_t.add(j)
+        used_c.add(i)
+        tr, n, vn, pn, e, ve, pe = predicted[j]
+        n, vn, pn = _update_axis(n, vn, pn, cn[i], r)
+        e, ve, pe = _update_axis(e, ve, pe, ce[i], r)
+        radius = 0.8 * tr.radius_m + 0.2 * cr[i]
+        out.append(Track(tr.track_id, t_s, n, e, vn, ve, pn, pe, radius, tr.hits + 1))
+    for j, (tr, *_rest) in enumerate(predicted):
+        if j not in used_t and t_s - tr.t_s <= params.max_age_s:
+            out.append(tr)  # coasting: the last update's time is kept, so its age grows
+    next_id = tracks.next_id
+    v0 = 1.0  # m/s: a new track's velocity is unknown, about a walking pace either way
+    for i in range(len(cn)):
+        if i not in used_c:
+            out.append(Track(next_id, t_s, cn[i], ce[i], 0.0, 0.0, (r, 0.0, v0 * v0), (r, 0.0, v0 * v0), cr[i], 1))
+            next_id += 1
+    return TrackSet(tuple(out), next_id)
+
+
+def common_velocity_ned_m_s(tracks: TrackSet, params: TrackingParams = TrackingParams()) -> tuple[float, float]:
+    """The velocity that the confirmed tracks share: the error of the boat's own motion.
+
+    Every static object seen from a boat whose position estimate wanders (a GPS bias that
+    drifts, the filter's corrections) appears to move with minus that wander.  With at least
+    ``MIN_TRACKS_FOR_COMMON`` confirmed tracks, most of them are static (a buoy field, moored
+    boats), so the per-axis median of their velocities is that apparent motion; with fewer
+    there is no telling it from real motion, and it is taken as zero.
+    """
+    confirmed = [tr for tr in tracks.tracks if tr.hits >= params.min_hits]
+    if len(confirmed) < MIN_TRACKS_FOR_COMMON:
+        return 0.0, 0.0
+    return (statistics.median([tr.vel_north_m_s for tr in confirmed]),
+            statistics.median([tr.vel_east_m_s for tr in confirmed]))
+
+
+MIN_TRACKS_FOR_COMMON = 3
+
+
+def moving_tracks(tracks: TrackSet, params: TrackingParams = TrackingParams()) -> tuple[Track, ...]:
+    """The confirmed tracks that move: enough updates, fast enough, speed known well enough.
+
+    Velocities are taken relative to :func:`common_velocity_ned_m_s`; the tracks returned
+    carry that corrected velocity.
+    """
+    cn, ce = common_velocity_ned_m_s(tracks, params)
+    out = []
+    var_max = params.max_speed_sigma_m_s ** 2
+    for tr in tracks.tracks:
+        if tr.hits < params.min_hits or tr.p_north[2] > var_max or tr.p_east[2] > var_max:
+            continue
+        vn, ve = tr.vel_north_m_s - cn, tr.vel_east_m_s - ce
+        if math.hypot(vn, ve) >= params.min_speed_m_s:
+            out.append(tr._replace(vel_north_m_s=vn, vel_east_m_s=ve))
+    return tuple(out)
+
+
+def inject_predicted(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, moving: tuple[Track, ...], t_s: float,
+                     north_m: float, east_m: float, heading_deg: float, boat_speed_m_s: float | None,
+                     range_max_m: float, params: TrackingParams = TrackingParams()) -> np.ndarray:
+    """The scan's ranges with the moving obstacles' predicted paths added as returns.
+
+    Each track is swept from its position now (predicted from its last update to ``t_s``)
+    to where it will be after ``T = min(horizon_s, horizon_factor · d / v)``, where d is its
+    distance and v the boat's speed (at least 0.5 m/s), sampled every ``sample_s``; each
+    sample blocks the beams within ``asin((ρ + margin) / d)`` of its bearing at range
+    ``d − ρ``.  A beam keeps its own return where that is nearer.  Returns a new array (the
+    input is not changed); without moving tracks, the input array itself.
+    """
+    if not moving:
+        return ranges_m
+    a = np.asarray(angles_ccw_deg, dtype=float)
+    r = np.array(ranges_m, dtype=float)
+    v_boat = max(0.5, boat_speed_m_s or 0.0)
+    pts_n: list[np.ndarray] = []
+    pts_e: list[np.ndarray] = []
+    rad: list[np.ndarray] = []
+    for tr in moving:
+        age = max(0.0, t_s - tr.t_s)
+        n0 = tr.north_m + tr.vel_north_m_s * age
+        e0 = tr.east_m + tr.vel_east_m_s * age
+        d = math.hypot(n0 - north_m, e0 - east_m)
+        horizon = min(params.horizon_s, params.horizon_factor * d / v_boat)
+        k = np.arange(0.0, horizon + 0.5 * params.sample_s, params.sample_s)
+        pts_n.append(n0 + tr.vel_north_m_s * k)
+        pts_e.append(e0 + tr.vel_east_m_s * k)
+        rad.append(np.full(k.size, tr.radius_m + params.margin_m))
+    pn, pe, pr = np.concatenate(pts_n), np.concatenate(pts_e), np.concatenate(rad)
+    ang, dist = ned_to_scan(pn, pe, north_m, east_m, heading_deg)
+    # Samples that reach the boat itself are left out: an obstacle coming head-on would
+    # otherwise surround the boat with returns and stop it on the obstacle's path, where
+    # it has to get out of the way.  The path is kept up to ``clear_of_boat_m`` short of it.
+    keep = (dist - pr < range_max_m) & (dist - pr > params.clear_of_boat_m)
+    if not keep.any():
+        return r
+    ang, dist, pr = ang[keep], dist[keep], pr[keep]
+    half_deg = np.degrees(np.arcsin(np.minimum(1.0, pr / np.maximum(dist, 1e-9))))
+    rng = np.maximum(dist - pr, 0.05)
+    sep = np.abs((a[:, None] - ang[None, :] + 180.0) % 360.0 - 180.0)  # beams x samples
+    virtual = np.where(sep <= half_deg[None, :], rng[None, :], np.inf).min(axis=1)
+    with np.errstate(invalid="ignore"):
+        own = np.where(np.isfinite(r) & (r > 0.0), r, np.inf)
+    closer = virtual < own
+    r[closer] = virtual[closer]
+    return r
