@@ -17,6 +17,7 @@ thrust when nothing is near, a linear ramp down, and zero inside the stop distan
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -88,13 +89,35 @@ class BaseThrustSchedule:
         return float(self.n0_pct[-1])
 
 
+def interp_one(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    """``float(np.interp(x, xp, fp))`` for one finite ``x`` and strictly ascending ``xp``
+    (the same arithmetic, without the array round trip): clamped to ``fp[0]``/``fp[-1]``
+    outside ``xp``."""
+    if x <= xp[0]:
+        return float(fp[0])
+    if x >= xp[-1]:
+        return float(fp[-1])
+    j = bisect.bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+    x0, f0 = float(xp[j]), float(fp[j])
+    if x0 == x:
+        return f0
+    x1, f1 = float(xp[j + 1]), float(fp[j + 1])
+    slope = (f1 - f0) / (x1 - x0)
+    out = slope * (x - x0) + f0
+    if math.isnan(out):  # as numpy: try from the other end
+        out = slope * (x - x1) + f1
+        if math.isnan(out) and f0 == f1:
+            out = f0
+    return out
+
+
 def base_thrust_pct(nearest_obstacle_m: float | None, schedule: BaseThrustSchedule = BaseThrustSchedule()) -> float:
     """n0 for the distance to the nearest obstacle (``None``: nothing seen, cruise)."""
     if nearest_obstacle_m is None or math.isinf(nearest_obstacle_m):
         return schedule.cruise_pct
     if math.isnan(nearest_obstacle_m) or nearest_obstacle_m < 0.0:
         raise MixerInputError(f"obstacle distance must be >= 0 m or None, got {nearest_obstacle_m}")
-    return float(np.interp(nearest_obstacle_m, schedule.distances_m, schedule.n0_pct))
+    return interp_one(float(nearest_obstacle_m), schedule.distances_m, schedule.n0_pct)
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,12 +138,16 @@ class SpeedTable:
 
 def speed_for_thrust_m_s(thrust_pct: float, table: SpeedTable = SpeedTable()) -> float:
     """Steady speed for a thrust, interpolated in Table 5 (clamped at its ends)."""
-    return float(np.interp(thrust_pct, table.thrust_pct, table.speed_m_s))
+    if not math.isfinite(thrust_pct):
+        return float(np.interp(thrust_pct, table.thrust_pct, table.speed_m_s))
+    return interp_one(float(thrust_pct), table.thrust_pct, table.speed_m_s)
 
 
 def thrust_for_speed_pct(speed_m_s: float, table: SpeedTable = SpeedTable()) -> float:
     """Thrust for a steady speed, interpolated in Table 5 (clamped at its ends)."""
-    return float(np.interp(speed_m_s, table.speed_m_s, table.thrust_pct))
+    if not math.isfinite(speed_m_s):
+        return float(np.interp(speed_m_s, table.speed_m_s, table.thrust_pct))
+    return interp_one(float(speed_m_s), table.speed_m_s, table.thrust_pct)
 
 
 def thrust_for_speed_from_rest_pct(speed_m_s: float, table: SpeedTable = SpeedTable()) -> float:

@@ -10,6 +10,18 @@ are the accelerometer's horizontal bias in the body frame FRD).  Each message is
 cycle: **predict** from the filter time to the message's time stamp, then **update**
 with the message.
 
+The filter is brought up to date only when its output is used (an estimate, a GPS
+update, the bias), as flight-controller EKFs run below the IMU rate: the IMU samples in
+between (at most ``imu_window_s`` of them) are pre-integrated into **one** prediction
+over the interval with their mean acceleration, and their headings and yaw rates into
+**one** joint update at its end (:meth:`NavFilter.fuse_pending`).  A heading read at
+``t_i``, ``Δ = t - t_i`` before the end ``t``, measures ``ψ(t) - r(t)·Δ``; a yaw rate
+measures ``r(t)``; each has its own noise plus the process noise between ``t_i`` and
+``t`` (``q_r·Δ³/3`` and ``q_r·Δ``, ``q_r = yaw_accel_noise_rad_s2²``), so the latest
+readings weigh most, as they do in a filter that updates at every sample.  With a
+diagonal R the joint update equals the sequential updates; ``imu_window_s = 0``
+predicts at every sample.
+
 Predict (:func:`transition`, :func:`transition_jacobian`, :func:`process_noise`)
     The measured body-frame horizontal acceleration ``a = (a_fwd, a_stbd)``, less the
     estimated bias ``b``, is rotated into NED by the heading at the middle of the step,
@@ -135,6 +147,9 @@ class KfParams:
         first-order Gauss-Markov process and starts at zero with this uncertainty.
     accel_bias_tau_s : float
         Correlation time of that bias, s.
+    imu_window_s : float
+        Longest interval of IMU samples pre-integrated into one prediction and one
+        heading/yaw-rate update, s (0: predict and update at every sample).
     """
 
     gps_sigma_m: float = 1.0
@@ -150,6 +165,7 @@ class KfParams:
     init_yaw_rate_sigma_rad_s: float = 0.5
     accel_bias_sigma_m_s2: float = 0.2
     accel_bias_tau_s: float = 3600.0
+    imu_window_s: float = 0.25
 
     def __post_init__(self) -> None:
         for name in (
@@ -168,7 +184,7 @@ class KfParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise KfParamError(f"{name} must be finite and > 0, got {value}")
-        for name in ("accel_noise_m_s2", "yaw_accel_noise_rad_s2"):
+        for name in ("accel_noise_m_s2", "yaw_accel_noise_rad_s2", "imu_window_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise KfParamError(f"{name} must be finite and >= 0, got {value}")
@@ -228,20 +244,24 @@ class NavEstimate:
 # ---------------------------------------------------------------------------
 
 
-def _accel_ned(x: np.ndarray, accel_frd_m_s2: tuple[float, float], dt_s: float) -> tuple[float, float, float, float, float, float]:
+def _accel_ned(x: list[float], accel_frd_m_s2: tuple[float, float], dt_s: float) -> tuple[float, float, float, float, float, float]:
     """Bias-corrected NED acceleration at the mid-step heading, and its rotation.
 
-    Returns ``(a_n, a_e, da_n, da_e, c, s)``: the acceleration, its derivative with
-    respect to the mid-step heading (``R'(ψm)·(a - b) = (-a_e, a_n)``) and the cosine and
-    sine of ψm.
+    ``x`` is the state as a list.  Returns ``(a_n, a_e, da_n, da_e, c, s)``: the
+    acceleration, its derivative with respect to the mid-step heading
+    (``R'(ψm)·(a - b) = (-a_e, a_n)``) and the cosine and sine of ψm.
     """
-    psi_mid = float(x[_PSI, 0]) + 0.5 * float(x[_R, 0]) * dt_s
+    psi_mid = x[_PSI] + 0.5 * x[_R] * dt_s
     c, s = math.cos(psi_mid), math.sin(psi_mid)
-    a_fwd = accel_frd_m_s2[0] - float(x[_BF, 0])
-    a_stbd = accel_frd_m_s2[1] - float(x[_BS, 0])
+    a_fwd = accel_frd_m_s2[0] - x[_BF]
+    a_stbd = accel_frd_m_s2[1] - x[_BS]
     a_n = c * a_fwd - s * a_stbd
     a_e = s * a_fwd + c * a_stbd
     return a_n, a_e, -a_e, a_n, c, s
+
+
+def _state_list(x: np.ndarray) -> list[float]:
+    return np.asarray(x, dtype=float).reshape(_DIM_X).tolist()
 
 
 def transition(x: np.ndarray, accel_frd_m_s2: tuple[float, float] | None, dt_s: float, params: KfParams) -> np.ndarray:
@@ -265,20 +285,25 @@ def transition(x: np.ndarray, accel_frd_m_s2: tuple[float, float] | None, dt_s: 
     np.ndarray, shape (8, 1)
         The predicted state, heading wrapped to [-π, π).
     """
-    out = np.array(x, dtype=float).reshape(_DIM_X, 1)
+    n, e, vn, ve, psi, r, bf, bs = xs = _state_list(x)
     a_n = a_e = 0.0
     if accel_frd_m_s2 is not None:
-        a_n, a_e = _accel_ned(out, accel_frd_m_s2, dt_s)[:2]
-    vn, ve = float(out[_VN, 0]), float(out[_VE, 0])
-    out[_N, 0] += vn * dt_s + 0.5 * a_n * dt_s * dt_s
-    out[_E, 0] += ve * dt_s + 0.5 * a_e * dt_s * dt_s
-    out[_VN, 0] = vn + a_n * dt_s
-    out[_VE, 0] = ve + a_e * dt_s
-    out[_PSI, 0] = wrap_pi(float(out[_PSI, 0]) + float(out[_R, 0]) * dt_s)
+        a_n, a_e = _accel_ned(xs, accel_frd_m_s2, dt_s)[:2]
     phi = math.exp(-dt_s / params.accel_bias_tau_s)
-    out[_BF, 0] *= phi
-    out[_BS, 0] *= phi
-    return out
+    out = np.array([
+        n + (vn * dt_s + 0.5 * a_n * dt_s * dt_s),
+        e + (ve * dt_s + 0.5 * a_e * dt_s * dt_s),
+        vn + a_n * dt_s,
+        ve + a_e * dt_s,
+        (psi + r * dt_s + math.pi) % (2.0 * math.pi) - math.pi,  # wrap_pi
+        r,
+        bf * phi,
+        bs * phi,
+    ])
+    return out.reshape(_DIM_X, 1)
+
+
+_EYE_FLAT = np.eye(_DIM_X).reshape(-1).tolist()
 
 
 def transition_jacobian(
@@ -311,22 +336,22 @@ def transition_jacobian(
     -------
     F : np.ndarray, shape (8, 8)
     """
-    F = np.eye(_DIM_X)
-    F[_N, _VN] = F[_E, _VE] = dt_s
-    F[_PSI, _R] = dt_s
-    F[_BF, _BF] = F[_BS, _BS] = math.exp(-dt_s / params.accel_bias_tau_s)
+    F = _EYE_FLAT.copy()  # row-major 8 x 8
+    F[_N * 8 + _VN] = F[_E * 8 + _VE] = dt_s
+    F[_PSI * 8 + _R] = dt_s
+    F[_BF * 8 + _BF] = F[_BS * 8 + _BS] = math.exp(-dt_s / params.accel_bias_tau_s)
     if accel_frd_m_s2 is not None:
-        _, _, da_n, da_e, c, s = _accel_ned(np.asarray(x, dtype=float).reshape(_DIM_X, 1), accel_frd_m_s2, dt_s)
+        _, _, da_n, da_e, c, s = _accel_ned(_state_list(x), accel_frd_m_s2, dt_s)
         dt2 = dt_s * dt_s
-        F[_N, _PSI], F[_E, _PSI] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
-        F[_N, _R], F[_E, _R] = 0.25 * da_n * dt2 * dt_s, 0.25 * da_e * dt2 * dt_s
-        F[_VN, _PSI], F[_VE, _PSI] = da_n * dt_s, da_e * dt_s
-        F[_VN, _R], F[_VE, _R] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        F[_N * 8 + _PSI], F[_E * 8 + _PSI] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        F[_N * 8 + _R], F[_E * 8 + _R] = 0.25 * da_n * dt2 * dt_s, 0.25 * da_e * dt2 * dt_s
+        F[_VN * 8 + _PSI], F[_VE * 8 + _PSI] = da_n * dt_s, da_e * dt_s
+        F[_VN * 8 + _R], F[_VE * 8 + _R] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
         # a_ned = R·(a - b): ∂a_ned/∂b = -R = -[[c, -s], [s, c]]
         for row, scale in ((_N, 0.5 * dt2), (_VN, dt_s)):
-            F[row, _BF], F[row, _BS] = -c * scale, s * scale
-            F[row + 1, _BF], F[row + 1, _BS] = -s * scale, -c * scale
-    return F
+            F[row * 8 + _BF], F[row * 8 + _BS] = -c * scale, s * scale
+            F[(row + 1) * 8 + _BF], F[(row + 1) * 8 + _BS] = -s * scale, -c * scale
+    return np.array(F).reshape(_DIM_X, _DIM_X)
 
 
 def process_noise(dt_s: float, params: KfParams) -> np.ndarray:
@@ -349,15 +374,15 @@ def process_noise(dt_s: float, params: KfParams) -> np.ndarray:
     """
     dt2 = dt_s * dt_s
     q_pos, q_cross, q_rate = dt2 * dt_s / 3.0, dt2 / 2.0, dt_s
-    Q = np.zeros((_DIM_X, _DIM_X))
+    Q = [0.0] * (_DIM_X * _DIM_X)  # row-major 8 x 8
     for (i, j), q in (
         ((_N, _VN), params.accel_noise_m_s2**2),
         ((_E, _VE), params.accel_noise_m_s2**2),
         ((_PSI, _R), params.yaw_accel_noise_rad_s2**2),
     ):
-        Q[i, i], Q[i, j], Q[j, i], Q[j, j] = q * q_pos, q * q_cross, q * q_cross, q * q_rate
-    Q[_BF, _BF] = Q[_BS, _BS] = params.accel_bias_sigma_m_s2**2 * -math.expm1(-2.0 * dt_s / params.accel_bias_tau_s)
-    return Q
+        Q[i * 8 + i], Q[i * 8 + j], Q[j * 8 + i], Q[j * 8 + j] = q * q_pos, q * q_cross, q * q_cross, q * q_rate
+    Q[_BF * 8 + _BF] = Q[_BS * 8 + _BS] = params.accel_bias_sigma_m_s2**2 * -math.expm1(-2.0 * dt_s / params.accel_bias_tau_s)
+    return np.array(Q).reshape(_DIM_X, _DIM_X)
 
 
 class _BoatEkf(ExtendedKalmanFilter):
@@ -372,6 +397,59 @@ class _BoatEkf(ExtendedKalmanFilter):
     def predict_x(self, u: object = 0) -> None:
         # filterpy's predict() calls this, then P = F·P·Fᵀ + Q with the F set beforehand.
         self.x = transition(self.x, self.accel_frd_m_s2, self.dt_s, self.params)
+
+    def update_pair(self, i: int, z_i: float, z_j: float, var: float, gate_chi2: float) -> bool:
+        """A linear update of the states ``i`` and ``i + 1`` measured directly (H picks
+        them), R = ``var``·I, unless the innovation's squared Mahalanobis distance exceeds
+        ``gate_chi2``.
+
+        The same posterior as filterpy's :meth:`update` with that H and R (which
+        deep-copies z, inverts S with scipy and uses the Joseph form): here S is 2 x 2 and
+        inverted in closed form, and ``P - K·S·Kᵀ`` is written ``P - K·(H·P)``.
+        """
+        x, P = self.x, self.P
+        j = i + 1
+        y_i = z_i - float(x[i, 0])
+        y_j = z_j - float(x[j, 0])
+        s_ii = float(P[i, i]) + var
+        s_ij = float(P[i, j])
+        s_jj = float(P[j, j]) + var
+        det = s_ii * s_jj - s_ij * s_ij
+        d2 = (s_jj * y_i * y_i - 2.0 * s_ij * y_i * y_j + s_ii * y_j * y_j) / det
+        if not d2 <= gate_chi2:
+            return False
+        cols = P[:, i:i + 2]  # P·Hᵀ (a view)
+        K = cols @ np.array([[s_jj / det, -s_ij / det], [-s_ij / det, s_ii / det]])
+        self.x = x + K @ np.array([[y_i], [y_j]])
+        self.P = P - K @ cols.T
+        return True
+
+    def update_heading_yaw_rate(self, info: tuple[float, float, float], eta: tuple[float, float]) -> None:
+        """The joint update of heading and yaw rate readings, given in information form.
+
+        For readings ``z_k = a_kᵀ·s + v_k`` of ``s = (heading, yaw rate)`` with
+        independent noise of variance ``R_k``, ``info = (Λ00, Λ01, Λ11)`` is
+        ``Λ = Σ a_k·a_kᵀ/R_k`` and ``eta`` is ``η = Σ a_k·y_k/R_k`` with the innovations
+        ``y_k = z_k - a_kᵀ·s``.  The Kalman update with all readings stacked (H = A·E,
+        R = diag(R_k)) is, by the Woodbury identity, with ``P_s = P·Eᵀ`` (8 x 2) and
+        ``P_ss = E·P·Eᵀ``::
+
+            G = P_s·(I + Λ·P_ss)⁻¹,   x⁺ = x + G·η,   P⁺ = P - G·Λ·P_sᵀ
+
+        the same posterior as filterpy's :meth:`update` with the stacked readings, or as
+        one scalar update per reading in turn, without an n x n inverse.
+        """
+        l00, l01, l11 = info
+        P = self.P
+        p00, p01, p11 = float(P[_PSI, _PSI]), float(P[_PSI, _R]), float(P[_R, _R])
+        # M = I + Λ·P_ss and its inverse (2 x 2, closed form)
+        m00, m01 = 1.0 + l00 * p00 + l01 * p01, l00 * p01 + l01 * p11
+        m10, m11 = l01 * p00 + l11 * p01, 1.0 + l01 * p01 + l11 * p11
+        det = m00 * m11 - m01 * m10
+        cols = P[:, _PSI:_R + 1]  # P_s (a view)
+        G = cols @ np.array([[m11 / det, -m01 / det], [-m10 / det, m00 / det]])
+        self.x = self.x + G @ np.array([[eta[0]], [eta[1]]])
+        self.P = P - G @ (np.array([[l00, l01], [l01, l11]]) @ cols.T)
 
 
 def _heading_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
@@ -407,6 +485,10 @@ class NavFilter:
     other arrives), measurements are held; the state is then built from the latest of
     each (velocity and yaw rate too, if they came), at the later of their times.
 
+    IMU samples (predictions, headings, yaw rates) are collected and fused when the
+    output is next used (:meth:`estimate`, a GPS update, :attr:`accel_bias_frd_m_s2`,
+    or :meth:`fuse_pending`), or when they span ``imu_window_s``.
+
     Parameters
     ----------
     params : KfParams
@@ -433,7 +515,7 @@ class NavFilter:
         self.gps_resets = 0
         self._first_rejected_t_s: float | None = None  # start of the current run of rejections
         self._ekf = _BoatEkf(params)
-        self._t_s: float | None = None
+        self._t_s: float | None = None  # the filter time: the newest message's
         self._accel: tuple[float, float] | None = None
         self._accel_t_s: float | None = None
         self._last_gps_t_s: float | None = None
@@ -443,6 +525,18 @@ class NavFilter:
         self._pending_heading_t_s: float | None = None
         self._pending_yaw_rate: float | None = None
         self._pending_vel: tuple[float, float, float] | None = None
+        # Collected since the state was last brought up to date (see fuse_pending):
+        self._x_t_s: float | None = None  # time of the EKF's x and P
+        self._win_accel: bool | None = None  # the interval to predict over is with (True) or without acceleration
+        self._win_dv_fwd = 0.0  # ∫ a_fwd dt over the interval, m/s
+        self._win_dv_stbd = 0.0
+        self._headings: list[tuple[float, float]] = []  # (t_s, heading_rad)
+        self._yaw_rates: list[tuple[float, float]] = []  # (t_s, yaw_rate_rad_s)
+        self._estimate: NavEstimate | None = None  # of the current state, once built
+        q = params.yaw_accel_noise_rad_s2**2
+        self._q_yaw = q
+        self._heading_var = params.heading_sigma_rad**2
+        self._yaw_rate_var = params.yaw_rate_sigma_rad_s**2
 
     # -- time -------------------------------------------------------------
 
@@ -472,44 +566,126 @@ class NavFilter:
         KfInputError
             If ``t_s`` or the acceleration is not finite.
         """
-        _check_finite("t_s", t_s)
+        t_s = float(t_s)
+        if not math.isfinite(t_s):
+            raise KfInputError(f"t_s must be finite, got {(t_s,)}")
         if accel_frd_m_s2 is not None:
-            a_fwd, a_stbd = (float(a) for a in accel_frd_m_s2)
-            _check_finite("accel_frd_m_s2", a_fwd, a_stbd)
-        if self._t_s is not None and t_s < self._t_s:
-            raise KfTimeError(f"t_s = {t_s} s is earlier than the filter time {self._t_s} s")
+            a_fwd, a_stbd = accel_frd_m_s2
+            a_fwd, a_stbd = float(a_fwd), float(a_stbd)
+            if not (math.isfinite(a_fwd) and math.isfinite(a_stbd)):
+                raise KfInputError(f"accel_frd_m_s2 must be finite, got {(a_fwd, a_stbd)}")
+        now_s = self._t_s
+        if now_s is not None and t_s < now_s:
+            raise KfTimeError(f"t_s = {t_s} s is earlier than the filter time {now_s} s")
         if accel_frd_m_s2 is not None:
             self._accel = (a_fwd, a_stbd)
-            self._accel_t_s = float(t_s)
-        self._advance(float(t_s))
+            self._accel_t_s = t_s
+        if now_s is None or t_s > now_s:
+            self._advance(t_s)
 
     def _advance(self, t_s: float) -> None:
+        """Move the filter time to ``t_s``: add the step to the interval to predict over,
+        or, when it does not fit (the window is full, or the held acceleration starts or
+        stops), bring the state up to date first."""
         if self._t_s is None or not self.initialised:
             self._t_s = t_s
             return
         gap_s = t_s - self._t_s
         if gap_s <= 0.0:
             return
+        accel = self._accel
+        if accel is not None and t_s - self._accel_t_s > self.params.max_predict_dt_s:  # type: ignore[operator]
+            accel = None
+        window_s = self.params.imu_window_s
+        with_accel = accel is not None
+        if not (t_s - self._x_t_s <= window_s and (self._win_accel is None or self._win_accel == with_accel)):  # type: ignore[operator]
+            self.fuse_pending()
+            if gap_s > window_s:  # a long step: predicted now, split as needed
+                self._predict_steps(t_s)
+                return
+        if accel is not None:
+            self._win_dv_fwd += accel[0] * gap_s
+            self._win_dv_stbd += accel[1] * gap_s
+        self._win_accel = with_accel
+        self._t_s = t_s
+        self._estimate = None
+
+    def _predict_steps(self, t_s: float) -> None:
+        """Predict the (up-to-date) state to ``t_s`` in steps of at most ``max_predict_dt_s``."""
+        start_s = self._t_s
+        gap_s = t_s - start_s  # type: ignore[operator]
         n_steps = max(1, math.ceil(gap_s / self.params.max_predict_dt_s))
         dt_s = gap_s / n_steps
-        ekf = self._ekf
         for k in range(n_steps):
-            step_end_s = self._t_s + (k + 1) * dt_s
+            step_end_s = start_s + (k + 1) * dt_s  # type: ignore[operator]
             accel = self._accel
             if accel is not None and self._accel_t_s is not None:
                 if step_end_s - self._accel_t_s > self.params.max_predict_dt_s:
                     accel = None
-            ekf.dt_s = dt_s
-            ekf.accel_frd_m_s2 = accel
-            ekf.F = transition_jacobian(ekf.x, accel, dt_s, self.params)
-            ekf.Q = process_noise(dt_s, self.params)
-            ekf.predict()
-            ekf.P = 0.5 * (ekf.P + ekf.P.T)
-        self._t_s = t_s
+            self._predict(dt_s, accel)
+        self._t_s = self._x_t_s = t_s
+        self._estimate = None
+
+    def _predict(self, dt_s: float, accel: tuple[float, float] | None) -> None:
+        """One prediction of x and P over ``dt_s`` (filterpy's predict)."""
+        ekf = self._ekf
+        ekf.dt_s = dt_s
+        ekf.accel_frd_m_s2 = accel
+        ekf.F = transition_jacobian(ekf.x, accel, dt_s, self.params)
+        ekf.Q = process_noise(dt_s, self.params)
+        ekf.predict()
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+
+    def fuse_pending(self) -> None:
+        """Bring the state up to the filter time: one prediction over the collected
+        interval with its mean acceleration, then one joint update with the collected
+        headings and yaw rates (see the module docstring).  Called by every output."""
+        if not self.initialised:
+            return
+        span_s = self._t_s - self._x_t_s  # type: ignore[operator]
+        if span_s > 0.0:
+            accel = None
+            if self._win_accel:
+                accel = (self._win_dv_fwd / span_s, self._win_dv_stbd / span_s)
+            self._predict(span_s, accel)
+            self._x_t_s = self._t_s
+            self._win_dv_fwd = self._win_dv_stbd = 0.0
+            self._estimate = None
+        self._win_accel = None
+        if self._headings or self._yaw_rates:
+            self._fuse_heading_yaw_rate()
+
+    def _fuse_heading_yaw_rate(self) -> None:
+        """The joint update of the collected headings and yaw rates at the state time."""
+        t_end = self._x_t_s
+        x = self._ekf.x
+        psi, rate = float(x[_PSI, 0]), float(x[_R, 0])
+        q = self._q_yaw
+        l00 = l01 = l11 = e0 = e1 = 0.0
+        var_h = self._heading_var
+        for t_i, z in self._headings:
+            d = t_end - t_i  # type: ignore[operator]
+            w = 1.0 / (var_h + q * d * d * d / 3.0)
+            y = w * ((z - psi + rate * d + math.pi) % (2.0 * math.pi) - math.pi)  # wrapped innovation
+            l00 += w
+            l01 -= d * w
+            l11 += d * d * w
+            e0 += y
+            e1 -= d * y
+        var_r = self._yaw_rate_var
+        for t_i, z in self._yaw_rates:
+            w = 1.0 / (var_r + q * (t_end - t_i))  # type: ignore[operator]
+            l11 += w
+            e1 += w * (z - rate)
+        self._headings.clear()
+        self._yaw_rates.clear()
+        self._ekf.update_heading_yaw_rate((l00, l01, l11), (e0, e1))
+        self._after_update()
 
     def _accept_time(self, t_s: float) -> bool:
         """Predict to a measurement's time, or count it as out of order."""
-        _check_finite("t_s", t_s)
+        if not math.isfinite(t_s):
+            raise KfInputError(f"t_s must be finite, got {(t_s,)}")
         if self._t_s is not None and t_s < self._t_s:
             self.out_of_order_dropped += 1
             return False
@@ -547,18 +723,20 @@ class NavFilter:
             self._last_gps_t_s = float(t_s)
             self._try_initialise()
             return True
-        z = np.array([[north_m], [east_m]], dtype=float)
-        if self._gated_update(z, _H_POS, sigma):
+        self.fuse_pending()
+        if self._gated_update(_N, float(north_m), float(east_m), sigma):
             self._first_rejected_t_s = None
         elif self._first_rejected_t_s is not None and t_s - self._first_rejected_t_s >= self.params.gps_reset_s:
-            self._reset_position(z, sigma)
+            self._reset_position(float(north_m), float(east_m), sigma)
             self._first_rejected_t_s = None
         else:
             if self._first_rejected_t_s is None:
                 self._first_rejected_t_s = float(t_s)
             self._gps_rejected += 1
+            self._estimate = None
             return False
         self._last_gps_t_s = float(t_s)
+        self._estimate = None
         return True
 
     def update_gps_velocity(self, t_s: float, vel_north_m_s: float, vel_east_m_s: float, sigma_m_s: float = 0.3) -> bool:
@@ -579,53 +757,58 @@ class NavFilter:
         if not self.initialised:
             self._pending_vel = (float(vel_north_m_s), float(vel_east_m_s), float(sigma_m_s))
             return True
-        z = np.array([[vel_north_m_s], [vel_east_m_s]], dtype=float)
-        if not self._gated_update(z, _H_VEL, float(sigma_m_s)):
+        self.fuse_pending()
+        if not self._gated_update(_VN, float(vel_north_m_s), float(vel_east_m_s), float(sigma_m_s)):
             self.gps_velocity_rejected += 1
             return False
         return True
 
     def update_heading(self, t_s: float, heading_rad: float) -> None:
         """Fuse a compass/AHRS heading (clockwise from north, rad; wrapped here)."""
-        _check_finite("heading_rad", heading_rad)
+        heading_rad = float(heading_rad)
+        if not math.isfinite(heading_rad):
+            raise KfInputError(f"heading_rad must be finite, got {(heading_rad,)}")
+        t_s = float(t_s)
+        if self.initialised and self._t_s is not None and t_s == self._t_s:  # the common case: with its IMU sample
+            self._headings.append((t_s, heading_rad))  # wrapped with the innovation
+            self._estimate = None
+            return
         if not self._accept_time(t_s):
             return
-        psi = float(wrap_pi(float(heading_rad)))
         if not self.initialised:
-            self._pending_heading = psi
-            self._pending_heading_t_s = float(t_s)
+            self._pending_heading = float(wrap_pi(heading_rad))
+            self._pending_heading_t_s = t_s
             self._try_initialise()
             return
-        R = np.array([[self.params.heading_sigma_rad**2]])
-        self._ekf.update(np.array([[psi]]), lambda x: _H_PSI, lambda x: _H_PSI @ x, R=R, residual=_heading_residual)
-        self._after_update()
+        self._headings.append((t_s, heading_rad))
+        self._estimate = None
 
     def update_yaw_rate(self, t_s: float, yaw_rate_rad_s: float) -> None:
         """Fuse a gyro yaw rate (clockwise positive, rad/s)."""
-        _check_finite("yaw_rate_rad_s", yaw_rate_rad_s)
+        yaw_rate_rad_s = float(yaw_rate_rad_s)
+        if not math.isfinite(yaw_rate_rad_s):
+            raise KfInputError(f"yaw_rate_rad_s must be finite, got {(yaw_rate_rad_s,)}")
+        t_s = float(t_s)
+        if self.initialised and self._t_s is not None and t_s == self._t_s:
+            self._yaw_rates.append((t_s, yaw_rate_rad_s))
+            self._estimate = None
+            return
         if not self._accept_time(t_s):
             return
         if not self.initialised:
-            self._pending_yaw_rate = float(yaw_rate_rad_s)
+            self._pending_yaw_rate = yaw_rate_rad_s
             return
-        R = np.array([[self.params.yaw_rate_sigma_rad_s**2]])
-        self._ekf.update(np.array([[float(yaw_rate_rad_s)]]), lambda x: _H_R, lambda x: _H_R @ x, R=R)
-        self._after_update()
+        self._yaw_rates.append((t_s, yaw_rate_rad_s))
+        self._estimate = None
 
-    def _gated_update(self, z: np.ndarray, H: np.ndarray, sigma: float) -> bool:
-        """A linear 2-D update, unless its squared Mahalanobis distance exceeds the gate."""
-        ekf = self._ekf
-        R = np.eye(2) * sigma**2
-        y = z - H @ ekf.x
-        S = H @ ekf.P @ H.T + R
-        d2 = (y.T @ np.linalg.solve(S, y)).item()
-        if not d2 <= self.params.gate_chi2:
+    def _gated_update(self, i: int, z_i: float, z_j: float, sigma: float) -> bool:
+        """A linear update of states i, i + 1, unless its squared Mahalanobis distance exceeds the gate."""
+        if not self._ekf.update_pair(i, z_i, z_j, sigma * sigma, self.params.gate_chi2):
             return False
-        ekf.update(z, lambda x: H, lambda x: H @ x, R=R)
         self._after_update()
         return True
 
-    def _reset_position(self, z: np.ndarray, sigma: float) -> None:
+    def _reset_position(self, north_m: float, east_m: float, sigma: float) -> None:
         """Put the position on the fix; forget position and velocity correlations."""
         ekf = self._ekf
         pv = [_N, _E, _VN, _VE]
@@ -634,7 +817,7 @@ class NavFilter:
         ekf.P[:, pv] = 0.0
         ekf.P[_N, _N] = ekf.P[_E, _E] = sigma**2
         ekf.P[_VN, _VN] = ekf.P[_VE, _VE] = vel_var
-        ekf.x[_N, 0], ekf.x[_E, 0] = float(z[0, 0]), float(z[1, 0])
+        ekf.x[_N, 0], ekf.x[_E, 0] = north_m, east_m
         self.gps_resets += 1
         self._after_update()
 
@@ -644,6 +827,7 @@ class NavFilter:
         ekf.P = 0.5 * (ekf.P + ekf.P.T)
         ekf.x_post = ekf.x.copy()
         ekf.P_post = ekf.P.copy()
+        self._estimate = None
 
     def _try_initialise(self) -> None:
         if self._pending_gps is None or self._pending_heading is None or self._t_s is None:
@@ -675,6 +859,9 @@ class NavFilter:
         ekf.x_post, ekf.P_post = x.copy(), P.copy()
         self._pending_gps = self._pending_vel = None
         self._pending_heading = self._pending_yaw_rate = None
+        self._x_t_s = self._t_s
+        self._win_accel = None
+        self._estimate = None
         self.initialised = True
 
     # -- output -----------------------------------------------------------
@@ -682,6 +869,7 @@ class NavFilter:
     @property
     def accel_bias_frd_m_s2(self) -> tuple[float, float]:
         """The estimated accelerometer bias (forward, starboard), m/s²."""
+        self.fuse_pending()
         return float(self._ekf.x[_BF, 0]), float(self._ekf.x[_BS, 0])
 
     @property
@@ -699,21 +887,27 @@ class NavFilter:
         """
         if not self.initialised or self._t_s is None:
             raise KfNotInitialisedError("no estimate before the first GPS fix and heading")
+        self.fuse_pending()
+        if self._estimate is not None:
+            return self._estimate
         x, P = self._ekf.x, self._ekf.P
-        pos_cov = P[np.ix_((_N, _E), (_N, _E))]
-        pos_sigma_m = math.sqrt(max(0.0, float(np.linalg.eigvalsh(pos_cov)[-1])))
+        a, b, c = float(P[_N, _N]), float(P[_N, _E]), float(P[_E, _E])
+        larger = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # the larger eigenvalue of [[a, b], [b, c]]
+        pos_sigma_m = math.sqrt(max(0.0, larger))
         gps_age_s = None if self._last_gps_t_s is None else self._t_s - self._last_gps_t_s
         stale = gps_age_s is None or gps_age_s > self.params.stale_gps_s
-        return NavEstimate(
+        north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s = x[:6, 0].tolist()
+        self._estimate = NavEstimate(
             t_s=self._t_s,
-            north_m=float(x[_N, 0]),
-            east_m=float(x[_E, 0]),
-            vel_north_m_s=float(x[_VN, 0]),
-            vel_east_m_s=float(x[_VE, 0]),
-            heading_rad=float(x[_PSI, 0]),
-            yaw_rate_rad_s=float(x[_R, 0]),
+            north_m=north_m,
+            east_m=east_m,
+            vel_north_m_s=vel_north_m_s,
+            vel_east_m_s=vel_east_m_s,
+            heading_rad=heading_rad,
+            yaw_rate_rad_s=yaw_rate_rad_s,
             pos_sigma_m=pos_sigma_m,
             gps_age_s=gps_age_s,
             gps_rejected=self._gps_rejected,
             gps_stale=stale,
         )
+        return self._estimate

@@ -24,6 +24,10 @@ Beyond the paper, and all without a Python loop over beams:
 - a dropout (up to ``fill_gap_beams`` beams with no return between two returns that
   agree within η2) is filled by interpolation: a lost beam in a wall is not a gap to
   steer into (the paper's rule, ``fill_gap_beams = 0``, makes it a one-beam zone).
+
+What depends on the beam angles alone (their checks, the spacing, trigonometric and
+sector tables) is computed once per set of angles and cached (:func:`scan_geometry`):
+a scanner sends the same angles every revolution.
 """
 from __future__ import annotations
 
@@ -90,15 +94,19 @@ class Recognition:
     ascending).  The obstacles are held as arrays (``first_pos``/``last_pos`` are
     prepared positions, for the zone builder); :attr:`obstacles` builds the
     :class:`Obstacle` tuples on first use, since the control loop does not need them.
-    Treat instances as immutable.
+    Treat instances as immutable (the prepared angles may be a read-only view of a table
+    shared by every scan with the same beam angles).
     """
 
     __slots__ = ("full_circle", "spacing_deg", "first_angle_deg", "angles_deg", "ranges_m", "shift", "eta1_beams",
-                 "first_pos", "last_pos", "range_m", "min_range_m", "n_beams_per_obstacle", "_obstacles")
+                 "first_pos", "last_pos", "range_m", "min_range_m", "n_beams_per_obstacle", "_obstacles",
+                 "_geometry", "_beam_index", "_runs")
 
     def __init__(self, full_circle: bool, spacing_deg: float, first_angle_deg: float, angles_deg: np.ndarray,
                  ranges_m: np.ndarray, shift: int, eta1_beams: int, first_pos: np.ndarray, last_pos: np.ndarray,
-                 range_m: np.ndarray, min_range_m: np.ndarray, n_beams_per_obstacle: np.ndarray) -> None:
+                 range_m: np.ndarray, min_range_m: np.ndarray, n_beams_per_obstacle: np.ndarray,
+                 geometry: ScanGeometry | None = None,
+                 runs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.full_circle = full_circle
         self.spacing_deg = spacing_deg
         self.first_angle_deg = first_angle_deg  # the input's first angle: its convention's origin
@@ -112,6 +120,9 @@ class Recognition:
         self.min_range_m = min_range_m
         self.n_beams_per_obstacle = n_beams_per_obstacle
         self._obstacles: tuple[Obstacle, ...] | None = None
+        self._geometry = geometry  # the beam-angle tables (None: computed on demand)
+        self._beam_index: np.ndarray | None = None
+        self._runs = runs  # (beams with a return, kept flag per run, beams per run), to list obstacle beams
 
     @property
     def n_beams(self) -> int:
@@ -127,14 +138,141 @@ class Recognition:
                 ((self.first_pos + self.shift) % n).tolist(), ((self.last_pos + self.shift) % n).tolist()))
         return self._obstacles
 
+    @property
+    def obstacle_beam_index(self) -> np.ndarray:
+        """Prepared positions of the beams of recognised obstacles, ascending (read-only).
 
-def _validated(angles_ccw_deg, ranges_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        An obstacle's beams are consecutive prepared positions ``first_pos .. last_pos``.
+        """
+        if self._beam_index is None and self._runs is not None:
+            idx, kept, counts = self._runs
+            index = idx[kept.repeat(counts)]
+            index.setflags(write=False)
+            self._beam_index = index
+        elif self._beam_index is None:
+            counts = self.last_pos - self.first_pos + 1
+            total = int(counts.sum())
+            ends = np.cumsum(counts)
+            index = np.arange(total) + np.repeat(self.first_pos - (ends - counts), counts)
+            index.setflags(write=False)
+            self._beam_index = index
+        return self._beam_index
+
+    def prepared_cos_sin(self) -> tuple[np.ndarray, np.ndarray]:
+        """cos and sin of the prepared angles, one per beam (read-only when from the tables)."""
+        if self._geometry is None:
+            th = np.radians(self.angles_deg)
+            return np.cos(th), np.sin(th)
+        c, s = self._geometry.cos_sin2()
+        n = self.angles_deg.size
+        return c[self.shift:self.shift + n], s[self.shift:self.shift + n]
+
+
+class ScanGeometry:
+    """What a scan's beam angles alone determine, computed once per set of angles.
+
+    A scanner sends the same beam angles in every revolution, so the checks, the beam
+    spacing and the trigonometric tables are cached (:func:`scan_geometry`).  Tables
+    over ``angles2`` (the angles followed by the angles + 360°) serve every rotation of
+    a full scan: prepared position ``k`` of a scan rotated by ``shift`` is entry
+    ``k + shift``, bit for bit what the same function of the prepared angle gives.
+    All arrays are read-only.
+    """
+
+    __slots__ = ("n", "first_angle_deg", "spacing_deg", "full_circle", "angles_deg", "angles2_deg", "_masks",
+                 "_cos2", "_sin2", "_bins")
+
+    def __init__(self, angles_deg: np.ndarray, spacing_deg: float, full_circle: bool) -> None:
+        angles = np.array(angles_deg, dtype=float)
+        angles.setflags(write=False)
+        self.n = int(angles.size)
+        self.first_angle_deg = float(angles[0])
+        self.spacing_deg = spacing_deg
+        self.full_circle = full_circle
+        self.angles_deg = angles
+        angles2 = np.concatenate((angles, angles + 360.0))
+        angles2.setflags(write=False)
+        self.angles2_deg = angles2
+        self._masks: dict[tuple[tuple[float, float], ...], np.ndarray] = {}
+        self._cos2: np.ndarray | None = None
+        self._sin2: np.ndarray | None = None
+        self._bins: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
+
+    def unmasked(self, sectors: tuple[tuple[float, float], ...]) -> np.ndarray:
+        """Beams outside every masked sector (bool, one per input beam)."""
+        mask = self._masks.get(sectors)
+        if mask is None:
+            mask = np.ones(self.n, dtype=bool)
+            for lo_deg, hi_deg in sectors:
+                mask &= (self.angles_deg - lo_deg) % 360.0 > (hi_deg - lo_deg) % 360.0
+            mask.setflags(write=False)
+            if len(self._masks) >= 8:
+                self._masks.clear()
+            self._masks[sectors] = mask
+        return mask
+
+    def cos_sin2(self) -> tuple[np.ndarray, np.ndarray]:
+        """cos and sin of ``angles2`` (as ``np.cos(np.radians(a))``)."""
+        if self._cos2 is None:
+            th = np.radians(self.angles2_deg)
+            c, s = np.cos(th), np.sin(th)
+            c.setflags(write=False)
+            s.setflags(write=False)
+            self._cos2, self._sin2 = c, s
+        return self._cos2, self._sin2  # type: ignore[return-value]
+
+    def bins2(self, bin_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Sector index of each ``angles2`` entry for sectors of ``bin_deg`` centred on its
+        multiples, with the cos and sin of each sector centre (as ``np.cos(c * (1 / (180/π)))``)."""
+        entry = self._bins.get(bin_deg)
+        if entry is None:
+            idx = np.floor(self.angles2_deg * (1.0 / bin_deg) + 0.5).astype(np.int64)
+            th = (idx * bin_deg) * (1.0 / (180.0 / math.pi))
+            c, s = np.cos(th), np.sin(th)
+            for a in (idx, c, s):
+                a.setflags(write=False)
+            if len(self._bins) >= 8:
+                self._bins.clear()
+            entry = self._bins[bin_deg] = (idx, c, s, bin_deg)
+        return entry
+
+
+_GEOMETRY_CACHE: dict[bytes, ScanGeometry] = {}
+_GEOMETRY_CACHE_SIZE = 8
+
+
+def scan_geometry(angles: np.ndarray) -> ScanGeometry:
+    """The checked :class:`ScanGeometry` of 1-D beam angles (cached on their values).
+
+    Raises
+    ------
+    ScanError
+        If the angles are not finite, not strictly ascending or span 360° or more.
+    """
+    key = angles.tobytes()
+    geometry = _GEOMETRY_CACHE.get(key)
+    if geometry is None:
+        spacing = _checked_spacing(angles)
+        full_circle = float(angles[-1]) - float(angles[0]) + 1.5 * spacing >= 360.0
+        geometry = ScanGeometry(angles, spacing, full_circle)
+        if len(_GEOMETRY_CACHE) >= _GEOMETRY_CACHE_SIZE:
+            _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
+        _GEOMETRY_CACHE[key] = geometry
+    return geometry
+
+
+def _as_scan(angles_ccw_deg, ranges_m) -> tuple[np.ndarray, np.ndarray]:
     angles = np.asarray(angles_ccw_deg, dtype=float)
     ranges = np.asarray(ranges_m, dtype=float)
     if angles.ndim != 1 or ranges.shape != angles.shape:
         raise ScanError(f"angles and ranges must be 1-D and equally long, got {angles.shape} and {ranges.shape}")
     if angles.size < 3:
         raise ScanError(f"a scan needs at least 3 beams, got {angles.size}")
+    return angles, ranges
+
+
+def _checked_spacing(angles: np.ndarray) -> float:
+    """The beam spacing of valid angles; raises :class:`ScanError` for invalid ones."""
     steps = angles[1:] - angles[:-1]
     ascending = bool((steps > 0.0).all())
     if not (ascending and math.isfinite(angles[-1] - angles[0])):
@@ -144,7 +282,7 @@ def _validated(angles_ccw_deg, ranges_m) -> tuple[np.ndarray, np.ndarray, np.nda
         raise ScanError(f"beam angles must be strictly ascending, beam {bad + 1} at {angles[bad + 1]} deg follows {angles[bad]} deg")
     if angles[-1] - angles[0] >= 360.0:
         raise ScanError(f"a scan spans less than 360 deg, got {angles[0]}..{angles[-1]} deg")
-    return angles, ranges, steps
+    return beam_spacing_deg(steps)
 
 
 def sort_beams(angles_ccw_deg, ranges_m) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -204,38 +342,43 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
         Ranges; 0, ±inf, NaN or beyond ``range_max_m`` mean no return (free).
     params : ObstacleParams
     """
-    angles, ranges, steps = _validated(angles_ccw_deg, ranges_m)
-    n = angles.size
-    first_angle = float(angles[0])
-    spacing = beam_spacing_deg(steps)
-    full_circle = float(angles[-1]) - first_angle + 1.5 * spacing >= 360.0
-    valid = valid_returns(angles, ranges, params)
+    angles, ranges = _as_scan(angles_ccw_deg, ranges_m)
+    geo = scan_geometry(angles)
+    n = geo.n
+    spacing = geo.spacing_deg
+    lo = params.range_min_m if params.range_min_m > 0.0 else 5e-324
+    valid = ranges >= lo  # NaN compares False
+    valid &= ranges <= params.range_max_m  # so does +inf
+    if params.mask_sectors_ccw_deg:
+        valid &= geo.unmasked(params.mask_sectors_ccw_deg)
     r = np.where(valid, ranges, np.nan)
     eta2 = params.eta2_m
-    if params.fill_gap_beams > 0:
-        _fill_dropouts(r, valid, params.fill_gap_beams, eta2)
-    # link[i]: beams i and i+1 belong to one run (both return, no jump beyond η2).
-    link = np.abs(r[1:] - r[:-1]) <= eta2  # NaN compares False
-    shift = 0
-    if full_circle and abs(float(r[0]) - float(r[-1])) <= eta2:  # a run wraps through the ends
-        breaks = (~link).nonzero()[0]
-        if breaks.size:
-            shift = int(breaks[-1]) + 1  # start just after a boundary: no run wraps
-            angles = np.concatenate((angles[shift:], angles[:shift] + 360.0))
-            r = np.concatenate((r[shift:], r[:shift]))
-            valid = np.concatenate((valid[shift:], valid[:shift]))
-            link = np.concatenate((link[shift:], [True], link[: shift - 1]))
     eta1_beams = max(1, int(round(params.eta1_deg / spacing))) if params.eta1_deg > 0.0 else 0
-
-    idx = valid.nonzero()[0]
+    idx = valid.nonzero()[0]  # the beams with a return, ascending
+    if params.fill_gap_beams > 0 and 0 < idx.size < n:
+        idx = _fill_dropouts(r, valid, idx, params.fill_gap_beams, eta2)
     if idx.size == 0:
         empty = np.empty(0, dtype=int)
-        return Recognition(full_circle, spacing, first_angle, angles, r, shift, eta1_beams, empty, empty,
-                           np.empty(0), np.empty(0), empty)
+        return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[:n], r, 0, eta1_beams,
+                           empty, empty, np.empty(0), np.empty(0), empty, geo)
     rv = r[idx]
+    # A run starts at a return whose previous beam has none or differs by more than η2.
     starts = np.empty(idx.size, dtype=bool)
     starts[0] = True
-    starts[1:] = ~link[idx[1:] - 1]
+    np.greater(np.abs(rv[1:] - rv[:-1]), eta2, out=starts[1:])
+    starts[1:] |= (idx[1:] - idx[:-1]) != 1
+    shift = 0
+    if geo.full_circle and abs(float(r[0]) - float(r[-1])) <= eta2:  # a run wraps through the ends
+        later = starts[1:].nonzero()[0]
+        if later.size:
+            # Start just after the last boundary (beam shift - 1 | beam shift): no run wraps.
+            j = int(later[-1]) + 1
+            shift = int(idx[j])
+            r = np.concatenate((r[shift:], r[:shift]))
+            idx = np.concatenate((idx[j:] - shift, idx[:j] + (n - shift)))
+            rv = np.concatenate((rv[j:], rv[:j]))
+            starts = np.concatenate((starts[j:], starts[:j]))
+            starts[idx.size - j] = False  # the last and the first beam are one run
     first, counts, means, maxdev = _segment_stats(rv, starts)
 
     failing_runs = maxdev > eta2
@@ -255,39 +398,58 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
         starts |= new_piece & np.repeat(failing_runs, counts)
         first, counts, means, maxdev = _segment_stats(rv, starts)
 
-    keep = ((counts > eta1_beams) & (maxdev <= eta2)).nonzero()[0]
+    kept = counts > eta1_beams
+    kept &= maxdev <= eta2
+    keep = kept.nonzero()[0]
     fk = first[keep]
     kept_counts = counts[keep]
-    return Recognition(full_circle, spacing, first_angle, angles, r, shift, eta1_beams, idx[fk],
-                       idx[fk + kept_counts - 1], means[keep], np.minimum.reduceat(rv, first)[keep], kept_counts)
+    return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[shift:shift + n], r, shift,
+                       eta1_beams, idx[fk], idx[fk + kept_counts - 1], means[keep],
+                       np.minimum.reduceat(rv, first)[keep], kept_counts, geo, (idx, kept, counts))
 
 
-def _fill_dropouts(r: np.ndarray, valid: np.ndarray, max_beams: int, eta2: float) -> None:
-    """Fill, in place, runs of at most ``max_beams`` missing beams between agreeing returns."""
-    if valid.all() or not valid.any():
-        return
-    n = r.size
-    pos = np.arange(n)
-    prev = np.maximum.accumulate(np.where(valid, pos, -1))
-    nxt = np.minimum.accumulate(np.where(valid, pos, n)[::-1])[::-1]
-    cand = (~valid & (prev >= 0) & (nxt < n) & (nxt - prev - 1 <= max_beams)).nonzero()[0]
-    if cand.size == 0:
-        return
-    p, q = prev[cand], nxt[cand]
-    rp, rq = r[p], r[q]
-    ok = np.abs(rq - rp) <= eta2
-    cand, p, q, rp, rq = cand[ok], p[ok], q[ok], rp[ok], rq[ok]
+def _fill_dropouts(r: np.ndarray, valid: np.ndarray, idx: np.ndarray, max_beams: int, eta2: float) -> np.ndarray:
+    """Fill, in place, runs of at most ``max_beams`` missing beams between agreeing returns.
+
+    ``idx`` lists the beams with a return; the filled list is returned.
+    """
+    gap = idx[1:] - idx[:-1]
+    gap -= 1  # beams missing between consecutive returns
+    rv = r[idx]
+    ok = gap <= max_beams
+    ok &= gap > 0
+    ok &= np.abs(rv[1:] - rv[:-1]) <= eta2
+    at = ok.nonzero()[0]
+    if at.size == 0:
+        return idx
+    if at.size <= 16:  # a few dropouts: the same arithmetic, beam by beam
+        cand_l: list[int] = []
+        fill_l: list[float] = []
+        for p, q, rp, rq in zip(idx[at].tolist(), idx[at + 1].tolist(), rv[at].tolist(), rv[at + 1].tolist()):
+            for c in range(p + 1, q):
+                cand_l.append(c)
+                fill_l.append(rp + (rq - rp) * (c - p) / (q - p))
+        r[cand_l] = fill_l
+        valid[cand_l] = True
+        return valid.nonzero()[0]
+    g = gap[at]
+    p = np.repeat(idx[at], g)
+    q = np.repeat(idx[at + 1], g)
+    rp = np.repeat(rv[at], g)
+    rq = np.repeat(rv[at + 1], g)
+    ends = np.cumsum(g)
+    cand = np.arange(1, int(ends[-1]) + 1) - np.repeat(ends - g, g) + p
     r[cand] = rp + (rq - rp) * (cand - p) / (q - p)
     valid[cand] = True
+    return valid.nonzero()[0]
 
 
 def _segment_stats(rv: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-segment first position, beam count, mean range and max deviation from the mean."""
     first = starts.nonzero()[0]
-    bounds = np.empty(first.size + 1, dtype=first.dtype)
-    bounds[:-1] = first
-    bounds[-1] = rv.size
-    counts = bounds[1:] - first
+    counts = np.empty_like(first)
+    np.subtract(first[1:], first[:-1], out=counts[:-1])
+    counts[-1] = rv.size - first[-1]
     means = np.add.reduceat(rv, first) / counts
     dev = rv - means.repeat(counts)
     np.abs(dev, out=dev)
@@ -297,11 +459,9 @@ def _segment_stats(rv: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.n
 
 def obstacle_beam_mask(rec: Recognition) -> np.ndarray:
     """Which prepared beams belong to a recognised obstacle (bool, one per beam)."""
-    n = rec.angles_deg.size
-    if rec.first_pos.size == 0:
-        return np.zeros(n, dtype=bool)
-    marks = np.bincount(rec.first_pos, minlength=n + 1) - np.bincount(rec.last_pos + 1, minlength=n + 1)
-    return np.cumsum(marks[:-1]) > 0
+    mask = np.zeros(rec.angles_deg.size, dtype=bool)
+    mask[rec.obstacle_beam_index] = True
+    return mask
 
 
 def obstacle_points(rec: Recognition, max_range_m: float, bin_deg: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
@@ -317,18 +477,38 @@ def obstacle_points(rec: Recognition, max_range_m: float, bin_deg: float = 0.5) 
     (angles_ccw_deg, ranges_m)
         Unwrapped angles counter-clockwise from the bow (ascending) and ranges, m.
     """
-    keep = obstacle_beam_mask(rec)
-    keep &= rec.ranges_m <= max_range_m  # NaN compares False
-    a = rec.angles_deg[keep]
-    r = rec.ranges_m[keep]
-    if rec.spacing_deg >= bin_deg or a.size < 2:
-        return a, r
-    idx = np.floor(a * (1.0 / bin_deg) + 0.5).astype(np.int64)  # sectors centred on multiples of bin_deg
+    a, r, _ = obstacle_points_with_trig(rec, max_range_m, bin_deg)
+    return a, r
+
+
+def obstacle_points_with_trig(rec: Recognition, max_range_m: float, bin_deg: float = 0.5
+                              ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """:func:`obstacle_points`, with ``(cos, sin, k)`` of each thinned point when the scan's
+    tables give them (else None): ``np.cos(angle * (1 / (180/π)))``, the sine, and the
+    sector index ``k`` (the angle is ``k·bin_deg``)."""
+    pos = rec.obstacle_beam_index
+    r = rec.ranges_m[pos]
+    near = r <= max_range_m
+    if not near.all():
+        pos, r = pos[near], r[near]
+    geo = rec._geometry
+    if rec.spacing_deg >= bin_deg or pos.size < 2:
+        return rec.angles_deg[pos], r, None
+    if geo is None:
+        idx = np.floor(rec.angles_deg[pos] * (1.0 / bin_deg) + 0.5).astype(np.int64)  # sectors centred on multiples of bin_deg
+        trig = None
+    else:
+        table, c, s, _ = geo.bins2(bin_deg)
+        at = pos + rec.shift
+        idx = table[at]
     new_bin = np.empty(idx.size, dtype=bool)
     new_bin[0] = True
     np.not_equal(idx[1:], idx[:-1], out=new_bin[1:])
     starts = new_bin.nonzero()[0]
-    return idx[starts] * bin_deg, np.minimum.reduceat(r, starts)
+    if geo is not None:
+        first = at[starts]
+        trig = (c[first], s[first], idx[starts])
+    return idx[starts] * bin_deg, np.minimum.reduceat(r, starts), trig
 
 
 def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
@@ -346,11 +526,13 @@ def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
     """
     if rec.first_pos.size == 0:
         return None
-    on_obstacle = obstacle_beam_mask(rec)
-    th = np.radians(rec.angles_deg[on_obstacle])
-    r = rec.ranges_m[on_obstacle]
-    x = r * np.cos(th)
-    inside = (x > 0.0) & (np.abs(r * np.sin(th)) <= half_width_m)
-    if not inside.any():
-        return None
-    return float(x[inside].min())
+    pos = rec.obstacle_beam_index
+    c, s = rec.prepared_cos_sin()
+    r = rec.ranges_m[pos]
+    x = r * c[pos]
+    y = r * s[pos]
+    np.abs(y, out=y)
+    inside = x > 0.0
+    inside &= y <= half_width_m
+    nearest = float(np.where(inside, x, np.inf).min())
+    return None if nearest == math.inf else nearest

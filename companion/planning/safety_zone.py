@@ -49,7 +49,8 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from companion.frames import ccw_from_bow_to_cw_bearing_deg
-from companion.perception.obstacles import Obstacle, ObstacleParams, Recognition, obstacle_points, recognise_obstacles
+from companion.perception.obstacles import (Obstacle, ObstacleParams, Recognition, obstacle_points_with_trig,
+                                           recognise_obstacles)
 
 HeadingWeighting = Literal["text", "printed"]
 _DEG = 180.0 / math.pi
@@ -386,33 +387,56 @@ def swept_hull_blocked_deg(
         where valid): the two ahead intervals of every point, then the two behind
         intervals of the points close enough to have them.
     """
-    r = np.maximum(np.asarray(ranges_m, dtype=float), 1e-9)
-    phi = np.asarray(angles_ccw_deg, dtype=float)
     w = np.asarray(half_widths_m, dtype=float)[:, None]
-    front = np.asarray(fronts_m, dtype=float)[:, None]
+    back = np.broadcast_to(np.asarray(backs_m, dtype=float), (w.shape[0],))[:, None]
+    reach2_m2 = float((back * back + w * w).max())
+    return _swept_intervals(np.asarray(angles_ccw_deg, dtype=float), np.asarray(ranges_m, dtype=float), w,
+                            np.asarray(fronts_m, dtype=float)[:, None], back, reach2_m2, spread_deg)
+
+
+def _swept_intervals(phi: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.ndarray, back: np.ndarray,
+                     reach2_m2: float, spread_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`swept_hull_blocked_deg` on prepared arguments (``w``, ``front``: columns
+    (L, 1); ``back``: (L, 1) or (1, 1) when the same for all rows; ``reach2_m2``: the
+    largest ``back² + w²``)."""
+    r = np.maximum(ranges_m, 1e-9)
     inv_r = 1.0 / r
-    beta = np.arcsin(np.minimum(w * inv_r, 1.0))  # (L, K); 90° when r <= w
+    rows, k = w.shape[0], r.size
+    beta = w * inv_r  # (L, K); 90° when r <= w
+    np.minimum(beta, 1.0, out=beta)
+    np.arcsin(beta, out=beta)
     beta *= _DEG
     beta += spread_deg
-    gamma = np.arccos(np.minimum(front * inv_r, 1.0))  # 0° when r <= front
+    gamma = front * inv_r  # 0° when r <= front
+    np.minimum(gamma, 1.0, out=gamma)
+    np.arccos(gamma, out=gamma)
     gamma *= _DEG
     if spread_deg:
         gamma -= spread_deg
         np.maximum(gamma, 0.0, out=gamma)
-    lo = np.concatenate((phi - beta, phi + gamma), axis=1)
-    hi = np.concatenate((phi - gamma, phi + beta), axis=1)
-    ok = gamma <= beta
-    valid = np.concatenate((ok, ok), axis=1)
-    back = np.broadcast_to(np.asarray(backs_m, dtype=float), (w.shape[0],))[:, None]
-    near = r * r <= float((back * back + w * w).max())
-    if near.any():
+    near = (r * r <= reach2_m2).nonzero()[0]
+    n_near = near.size
+    j = 2 * k + 2 * n_near
+    lo = np.empty((rows, j))
+    hi = np.empty((rows, j))
+    valid = np.empty((rows, j), dtype=bool)
+    np.subtract(phi, beta, out=lo[:, :k])
+    np.add(phi, gamma, out=lo[:, k:2 * k])
+    np.subtract(phi, gamma, out=hi[:, :k])
+    np.add(phi, beta, out=hi[:, k:2 * k])
+    np.less_equal(gamma, beta, out=valid[:, :k])
+    valid[:, k:2 * k] = valid[:, :k]
+    if n_near:
         rn, bn = r[near], beta[:, near]
         lower = np.maximum(np.degrees(np.arccos(np.minimum(1.0, back / rn))) - spread_deg, 0.0)
         behind = phi[near] + 180.0
-        okb = lower <= bn
-        lo = np.concatenate((lo, behind - bn, behind + lower), axis=1)
-        hi = np.concatenate((hi, behind - lower, behind + bn), axis=1)
-        valid = np.concatenate((valid, okb, okb), axis=1)
+        c = 2 * k
+        np.subtract(behind, bn, out=lo[:, c:c + n_near])
+        np.add(behind, lower, out=lo[:, c + n_near:])
+        np.subtract(behind, lower, out=hi[:, c:c + n_near])
+        np.add(behind, bn, out=hi[:, c + n_near:])
+        np.less_equal(lower, bn, out=valid[:, c:c + n_near])
+        valid[:, c + n_near:] = valid[:, c:c + n_near]
     return lo, hi, valid
 
 
@@ -436,21 +460,135 @@ def rasterise_free(lo_deg: np.ndarray, hi_deg: np.ndarray, valid: np.ndarray, st
     """
     rows = lo_deg.shape[0]
     m = int(round(360.0 / step_deg))
-    inv = 1.0 / step_deg
-    k0 = np.ceil(lo_deg * inv - 0.5)
-    span = np.floor(hi_deg * inv + 0.5)
-    span -= k0
-    np.minimum(span, m - 1, out=span)
-    span[~valid] = -1.0  # -1: start and stop cancel
-    k0 %= m
-    k0 += (np.arange(rows) * (2 * m + 1))[:, None]
-    span += k0
-    span += 1.0
+    return _rasterise(lo_deg, hi_deg, valid, 1.0 / step_deg, m, _row_offsets(rows, m))
+
+
+@functools.lru_cache(maxsize=32)
+def _row_offsets(rows: int, m: int) -> np.ndarray:
+    """Start of each row's bins in the flat count array, as a float column (read-only)."""
+    offsets = (np.arange(rows) * (2 * m + 1)).astype(float)[:, None]
+    offsets.setflags(write=False)
+    return offsets
+
+
+def _rasterise(lo_deg: np.ndarray, hi_deg: np.ndarray, valid: np.ndarray, inv_step: float, m: int,
+               offsets: np.ndarray) -> np.ndarray:
+    """:func:`rasterise_free` with the grid's constants given (``offsets``: :func:`_row_offsets`)."""
+    rows = lo_deg.shape[0]
+    k0 = lo_deg * inv_step
+    k0 -= 0.5
+    np.ceil(k0, out=k0)  # the first grid sector the interval reaches
+    stop = hi_deg * inv_step
+    stop += 0.5
+    np.floor(stop, out=stop)  # the last one
+    stop -= k0
+    np.minimum(stop, m - 1, out=stop)
+    stop += 1.0
+    stop *= valid  # an invalid interval starts and stops at once
+    # k0 mod m, exact on these whole numbers (float % is slow)
+    wrap = k0 / m
+    np.floor(wrap, out=wrap)
+    wrap *= m
+    k0 -= wrap
+    k0 += offsets
+    stop += k0
     size = rows * (2 * m + 1)
-    marks = np.bincount(k0.astype(np.int64).ravel(), minlength=size)
-    marks -= np.bincount(span.astype(np.int64).ravel(), minlength=size)
-    count = marks.reshape(rows, 2 * m + 1).cumsum(axis=1)
-    return (count[:, :m] + count[:, m:2 * m]) == 0
+    marks = np.bincount(k0.astype(np.intp).ravel(), minlength=size)
+    marks -= np.bincount(stop.astype(np.intp).ravel(), minlength=size)
+    # Every interval starts and stops in its own row: each row's marks sum to zero, so
+    # one running sum over all rows counts the intervals over each grid sector.
+    count = marks.cumsum().reshape(rows, 2 * m + 1)
+    free = count[:, :m]
+    free += count[:, m:2 * m]
+    return free == 0
+
+
+@functools.lru_cache(maxsize=32)
+def _row_offsets3(rows: int, m: int) -> np.ndarray:
+    """Start of each row's bins for :func:`_free_on_grid` (rows of 3·m + 1 bins), read-only."""
+    offsets = (np.arange(rows) * (3 * m + 1)).astype(float)[:, None]
+    offsets.setflags(write=False)
+    return offsets
+
+
+def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.ndarray, back: np.ndarray,
+                  reach2_m2: float, spread_deg: float, step_deg: float, m: int, offsets3: np.ndarray) -> np.ndarray:
+    """:func:`swept_hull_blocked_deg` then :func:`rasterise_free`, for points on the grid.
+
+    The points stand at grid headings ``k·step`` (a thinned scan) and the step is a power
+    of two, so ``k·step`` and the scaling by ``1/step`` are exact.  An interval
+    ``[φ - β, φ - γ]`` then covers the grid sectors ``k - B .. k - G`` and
+    ``[φ + γ, φ + β]`` the sectors ``k + G .. k + B``, with ``B = floor(β/step + 1/2)``
+    and ``G = ceil(γ/step - 1/2)``: the bounds of :func:`rasterise_free` for ``φ = k·step``,
+    computed once per point and row instead of four times.  Sectors are counted over
+    three turns (``k - B + m`` and ``k + G`` are both within ``[0, 2m)``) and folded.
+    """
+    r = np.maximum(ranges_m, 1e-9)
+    inv_r = 1.0 / r
+    inv = 1.0 / step_deg
+    near = (r * r <= reach2_m2).nonzero()[0]
+    rows, n_pts, n_near = w.shape[0], r.size, near.size
+    j = n_pts + n_near  # columns: the points ahead, then the near points behind
+    beta = np.empty((rows, j))
+    gamma = np.empty((rows, j))
+    ok = np.empty((rows, j), dtype=bool)
+    k_all = np.empty(j)
+    b, g = beta[:, :n_pts], gamma[:, :n_pts]
+    np.multiply(w, inv_r, out=b)
+    np.minimum(b, 1.0, out=b)
+    np.arcsin(b, out=b)
+    b *= _DEG
+    b += spread_deg
+    np.multiply(front, inv_r, out=g)
+    np.minimum(g, 1.0, out=g)
+    np.arccos(g, out=g)
+    g *= _DEG
+    if spread_deg:
+        g -= spread_deg
+        np.maximum(g, 0.0, out=g)
+    np.remainder(k, m, out=k_all[:n_pts], casting="unsafe")
+    if n_near:  # behind the hull: about φ + 180°, from acos(back/r) to β
+        lower = np.degrees(np.arccos(np.minimum(1.0, back / r[near])))
+        lower -= spread_deg
+        np.maximum(lower, 0.0, out=lower)
+        beta[:, n_pts:] = b[:, near]
+        gamma[:, n_pts:] = lower
+        k_all[n_pts:] = k_all[near]
+        k_all[n_pts:] += m // 2
+        k_all[n_pts:] %= m
+    np.less_equal(gamma, beta, out=ok)
+    big = beta * inv
+    big += 0.5
+    np.floor(big, out=big)  # B
+    small = gamma
+    small *= inv
+    small -= 0.5
+    np.ceil(small, out=small)  # G
+    lo = np.empty((rows, 2, j))
+    np.subtract(k_all + (m + 0.0), big, out=lo[:, 0])  # k - B, one turn up
+    np.add(k_all, small, out=lo[:, 1])  # k + G
+    lo += offsets3[:, :, None]
+    span = big
+    span -= small
+    np.minimum(span, m - 1, out=span)
+    span += 1.0
+    span *= ok
+    hi = lo + span[:, None, :]
+    size = rows * (3 * m + 1)
+    marks = np.bincount(lo.astype(np.intp).ravel(), minlength=size)
+    marks -= np.bincount(hi.astype(np.intp).ravel(), minlength=size)
+    # Fold the three turns before the running sum: with the rows' thirds A, B, C,
+    # count(k) + count(k + m) + count(k + 2m) = cumsum(A + B + C)(k) + 2·ΣA + ΣB.
+    per_row = marks.reshape(rows, 3 * m + 1)
+    first, second = per_row[:, :m], per_row[:, m:2 * m]
+    folded = first + second
+    folded += per_row[:, 2 * m:3 * m]
+    count = folded.ravel().cumsum().reshape(rows, m)  # each row's marks sum to zero
+    const = first.sum(axis=1)
+    const *= 2
+    const += second.sum(axis=1)
+    count += const[:, None]
+    return count == 0
 
 
 def turn_reachable(free_in_place: np.ndarray, overshoot: float = 0.0) -> np.ndarray:
@@ -468,13 +606,74 @@ def turn_reachable(free_in_place: np.ndarray, overshoot: float = 0.0) -> np.ndar
     half = m // 2
     ccw = np.logical_and.accumulate(free_in_place[1:])  # ccw[j - 1]: bins 1 .. j all free
     cw = np.logical_and.accumulate(free_in_place[:0:-1])  # cw[j - 1]: bins m-1 .. m-j all free
-    j = np.arange(1, half + 1)
-    reach = np.minimum(j + np.ceil(overshoot * j).astype(np.int64), m - 1) - 1
+    reach = _turn_reach(m, float(overshoot))
     ok = np.empty(m, dtype=bool)
     ok[0] = True
     ok[1:half + 1] = ccw[reach]  # counter-clockwise turns of 1 .. half bins
     ok[:half:-1] = cw[reach[: m - half - 1]]  # clockwise turns of 1 .. m - half - 1 bins
     return ok
+
+
+@functools.lru_cache(maxsize=32)
+def _turn_reach(m: int, overshoot: float) -> np.ndarray:
+    """Index into the accumulated free runs for turns of 1 .. m // 2 bins (read-only)."""
+    j = np.arange(1, m // 2 + 1)
+    reach = np.minimum(j + np.ceil(overshoot * j).astype(np.int64), m - 1) - 1
+    reach.setflags(write=False)
+    return reach
+
+
+class _OursTables(NamedTuple):
+    """What one parameter set of the planner ``ours`` fixes (see :func:`_ours_tables`)."""
+
+    margins: np.ndarray  # (levels,), weakest first
+    looks: np.ndarray  # (levels,)
+    pad: np.ndarray  # (levels + 1,): the margins, then the in-place row's
+    widths: np.ndarray  # (levels + 1, 1): half width of each row's swept hull
+    fronts: np.ndarray  # (levels + 1, 1): front end of each row's swept hull, without a goal
+    back: np.ndarray  # (1, 1): the stern behind the centre, every row
+    reach2_m2: float  # the largest back² + w²
+    m: int  # grid headings
+    offsets: np.ndarray  # for _rasterise
+    grid: np.ndarray  # (m,): the grid headings, CCW from the bow
+    turn_cost: np.ndarray  # (m,): turn_weight times the grid heading's angle from the bow
+    reach_const_m: float  # the parts of the point reach that do not depend on the goal
+    binary_step: bool  # the step is a power of two (grid headings k·step are exact)
+    offsets3: np.ndarray  # for _free_on_grid
+
+
+_OURS_CACHE: dict[tuple[int, float, float], tuple[ZoneParams, _OursTables]] = {}
+
+
+def _ours_tables(zp: ZoneParams, half_l: float, half_w: float) -> _OursTables:
+    """The planner's per-parameter tables, computed once per (params, hull).
+
+    Keyed on the identity of the frozen params (which the entry holds, so the identity
+    cannot be reused while cached); the values are those the per-scan code would compute.
+    """
+    key = (id(zp), half_l, half_w)
+    entry = _OURS_CACHE.get(key)
+    if entry is not None and entry[0] is zp:
+        return entry[1]
+    margins, looks = _level_arrays(zp)
+    pad = np.append(margins, zp.min_margin_m)
+    widths = (half_w + pad)[:, None]
+    fronts = (np.append(looks, 0.0) + half_l + pad)[:, None]
+    back = np.full((1, 1), half_l + zp.min_margin_m)  # the same for every row
+    step = zp.heading_step_deg
+    m = int(round(360.0 / step))
+    grid = np.arange(m) * step
+    turn_cost = zp.turn_weight * _angle_apart_deg(grid, 0.0)
+    for a in (pad, widths, fronts, grid, turn_cost):
+        a.setflags(write=False)
+    tables = _OursTables(margins, looks, pad, widths, fronts, back, float((back * back + widths * widths).max()), m,
+                         _row_offsets(pad.size, m), grid, turn_cost,
+                         max(zp.slow_clearance_m + half_l + half_w, half_l + zp.stop_gap_m + zp.ttc_s * CRUISE_SPEED_M_S),
+                         math.frexp(step)[0] == 0.5 and m % 2 == 0, _row_offsets3(pad.size, m))
+    if len(_OURS_CACHE) >= 16:
+        _OURS_CACHE.pop(next(iter(_OURS_CACHE)))
+    _OURS_CACHE[key] = (zp, tables)
+    return tables
 
 
 @functools.lru_cache(maxsize=16)
@@ -492,7 +691,16 @@ def _level_arrays(zp: ZoneParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _angle_apart_deg(a: np.ndarray | float, b: float) -> np.ndarray:
-    return np.abs((np.asarray(a) - b + 180.0) % 360.0 - 180.0)
+    t = np.subtract(a, b)
+    t += 180.0
+    np.remainder(t, 360.0, out=t)
+    t -= 180.0
+    return np.abs(t, out=t)
+
+
+def _angle_apart_one_deg(a: float, b: float) -> float:
+    """:func:`_angle_apart_deg` of one angle (Python's float % is numpy's)."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, ...], nearest: float | None,
@@ -502,21 +710,24 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
     """The swept-hull heading choice and the speed limit (see :class:`ZoneParams`)."""
     half_l, half_w = 0.5 * hull_length_m, 0.5 * hull_width_m
     n_levels = zp.margin_levels
-    margins, looks = _level_arrays(zp)
-    if goal_distance_m is not None:
+    tab = _ours_tables(zp, half_l, half_w)
+    margins, looks, fronts = tab.margins, tab.looks, tab.fronts
+    if goal_distance_m is not None and not goal_distance_m >= float(looks[-1]):
         looks = np.minimum(looks, max(goal_distance_m, 0.0))
+        fronts = (np.append(looks, 0.0) + half_l + tab.pad)[:, None]
     # Farther returns can neither touch a swept hull nor matter to the speed limit.
-    reach = max(float(looks[-1]) + half_l + half_w + zp.margin_m, zp.slow_clearance_m + half_l + half_w,
-                half_l + zp.stop_gap_m + zp.ttc_s * CRUISE_SPEED_M_S)
+    reach = max(float(looks[-1]) + half_l + half_w + zp.margin_m, tab.reach_const_m)
     step = zp.heading_step_deg
-    pa, pr = obstacle_points(rec, reach, step)
+    pa, pr, trig = obstacle_points_with_trig(rec, reach, step)
     spread = 0.5 * step if rec.spacing_deg < step else 0.0
     if fence_points is not None and len(fence_points[0]):
         fa, fr = np.asarray(fence_points[0], dtype=float), np.asarray(fence_points[1], dtype=float)
         keep = fr <= reach
         pa, pr = np.concatenate((pa, fa[keep])), np.concatenate((pr, fr[keep]))
-    m = int(round(360.0 / step))
+        trig = None
+    m = tab.m
     seen_lo = seen_width = None
+    n_real = pa.size
     if not rec.full_circle:
         # The unseen sector is unknown: no heading into it, and its arc counts as an
         # obstacle at the detection range (as an unseen zone edge does in eq. 11).
@@ -536,33 +747,48 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
         # Rows: the levels, then the hull turned where it stands (no look-ahead).
         # The level's margin abeam and ahead of the swept hull; astern, where the boat
         # already is, the thinnest margin.
-        pad = np.append(margins, zp.min_margin_m)
-        lo, hi, valid = swept_hull_blocked_deg(pa, pr, half_w + pad, np.append(looks, 0.0) + half_l + pad,
-                                               half_l + zp.min_margin_m, spread)
-        free = rasterise_free(lo, hi, valid, step)
-        level_of = np.where(turn_reachable(free[n_levels], zp.turn_overshoot), free[:n_levels].sum(axis=0) - 1, -1)
+        if trig is not None and tab.binary_step and pa.size == n_real:
+            free = _free_on_grid(trig[2], pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread, step, m, tab.offsets3)
+        else:
+            lo, hi, valid = _swept_intervals(pa, pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread)
+            free = _rasterise(lo, hi, valid, 1.0 / step, m, tab.offsets)
+        level_of = np.add.reduce(free[:n_levels], axis=0)
+        level_of -= 1
+        level_of[~turn_reachable(free[n_levels], zp.turn_overshoot)] = -1
     else:
         level_of = np.full(m, n_levels - 1)
     if seen_lo is not None:
         level_of[(np.arange(m) * step - seen_lo) % 360.0 > seen_width] = -1
-        pa, pr = pa[: pa.size - arc.size], pr[: pr.size - arc.size]  # the hull distances use real returns only
-    ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m)
+        pa, pr = pa[:n_real], pr[:n_real]  # the hull distances use real returns only
+    ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m, None if trig is None else trig[:2])
     limit = _speed_limit_m_s(ahead, clear_now, zp)
     if level_of.max() < 0:
         return ScanPlan(rec, in_range, zones, None, None, None, nearest, -1, None, ahead, clear_now, limit)
 
     # Each grid heading stands for its sector (a free grid heading means its whole sector
     # is free); the goal's and the previous choice's sectors stand for those exact headings.
-    cand = np.arange(m) * step
-    for exact in (target, prefer_ccw_deg):
-        if exact is not None:
-            cand[int(round(exact / step)) % m] = exact
-    cost = _angle_apart_deg(cand, target) + zp.level_penalty_deg * (n_levels - 1 - level_of)
+    cand = tab.grid
+    turn_cost = tab.turn_cost
+    if target is not None or prefer_ccw_deg is not None:
+        cand, turn_cost = cand.copy(), turn_cost.copy()
+        for exact in (target, prefer_ccw_deg):
+            if exact is not None:
+                cand[int(round(exact / step)) % m] = exact
+        for exact in (target, prefer_ccw_deg):
+            if exact is not None:
+                k = int(round(exact / step)) % m
+                turn_cost[k] = zp.turn_weight * _angle_apart_one_deg(float(cand[k]), 0.0)
+    cost = _angle_apart_deg(cand, target)
+    penalty = (n_levels - 1) - level_of
+    cost += zp.level_penalty_deg * penalty
     if zp.turn_weight:
-        cost += zp.turn_weight * _angle_apart_deg(cand, 0.0)  # turning costs time and room
+        cost += turn_cost  # turning costs time and room
     if prefer_ccw_deg is not None:
-        cost += np.minimum(zp.hysteresis_deg, 0.5 * _angle_apart_deg(cand, prefer_ccw_deg))
-    cost[level_of < 0] = np.inf
+        switch = _angle_apart_deg(cand, prefer_ccw_deg)
+        switch *= 0.5
+        np.minimum(switch, zp.hysteresis_deg, out=switch)
+        cost += switch
+    np.copyto(cost, np.inf, where=level_of < 0)
     k = int(np.argmin(cost))
     heading = signed_bearing_ccw(float(cand[k]))
     chosen = None
@@ -581,19 +807,32 @@ def signed_bearing_ccw(angle_ccw_deg: float) -> float:
     return 0.0 if wrapped == 0.0 else float(wrapped)
 
 
-def _hull_distances(pa: np.ndarray, pr: np.ndarray, half_l: float, half_w: float,
-                    corridor_half_width_m: float) -> tuple[float | None, float | None]:
-    """(free distance ahead of the bow in the corridor, hull clearance in any direction)."""
+def _hull_distances(pa: np.ndarray, pr: np.ndarray, half_l: float, half_w: float, corridor_half_width_m: float,
+                    trig: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float | None, float | None]:
+    """(free distance ahead of the bow in the corridor, hull clearance in any direction).
+
+    ``trig``: the cos and sin of the points' angles, when known (as computed here).
+    """
     if pa.size == 0:
         return None, None
-    th = pa * (1.0 / _DEG)
-    x = pr * np.cos(th)
-    y = np.abs(pr * np.sin(th))
-    qx = np.abs(x) - half_l
+    if trig is None:
+        th = pa * (1.0 / _DEG)
+        trig = np.cos(th), np.sin(th)
+    x = pr * trig[0]
+    y = pr * trig[1]
+    np.abs(y, out=y)
+    qx = np.abs(x)
+    qx -= half_l
     qy = y - half_w
-    sdf = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0)
-    ahead = np.where((qx > 0.0) & (x > 0.0) & (y <= corridor_half_width_m), qx, np.inf).min()
-    return (None if ahead == np.inf else float(ahead)), float(sdf.min())
+    inside = np.maximum(qx, qy)  # the signed distance to the hull rectangle: hypot of the outside parts ...
+    np.minimum(inside, 0.0, out=inside)  # ... plus the inside part
+    sdf = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+    sdf += inside
+    corridor = y <= corridor_half_width_m
+    corridor &= x > 0.0
+    corridor &= qx > 0.0
+    ahead = float(np.where(corridor, qx, np.inf).min())
+    return (None if ahead == math.inf else ahead), float(sdf.min())
 
 
 def _speed_limit_m_s(ahead_m: float | None, clear_now_m: float | None, zp: ZoneParams) -> float | None:

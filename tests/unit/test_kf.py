@@ -543,3 +543,139 @@ def test_non_finite_inputs_raise() -> None:
     with pytest.raises(KfInputError):
         kf.predict_to(1.0, (float("nan"), 0.0))
     assert kf.estimate().t_s == 0.0
+
+
+# ---------------------------------------------------------------------------
+# Pre-integration and the fast updates (same posterior as filterpy's generic update)
+# ---------------------------------------------------------------------------
+
+
+def _random_filter(seed: int) -> NavFilter:
+    """An initialised filter with a full, random, positive-definite covariance."""
+    rng = np.random.default_rng(seed)
+    kf = _initialised()
+    ekf = kf._ekf
+    a = rng.normal(size=(8, 8))
+    ekf.P = a @ a.T * 0.05 + np.eye(8) * 0.01
+    ekf.x = rng.normal(size=(8, 1))
+    ekf.x[4, 0] = 3.0  # near the seam
+    return kf
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_joint_heading_yaw_rate_update_equals_filterpys_stacked_update(seed: int) -> None:
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    kf = _random_filter(seed)
+    x0, P0 = kf._ekf.x.copy(), kf._ekf.P.copy()
+    # Readings taken before the state time t = 0: heading at -0.04 s, -0.02 s and 0 s
+    # (measuring ψ - r·Δ), yaw rate at -0.02 s and 0 s.
+    d_h, z_h, d_r, z_r = [0.04, 0.02, 0.0], [3.05, -3.1, 3.12], [0.02, 0.0], [0.3, 0.25]
+    kf._headings = [(-d, z) for d, z in zip(d_h, z_h)]
+    kf._yaw_rates = [(-d, z) for d, z in zip(d_r, z_r)]
+    kf.fuse_pending()
+    p = kf.params
+    q = p.yaw_accel_noise_rad_s2**2
+    H = np.zeros((5, 8))
+    R = np.zeros((5, 5))
+    for i, d in enumerate(d_h):
+        H[i, 4], H[i, 5] = 1.0, -d
+        R[i, i] = p.heading_sigma_rad**2 + q * d**3 / 3.0
+    for i, d in enumerate(d_r, start=3):
+        H[i, 5] = 1.0
+        R[i, i] = p.yaw_rate_sigma_rad_s**2 + q * d
+    ref = ExtendedKalmanFilter(dim_x=8, dim_z=5)
+    ref.x, ref.P = x0, P0
+
+    def residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+        y = z - hx
+        y[:3] = wrap_pi(y[:3])
+        return y
+
+    ref.update(np.array([z_h + z_r]).T, lambda x: H, lambda x: H @ x, R=R, residual=residual)
+    ref.x[4, 0] = wrap_pi(ref.x[4, 0])
+    assert_allclose(kf._ekf.x, ref.x, atol=1e-9)
+    assert_allclose(kf._ekf.P, 0.5 * (ref.P + ref.P.T), atol=1e-9)
+
+
+def test_joint_update_equals_sequential_scalar_updates() -> None:
+    # Readings at the state time: the joint update is one scalar update after another.
+    joint, seq = _random_filter(4), _random_filter(4)
+    readings = [("h", 2.9), ("r", 0.31), ("h", 3.0), ("r", 0.29)]
+    for kind, z in readings:
+        (joint._headings if kind == "h" else joint._yaw_rates).append((0.0, z))
+    joint.fuse_pending()
+    p = seq.params
+    for kind, z in readings:
+        ekf = seq._ekf
+        i = 4 if kind == "h" else 5
+        var = p.heading_sigma_rad**2 if kind == "h" else p.yaw_rate_sigma_rad_s**2
+        y = float(wrap_pi(z - ekf.x[i, 0])) if kind == "h" else z - ekf.x[i, 0]
+        k = ekf.P[:, i:i + 1] / (ekf.P[i, i] + var)
+        ekf.x = ekf.x + k * y
+        ekf.P = ekf.P - k @ ekf.P[i:i + 1, :]
+    assert_allclose(joint._ekf.x, seq._ekf.x, atol=1e-9)
+    assert_allclose(joint._ekf.P, seq._ekf.P, atol=1e-9)
+
+
+@pytest.mark.parametrize(("state", "z", "accepted"), [(0, (10.4, -4.7), True), (0, (40.0, -5.0), False), (2, (0.3, -0.2), True)])
+def test_pair_update_equals_filterpys_update(state: int, z: tuple[float, float], accepted: bool) -> None:
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    kf = _random_filter(7)
+    x0, P0 = kf._ekf.x.copy(), kf._ekf.P.copy()
+    x0[0, 0], x0[1, 0] = 10.0, -5.0
+    kf._ekf.x = x0.copy()
+    assert kf._ekf.update_pair(state, z[0], z[1], 0.8**2, 13.8) is accepted
+    H = np.zeros((2, 8))
+    H[0, state] = H[1, state + 1] = 1.0
+    R = np.eye(2) * 0.8**2
+    y = np.array([z]).T - H @ x0
+    d2 = (y.T @ np.linalg.solve(H @ P0 @ H.T + R, y)).item()
+    assert (d2 <= 13.8) is accepted
+    ref = ExtendedKalmanFilter(dim_x=8, dim_z=2)
+    ref.x, ref.P = x0, P0
+    if accepted:
+        ref.update(np.array([z]).T, lambda x: H, lambda x: H @ x, R=R)
+    assert_allclose(kf._ekf.x, ref.x, atol=1e-12)
+    assert_allclose(kf._ekf.P, ref.P, atol=1e-12)
+
+
+def test_preintegrated_filter_agrees_with_the_per_sample_filter() -> None:
+    # A 2 m radius turn at 1.2 m/s (34 °/s), IMU at 50 Hz, GPS at 10 Hz: the default
+    # pre-integrates 5 IMU samples per fix; imu_window_s = 0 predicts and updates at
+    # every sample.  Agreement after the warm-up: 2 cm, 2 cm/s, 1° and 0.5 °/s (the
+    # heading is the loosest: inside a window the gyro no longer narrows the heading's
+    # process noise sample by sample; here 0.6° at most, 0.9° from the truth against 0.4°).
+    sim = simulate(seed=12, duration_s=40.0, speed_m_s=1.2, yaw_rate_rad_s=0.6, heading0_rad=1.0)
+    fast = run_filters(sim)
+    each = run_filters(sim, KfParams(imu_window_s=0.0))
+    keep = sim.t_s[sim.gps_index] >= WARMUP_S
+    a = np.array([[e.north_m, e.east_m, e.vel_north_m_s, e.vel_east_m_s, e.heading_rad, e.yaw_rate_rad_s] for e in fast.est])[keep]
+    b = np.array([[e.north_m, e.east_m, e.vel_north_m_s, e.vel_east_m_s, e.heading_rad, e.yaw_rate_rad_s] for e in each.est])[keep]
+    assert np.hypot(*(a[:, :2] - b[:, :2]).T).max() < 0.02
+    assert np.hypot(*(a[:, 2:4] - b[:, 2:4]).T).max() < 0.02
+    assert np.abs(wrap_pi(a[:, 4] - b[:, 4])).max() < math.radians(1.0)
+    assert np.abs(a[:, 5] - b[:, 5]).max() < math.radians(0.5)
+    # ... and each estimate still comes at the fix's time with the same bookkeeping.
+    assert [e.t_s for e in fast.est] == [e.t_s for e in each.est]
+    assert [e.gps_age_s for e in fast.est] == [e.gps_age_s for e in each.est]
+
+
+def test_samples_are_held_until_the_output_is_used() -> None:
+    kf = _initialised()
+    kf.predict_to(0.02, (0.1, 0.0))
+    kf.update_heading(0.02, 0.01)
+    kf.update_yaw_rate(0.02, 0.05)
+    assert kf.t_s == 0.02 and kf._x_t_s == 0.0  # nothing computed yet
+    est = kf.estimate()
+    assert kf._x_t_s == 0.02 and est.t_s == 0.02
+    assert kf.estimate() is est  # no new data: the same estimate
+    # A window full: the state is brought up to date before the next sample is added.
+    kf.predict_to(0.30, (0.1, 0.0))
+    assert kf._x_t_s == 0.30  # 0.28 s > imu_window_s = 0.25 s: predicted at once
+
+
+def test_imu_window_must_not_be_negative() -> None:
+    with pytest.raises(KfParamError, match="imu_window_s"):
+        KfParams(imu_window_s=-0.1)

@@ -1,4 +1,5 @@
 """Thrust mixer (eq. 3-4), base thrust schedule and Table 5."""
+import numpy as np
 import pytest
 
 from companion.control.mixer import (
@@ -76,3 +77,15 @@ def test_table5_interpolation():
     assert thrust_for_speed_pct(1.65) == pytest.approx(70.0)
     with pytest.raises(MixerInputError):
         SpeedTable(thrust_pct=(30.0, 20.0), speed_m_s=(1.0, 1.2))
+
+
+def test_interp_one_is_numpys_interp() -> None:
+    from companion.control.mixer import interp_one
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        n = int(rng.integers(1, 6))
+        xp = tuple(np.sort(rng.choice(np.arange(50) * 0.37, n, replace=False)).tolist())
+        fp = tuple((rng.normal(size=n) * 30.0).tolist())
+        for x in (float(rng.uniform(-5.0, 25.0)), *xp, xp[0] - 1e-12, xp[-1] + 1e-12):
+            assert interp_one(x, xp, fp) == float(np.interp(x, xp, fp))

@@ -474,3 +474,66 @@ def test_ours_bad_params_raise():
     with pytest.raises(ZoneParamsError, match="stop_clearance_m"):
         ZoneParams(stop_clearance_m=0.7)
     assert ZoneParams().levels[0] == (0.05, 1.0) and ZoneParams().levels[-1] == pytest.approx((0.40, 6.0))
+
+
+# --- the per-scan caches and the grid fast path give the general path's results -------
+
+def test_free_on_grid_equals_the_general_intervals() -> None:
+    from companion.planning.safety_zone import _free_on_grid, _ours_tables, _row_offsets
+
+    zp = ZoneParams()
+    tab = _ours_tables(zp, 0.6, 0.32)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        k = rng.integers(-180, 360, int(rng.integers(1, 120)))
+        r = rng.uniform(0.2, 8.0, k.size)
+        r[rng.random(k.size) < 0.1] = rng.choice([0.3, 0.37, 0.65, 1.0])  # inside the hull's half width and ends
+        spread = float(rng.choice([0.0, 1.0]))
+        lo, hi, valid = swept_hull_blocked_deg(k * 2.0, r, tab.widths[:, 0], tab.fronts[:, 0], tab.back[0, 0], spread)
+        want = rasterise_free(lo, hi, valid, 2.0)
+        got = _free_on_grid(k, r, tab.widths, tab.fronts, tab.back, tab.reach2_m2, spread, 2.0, 180, tab.offsets3)
+        assert np.array_equal(got, want)
+    assert _row_offsets(7, 180).shape == (7, 1)
+
+
+def test_scan_geometry_is_cached_on_the_angles_values() -> None:
+    from companion.perception.obstacles import scan_geometry
+
+    a, r = circle()
+    r[40:50] = 3.0
+    first = recognise_obstacles(a, r)
+    again = recognise_obstacles(a.copy(), r)  # equal angles, another array: the same tables
+    assert again._geometry is first._geometry and scan_geometry(a.copy()) is first._geometry
+    a2 = a.copy()
+    a2[0] = -0.5  # other angles: other tables
+    moved = recognise_obstacles(a2, r)
+    assert moved._geometry is not first._geometry and moved.angles_deg[0] == -0.5
+    assert not first.angles_deg.flags.writeable
+    with pytest.raises(ScanError, match="ascending"):
+        recognise_obstacles(a[::-1].copy(), r)
+
+
+@pytest.mark.parametrize("n", [360, 1440])
+def test_obstacle_beams_points_and_corridor_from_the_tables(n: int) -> None:
+    from companion.perception.obstacles import (Recognition, corridor_clearance_m, obstacle_beam_mask,
+                                                obstacle_points)
+
+    rng = np.random.default_rng(n)
+    a = np.arange(n) * 360.0 / n
+    r = np.where(rng.random(n) < 0.6, 2.0 + np.sin(np.radians(a)) + rng.normal(0.0, 0.02, n), np.nan)
+    r[:5] = r[-5:] = 1.5  # one obstacle through the ends: a rotated scan
+    rec = recognise_obstacles(a, r)
+    assert rec.shift > 0
+    # The same recognition without its tables computes everything directly.
+    bare = Recognition(rec.full_circle, rec.spacing_deg, rec.first_angle_deg, np.array(rec.angles_deg),
+                       rec.ranges_m, rec.shift, rec.eta1_beams, rec.first_pos, rec.last_pos, rec.range_m,
+                       rec.min_range_m, rec.n_beams_per_obstacle)
+    mask = np.zeros(n, dtype=bool)
+    for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):
+        mask[f:l + 1] = True
+    assert np.array_equal(obstacle_beam_mask(rec), mask) and np.array_equal(obstacle_beam_mask(bare), mask)
+    for bin_deg in (0.5, 2.0):
+        pa, pr = obstacle_points(rec, 2.5, bin_deg)
+        qa, qr = obstacle_points(bare, 2.5, bin_deg)
+        assert np.array_equal(pa, qa) and np.array_equal(pr, qr)
+    assert corridor_clearance_m(rec, 0.47) == corridor_clearance_m(bare, 0.47)
