@@ -36,6 +36,7 @@ from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, 
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
+from companion.perception.tracking import TrackSet, inject_predicted, moving_tracks, scan_clusters, track_step
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
 from companion.planning.mode import select_heading
 from companion.frames import wrap_180_deg
@@ -76,6 +77,7 @@ class AutopilotState:
     last_desired_deg: float | None = None  # for the planner's hysteresis
     leg_start_ned_m: tuple[float, float] | None = None  # where the current leg began (line of sight)
     done_t_s: float | None = None  # when the mission completed (braking is limited in time)
+    tracks: TrackSet = TrackSet()  # moving-obstacle tracking (companion.perception.tracking)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +95,7 @@ class AutopilotOutput:
     distance_to_waypoint_m: float | None
     arrived_at: int | None
     plan: ScanPlan | None = None
+    moving_obstacles: int = 0  # tracked obstacles taken as moving at this step
 
 
 STOP = ThrustCommand(0.0, 0.0)
@@ -161,6 +164,8 @@ def autopilot_step(
                                        zp.los_lookahead_m)
     lidar_stale = failsafe.use_lidar and (inputs.lidar_age_s is None or inputs.lidar_age_s > failsafe.lidar_timeout_s)
     plan = None
+    tracks = state.tracks
+    n_moving = 0
     if failsafe.use_lidar and not lidar_stale and inputs.scan is not None:
         goal = None
         if goal_heading is not None:
@@ -171,7 +176,17 @@ def autopilot_step(
         fence = None
         if mission.keep_in_ned_m and zp.planner == "ours":
             fence = fence_points_ccw(mission.keep_in_ned_m, here[0], here[1], inputs.heading_deg, FENCE_REACH_M)
-        plan = plan_scan(inputs.scan[0], inputs.scan[1], params.obstacles, zp, goal, prefer,
+        ranges = inputs.scan[1]
+        tp = params.tracking
+        if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
+            clusters = scan_clusters(inputs.scan[0], ranges, here[0], here[1], inputs.heading_deg,
+                                     params.obstacles.range_min_m, params.obstacles.range_max_m, tp)
+            tracks = track_step(tracks, clusters, inputs.t_s, tp)
+            moving = moving_tracks(tracks, tp)
+            n_moving = len(moving)
+            ranges = inject_predicted(inputs.scan[0], ranges, moving, inputs.t_s, here[0], here[1],
+                                      inputs.heading_deg, inputs.speed_m_s, params.obstacles.range_max_m, tp)
+        plan = plan_scan(inputs.scan[0], ranges, params.obstacles, zp, goal, prefer,
                          guide.distance_to_waypoint_m, params.boat.length_m, params.boat.width_m, fence)
     zone_bearing = plan.desired_bearing_deg if plan is not None else None
     nearest = plan.nearest_obstacle_m if plan is not None else None
@@ -185,8 +200,8 @@ def autopilot_step(
             n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
             thrust = mix_thrust(n0, 0.0, params.thrust.limits)
         out = AutopilotOutput("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
-                              progress.index, None, guide.arrived_at, plan)
-        return AutopilotState(progress, PidState(), None, leg_start, done_t), out
+                              progress.index, None, guide.arrived_at, plan, n_moving)
+        return AutopilotState(progress, PidState(), None, leg_start, done_t, tracks), out
 
     pid_state, pid_out = heading_pid_step(
         state.pid, decision.desired_heading_deg, inputs.heading_deg, inputs.t_s, params.heading_pid, inputs.yaw_rate_deg_s
@@ -226,5 +241,5 @@ def autopilot_step(
         n = 0.0
     thrust = mix_thrust(n0, n, params.thrust.limits)
     out = AutopilotOutput(mode, thrust, decision.desired_heading_deg, pid_out.error_deg, n0, n, pid_out, nearest,
-                          zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan)
-    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start), out
+                          zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan, n_moving)
+    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start, None, tracks), out

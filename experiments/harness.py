@@ -258,14 +258,16 @@ def with_planner(params: CompanionParams, planner: str) -> CompanionParams:
     is dropped, a dropout is a gap: ``split_spread_failures = False``,
     ``fill_gap_beams = 0``) and n0 set by the distance to the nearest obstacle, with no
     slow-down for the heading error (``n0_distance = "nearest"``,
-    ``turn_slowdown_deg = 0``).  Everything else -- estimation, the heading PID, the
+    ``turn_slowdown_deg = 0``), and no moving-obstacle tracking (the paper's static world:
+    ``tracking.enabled = False``).  Everything else -- estimation, the heading PID, the
     n0 schedule's numbers -- is shared, so the two are compared on the same boat.
     ``"ours"`` only sets ``planner = "ours"``.
     """
     if planner == "paper":
         return replace(params, safety_zone=replace(params.safety_zone, planner="paper"),
                        obstacles=replace(params.obstacles, fill_gap_beams=0, split_spread_failures=False),
-                       thrust=replace(params.thrust, n0_distance="nearest", turn_slowdown_deg=0.0))
+                       thrust=replace(params.thrust, n0_distance="nearest", turn_slowdown_deg=0.0),
+                       tracking=replace(params.tracking, enabled=False))
     if planner != "ours":
         raise ValueError(f"planner must be 'paper' or 'ours', got {planner!r}")
     return replace(params, safety_zone=replace(params.safety_zone, planner="ours"))

@@ -25,6 +25,7 @@ from companion.control.mixer import BaseThrustSchedule, SpeedTable, ThrustLimits
 from companion.control.pid import HeadingGains
 from companion.estimation.lpf import GpsFilterParams
 from companion.perception.obstacles import ObstacleParams
+from companion.perception.tracking import TrackingParams
 from companion.planning.guidance import GuidanceParams
 from companion.planning.safety_zone import ZoneParams
 from companion.types import BoatDims, EstimationParams, FailsafeParams
@@ -73,6 +74,7 @@ class CompanionParams:
     guidance: GuidanceParams = GuidanceParams()
     obstacles: ObstacleParams = ObstacleParams()
     safety_zone: ZoneParams = ZoneParams()
+    tracking: TrackingParams = TrackingParams()
     thrust: ThrustParams = ThrustParams()
     speed_table: SpeedTable = SpeedTable()
     estimation: EstimationParams = EstimationParams()
@@ -146,6 +148,25 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "slow_clearance_m": Spec("float", 0.0, 10.0, gcs_name="ZONE_SLOW_CLR_M"),
         "stop_clearance_m": Spec("float", 0.0, 10.0, gcs_name="ZONE_STOP_CLR_M"),
         "min_speed_m_s": Spec("float", 0.0, 5.0),
+    },
+    "tracking": {
+        "enabled": Spec("bool", gcs_name="TRK_ENABLE"),
+        "cluster_gap_m": Spec("float", 0.05, 5.0),
+        "bridge_beams": Spec("int", 0, 10),
+        "max_extent_m": Spec("float", 0.1, 20.0, gcs_name="TRK_MAX_EXT_M"),
+        "gate_m": Spec("float", 0.1, 10.0, gcs_name="TRK_GATE_M"),
+        "accel_sigma_m_s2": Spec("float", 0.01, 10.0),
+        "meas_sigma_m": Spec("float", 0.01, 5.0),
+        "min_hits": Spec("int", 1, 100, gcs_name="TRK_MIN_HITS"),
+        "min_speed_m_s": Spec("float", 0.0, 10.0, gcs_name="TRK_MIN_SPD"),
+        "min_travel_m": Spec("float", 0.0, 20.0, gcs_name="TRK_MIN_TRAVEL"),
+        "max_speed_sigma_m_s": Spec("float", 0.01, 10.0),
+        "max_age_s": Spec("float", 0.1, 10.0),
+        "horizon_s": Spec("float", 0.0, 60.0, gcs_name="TRK_HORIZON_S"),
+        "horizon_factor": Spec("float", 0.1, 20.0),
+        "sample_s": Spec("float", 0.05, 5.0),
+        "margin_m": Spec("float", 0.0, 5.0, gcs_name="TRK_MARGIN_M"),
+        "clear_of_boat_m": Spec("float", 0.0, 10.0),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

@@ -19,8 +19,10 @@ with no clock and no I/O like the other cores:
    four numbers per axis; a few microseconds a track), associating each cluster with the
    nearest predicted track within ``gate_m``.  A track unseen for ``max_age_s`` is dropped.
 3. :func:`moving_tracks` keeps the confirmed tracks (``min_hits`` updates) whose speed is
-   at least ``min_speed_m_s`` and known to better than ``max_speed_sigma_m_s``: a static
-   buoy seen from a boat whose position estimate wanders must not look like a moving one.
+   at least ``min_speed_m_s``, known to better than ``max_speed_sigma_m_s``, and which have
+   gone farther from where they were first seen than ``min_travel_m`` and than their own
+   size: a static buoy seen from a boat whose position estimate wanders, or a box whose
+   seen outline changes as the boat goes by, must not look like a moving one.
 4. :func:`inject_predicted` adds, to a copy of the scan, the positions a moving obstacle
    will pass through from now until the boat could get there (the straight-line time at the
    boat's speed, times ``horizon_factor``, at most ``horizon_s``), sampled every
@@ -59,6 +61,7 @@ class TrackingParams:
     meas_sigma_m: float = 0.2
     min_hits: int = 10
     min_speed_m_s: float = 0.3
+    min_travel_m: float = 1.0
     max_speed_sigma_m_s: float = 0.2
     max_age_s: float = 1.0
     horizon_s: float = 30.0
@@ -74,7 +77,7 @@ class TrackingParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise TrackingParamsError(f"{name} must be > 0, got {v}")
-        for name in ("min_speed_m_s", "horizon_s", "margin_m", "clear_of_boat_m"):
+        for name in ("min_speed_m_s", "min_travel_m", "horizon_s", "margin_m", "clear_of_boat_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise TrackingParamsError(f"{name} must be >= 0, got {v}")
@@ -115,6 +118,15 @@ class Track(NamedTuple):
     p_east: tuple[float, float, float]
     radius_m: float
     hits: int
+    first_north_m: float | None = None  # where the track was started (None: not known)
+    first_east_m: float | None = None
+
+    @property
+    def travel_m(self) -> float | None:
+        """How far the track has gone from where it started (None if that is not known)."""
+        if self.first_north_m is None or self.first_east_m is None:
+            return None
+        return math.hypot(self.north_m - self.first_north_m, self.east_m - self.first_east_m)
 
     @property
     def speed_m_s(self) -> float:
@@ -250,7 +262,7 @@ def track_step(tracks: TrackSet, clusters: Clusters, t_s: float, params: Trackin
         n, vn, pn = _update_axis(n, vn, pn, cn[i], r)
         e, ve, pe = _update_axis(e, ve, pe, ce[i], r)
         radius = 0.8 * tr.radius_m + 0.2 * cr[i]
-        out.append(Track(tr.track_id, t_s, n, e, vn, ve, pn, pe, radius, tr.hits + 1))
+        out.append(Track(tr.track_id, t_s, n, e, vn, ve, pn, pe, radius, tr.hits + 1, tr.first_north_m, tr.first_east_m))
     for j, (tr, *_rest) in enumerate(predicted):
         if j not in used_t and t_s - tr.t_s <= params.max_age_s:
             out.append(tr)  # coasting: the last update's time is kept, so its age grows
@@ -258,7 +270,8 @@ def track_step(tracks: TrackSet, clusters: Clusters, t_s: float, params: Trackin
     v0 = 1.0  # m/s: a new track's velocity is unknown, about a walking pace either way
     for i in range(len(cn)):
         if i not in used_c:
-            out.append(Track(next_id, t_s, cn[i], ce[i], 0.0, 0.0, (r, 0.0, v0 * v0), (r, 0.0, v0 * v0), cr[i], 1))
+            out.append(Track(next_id, t_s, cn[i], ce[i], 0.0, 0.0, (r, 0.0, v0 * v0), (r, 0.0, v0 * v0), cr[i], 1,
+                             cn[i], ce[i]))
             next_id += 1
     return TrackSet(tuple(out), next_id)
 
@@ -294,6 +307,9 @@ def moving_tracks(tracks: TrackSet, params: TrackingParams = TrackingParams()) -
     for tr in tracks.tracks:
         if tr.hits < params.min_hits or tr.p_north[2] > var_max or tr.p_east[2] > var_max:
             continue
+        travel = tr.travel_m
+        if travel is not None and travel < max(params.min_travel_m, 2.0 * tr.radius_m):
+            continue  # not yet gone farther than its own size: the seen outline may only have changed
         vn, ve = tr.vel_north_m_s - cn, tr.vel_east_m_s - ce
         if math.hypot(vn, ve) >= params.min_speed_m_s:
             out.append(tr._replace(vel_north_m_s=vn, vel_east_m_s=ve))
