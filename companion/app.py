@@ -833,7 +833,8 @@ class Companion:
             self.last_named_wall = now
             tb = int((self.clock.t_s or 0.0) * 1000)
             for name, value in (("DES_HDG", out.desired_heading_deg), ("HDG_ERR", out.heading_error_deg),
-                                ("N0", out.n0_pct), ("ZONE_BRG", out.zone_bearing_deg)):
+                                ("N0", out.n0_pct), ("ZONE_BRG", out.zone_bearing_deg),
+                                ("MOVING", float(out.moving_obstacles))):
                 if value is not None:
                     self.link.named_value_float(tb, name, value)
         if self.scan_item is not None and now - self.last_obstacle_wall >= 0.1:

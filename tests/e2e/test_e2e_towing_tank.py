@@ -119,7 +119,10 @@ def test_obstacle_distance_reaches_the_gcs(tank: Rig) -> None:
 
 def test_zone_bearing_reaches_the_gcs(tank: Rig) -> None:
     names = {m.name for m in tank.gcs.messages("NAMED_VALUE_FLOAT", src=(1, COMPANION_COMPID))}
-    assert {"DES_HDG", "HDG_ERR", "N0", "ZONE_BRG"} <= names
+    assert {"DES_HDG", "HDG_ERR", "N0", "ZONE_BRG", "MOVING"} <= names
+    # the tank's walls and wall boxes are structures: nothing in it is taken as moving
+    moving = [m.value for m in tank.gcs.messages("NAMED_VALUE_FLOAT", src=(1, COMPANION_COMPID)) if m.name == "MOVING"]
+    assert moving and max(moving) == 0.0
 
 
 def test_tank_latency_and_memory(tank: Rig) -> None:
