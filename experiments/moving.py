@@ -153,9 +153,12 @@ def _print(result: dict[str, Any]) -> None:
     print(f"moving obstacles: {result['n']} encounters with a drifting buoy on a collision course (0.2-1.0 m/s)")
     print("  the paper: static obstacles only (its first named limit); no figure")
     print(f"  {'figure':26s} {'paper':>10s} {'ours, static':>13s} {'ours':>10s}")
+    def cell(key: str, value: Any) -> str:
+        return f"{value:.1%}" if key.endswith("_rate") and isinstance(value, float) else str(value)
+
     for key in result["ours"]:
-        print(f"  {key:26s} {str(result['paper'].get(key)):>10s} {str(result['ours_static'].get(key)):>13s}"
-              f" {str(result['ours'].get(key)):>10s}")
+        print(f"  {key:26s} {cell(key, result['paper'].get(key)):>10s} {cell(key, result['ours_static'].get(key)):>13s}"
+              f" {cell(key, result['ours'].get(key)):>10s}")
     print("  collision rate by buoy speed:")
     for band, rates in result["by_speed"].items():
         print(f"    {band:12s} {rates['paper']:>10.1%} {rates['ours_static']:>13.1%} {rates['ours']:>10.1%}")
