@@ -26,7 +26,8 @@ IMU and compass
     noise; the compass heading adds a slowly wandering bias (residual hard/soft iron).
 
 LiDAR
-    :func:`lidar_scan` ray-casts the world (:func:`sitl.world.raycast_detailed`) and adds
+    :func:`lidar_scan` ray-casts the world (:func:`sitl.world.raycast_scan`: the numbers of
+    :func:`sitl.world.raycast_detailed` for a revolution's beams, fast when level) and adds
     range noise, random dropouts, the minimum and maximum range, and optional returns from
     the water surface when a tilted scan plane dips into it.  Beams follow the paper's
     convention (section 2.2, eq. 8): beam ``i`` points ``i * 360 / N`` degrees
@@ -43,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl.world import World, raycast_detailed
+from sitl.world import World, raycast_scan
 
 __all__ = [
     "GPS_NORMALS_PER_FIX",
@@ -718,25 +719,24 @@ def lidar_scan_from_variates(
             f"{np.shape(u_drop)}, {np.shape(u_water)}"
         )
     angles_deg = lidar_beam_angles_ccw_deg(n)
-    true_m, water = raycast_detailed(
+    true_m, water = raycast_scan(
         world,
         t_s,
         (north_m, east_m),
         heading_rad,
-        np.deg2rad(angles_deg),
+        n,
         params.range_max_m,
         roll_rad=roll_rad,
         pitch_rad=pitch_rad,
         mount_height_m=params.mount_height_m,
     )
     ranges = true_m + params.range_sigma_m * noise
-    lost = (
-        ~np.isfinite(true_m)
-        | (u_drop < params.dropout_prob)
-        | (water & (u_water >= params.water_return_prob))
-        | (ranges < params.range_min_m)
-        | (ranges > params.range_max_m)
-    )
+    lost = ~np.isfinite(true_m)
+    lost |= u_drop < params.dropout_prob
+    if water.any():  # never in a level scan
+        lost |= water & (u_water >= params.water_return_prob)
+    lost |= ranges < params.range_min_m
+    lost |= ranges > params.range_max_m
     ranges[lost] = np.nan
     return angles_deg, ranges
 

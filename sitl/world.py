@@ -20,7 +20,9 @@ when it is at least as tall as the scan centre, which the defaults ensure).  A t
 plane (roll, pitch) gives each beam an elevation: a beam pointing below the horizon meets
 the water at the slant range ``mount_height / sin(depression)``, and a beam that is higher
 than an obstacle's top where it reaches the obstacle passes over it (a beam falling onto
-the top of a low obstacle hits the top face).
+the top of a low obstacle hits the top face).  :func:`raycast_scan` casts a LiDAR's uniform
+revolution and gives :func:`raycast_detailed`'s numbers bit for bit; for a level scan it
+tests each wall segment, edge and buoy only against the beams of its angular window.
 
 :func:`hull_clearance_m` gives the exact distance between the hull rectangle and the
 nearest wall or obstacle, and a value <= 0 when they touch or overlap;
@@ -71,6 +73,8 @@ __all__ = [
     "random_buoy_field",
     "raycast",
     "raycast_detailed",
+    "raycast_scan",
+    "scan_beam_angles_ccw_rad",
     "scenario_dir",
 ]
 
@@ -646,6 +650,374 @@ def raycast(
         mount_height_m=mount_height_m,
     )
     return ranges
+
+
+# --------------------------------------------------------------------------------------
+# Ray casting a uniform revolution: a level fast path
+# --------------------------------------------------------------------------------------
+
+#: Circles farther than the range limit times this factor plus :data:`_CULL_SLACK_M`
+#: are not tested (far above rounding: their hits would be reported as ``inf`` anyway).
+_CULL_FACTOR = 1.0 + 1e-9
+_CULL_SLACK_M = 1e-9
+#: An origin this close to a segment's line or a circle's outline tests every beam
+#: against it (its angular window would be ill-conditioned there).
+_NEAR_M = 1e-6
+#: Beams tested beyond each end of an angular window, besides the beams inside it.
+_PAD_BEAMS = 1
+#: Revolutions of fewer beams take the general path (a window is then never wider than
+#: the revolution).
+_MIN_FAST_BEAMS = 16
+
+
+def scan_beam_angles_ccw_rad(n_beams: int) -> np.ndarray:
+    """Angles of a uniform revolution: beam ``i`` at ``i * 360 / n_beams`` degrees CCW, rad.
+
+    The angles :func:`raycast_scan` casts (``np.deg2rad`` of ``i * (360 / n_beams)``
+    degrees, as the LiDAR model numbers its beams), as a new array.
+    """
+    return _level_beams(_beam_count(n_beams)).angles_rad.copy()
+
+
+def _beam_count(n_beams: int) -> int:
+    if isinstance(n_beams, bool) or not isinstance(n_beams, (int, np.integer)):
+        raise WorldError(f"n_beams must be an int, got {n_beams!r}")
+    if n_beams < 1:
+        raise WorldError(f"n_beams must be >= 1, got {n_beams!r}")
+    return int(n_beams)
+
+
+def _float(name: str, value: float) -> float:
+    """:func:`_finite`, accepting a finite Python float at once."""
+    if type(value) is float and math.isfinite(value):
+        return value
+    return _finite(name, value)
+
+
+@dataclass(frozen=True, slots=True)
+class _LevelBeams:
+    """A uniform revolution's beam directions in a level scan plane (built once per count).
+
+    ``fwd2`` and ``right2`` hold each beam's unit direction along the bow and to
+    starboard as :func:`raycast_detailed` computes them for zero roll and pitch, with
+    the revolution repeated (index ``i + n`` is beam ``i``), so that a window of beams
+    wrapping past the last one is a plain range of indices.
+    """
+
+    angles_rad: np.ndarray  # (n,)
+    horiz: np.ndarray  # (n,) norm of (cos a, -sin a) as computed, ~1
+    fwd2: np.ndarray  # (2n,)
+    right2: np.ndarray  # (2n,)
+
+
+@functools.lru_cache(maxsize=16)
+def _level_beams(n_beams: int) -> _LevelBeams:
+    a = np.deg2rad(np.arange(n_beams, dtype=float) * (360.0 / n_beams))
+    # raycast_detailed with roll = pitch = 0: fwd = 1 * bx + 0 * by, right = 1 * by.
+    bx, by = np.cos(a), -np.sin(a)
+    horiz = np.hypot(bx, by)
+    return _LevelBeams(_readonly(a), _readonly(horiz), _readonly(np.tile(bx / horiz, 2)),
+                       _readonly(np.tile(by / horiz, 2)))
+
+
+@dataclass(frozen=True, slots=True)
+class _ScanArrays:
+    """Per-world arrays of the level fast path, beside :class:`_Geometry` (built once).
+
+    Segments (walls and polygon edges, ``M``): ``seg_ends_en_m`` holds their starts and
+    then their ends (``2M`` columns), east in row 0 and north in row 1, at ``t = 0``;
+    where nothing moves, ``seg_ends_pos_en_m`` / ``seg_ends_neg_en_m`` are the same plus
+    ``t * velocity`` for a positive / negative ``t`` (the signs of zeros as the general
+    path gets them).  ``seg_rows`` is the template of the per-segment rows a scan fills
+    in and repeats to its (beam, segment) pairs: segment vector east, start east, start
+    north, segment vector north and ``w x e``.
+    Circles (``K``): the centres likewise, as ``(K, 2)`` north-east rows.
+    """
+
+    seg_ends_en_m: np.ndarray  # (2, 2M)
+    seg_ends_vel_en_m_s: np.ndarray  # (2, 2M)
+    seg_ends_pos_en_m: np.ndarray | None  # (2, 2M)
+    seg_ends_neg_en_m: np.ndarray | None
+    seg_e_n_m: np.ndarray  # (M,) segment vector, north
+    seg_e_e_m: np.ndarray  # (M,) segment vector, east
+    seg_near_m2: np.ndarray  # (M,) _NEAR_M * |e|: |w x e| at most this is near the line
+    seg_rows: np.ndarray  # (5, 2M)
+    seg_height_m: np.ndarray  # (M,), -inf for a zero-length edge (never hit)
+    cir_pos_m: np.ndarray | None  # (K, 2) centre + t * velocity, static worlds only
+    cir_neg_m: np.ndarray | None
+    cir_r2_m2: np.ndarray  # (K,) squared radius, as the general path computes it
+    visible: dict[float, tuple[np.ndarray | None, np.ndarray | None]]
+
+
+_SCAN_ARRAYS: dict[int, tuple[World, _Geometry, _ScanArrays]] = {}
+_SCAN_ARRAYS_MAX = 64
+
+
+def _scan_arrays(world: World) -> tuple[_Geometry, _ScanArrays]:
+    """The world's :class:`_Geometry` and :class:`_ScanArrays`, cached by identity.
+
+    Looking a world up by ``id`` (checked with ``is``) skips hashing its every wall and
+    obstacle, which costs more than a level scan of a small world.
+    """
+    entry = _SCAN_ARRAYS.get(id(world))
+    if entry is not None and entry[0] is world:
+        return entry[1], entry[2]
+    geo = _geometry(world)
+    m = len(geo.seg_a_m)
+    e = geo.seg_e_m
+    ends = np.concatenate((geo.seg_a_m, geo.seg_a_m + e))[:, ::-1].T  # (2, 2M) east, north
+    vel = np.concatenate((geo.seg_vel_m_s, geo.seg_vel_m_s))[:, ::-1].T
+    seg_static = not np.any(vel)
+    cir_static = not np.any(geo.cir_vel_m_s)
+    rows = np.zeros((5, 2 * m))
+    rows[0, :m] = e[:, 1]
+    rows[3, :m] = e[:, 0]
+    length = np.hypot(e[:, 0], e[:, 1])
+    # a zero-length edge (a repeated polygon vertex) is never hit: 0 / 0 in the general path
+    arrays = _ScanArrays(
+        seg_ends_en_m=_readonly(ends),
+        seg_ends_vel_en_m_s=_readonly(vel),
+        seg_ends_pos_en_m=_readonly(ends + 1.0 * vel) if seg_static else None,
+        seg_ends_neg_en_m=_readonly(ends + -1.0 * vel) if seg_static else None,
+        seg_e_n_m=_readonly(e[:, 0]),
+        seg_e_e_m=_readonly(e[:, 1]),
+        seg_near_m2=_readonly(_NEAR_M * length),
+        seg_rows=_readonly(rows),
+        seg_height_m=_readonly(np.where(length > 0.0, geo.seg_height_m, -np.inf)),
+        cir_pos_m=_readonly(geo.cir_c_m + 1.0 * geo.cir_vel_m_s) if cir_static else None,
+        cir_neg_m=_readonly(geo.cir_c_m + -1.0 * geo.cir_vel_m_s) if cir_static else None,
+        cir_r2_m2=_readonly(geo.cir_r_m**2),
+        visible={},
+    )
+    if len(_SCAN_ARRAYS) >= _SCAN_ARRAYS_MAX:
+        del _SCAN_ARRAYS[next(iter(_SCAN_ARRAYS))]
+    _SCAN_ARRAYS[id(world)] = (world, geo, arrays)
+    return geo, arrays
+
+
+def _visible(geo: _Geometry, arr: _ScanArrays, mount: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Which segments and circles a level scan at ``mount`` can see: 0/1, None for all.
+
+    A level beam has zero slope, so the general path's height test ``mount - s * slope
+    <= height`` is ``mount <= height``.
+    """
+    vis = arr.visible.get(mount)
+    if vis is None:
+        if len(arr.visible) >= 8:
+            arr.visible.clear()
+        seg = arr.seg_height_m >= mount
+        cir = geo.cir_height_m >= mount
+        vis = (None if seg.all() else seg.astype(np.intp), None if cir.all() else cir.astype(np.intp))
+        arr.visible[mount] = vis
+    return vis
+
+
+def raycast_scan(
+    world: World,
+    t_s: float,
+    origin_ned_m: tuple[float, float],
+    heading_rad: float,
+    n_beams: int,
+    max_range_m: float,
+    roll_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+    mount_height_m: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`raycast_detailed` over a uniform revolution of ``n_beams`` beams.
+
+    Beam ``i`` points ``i * 360 / n_beams`` degrees counter-clockwise from the bow (the
+    angles of :func:`scan_beam_angles_ccw_rad`), as a LiDAR revolution does.  The result
+    is the one :func:`raycast_detailed` gives for those angles, bit for bit.
+
+    A level scan (zero roll and pitch) of at least 16 beams takes a fast path: each wall
+    segment, polygon edge and circle is tested only against the beams of its angular
+    window -- between the bearings of a segment's two ends, or within ``asin(radius /
+    distance)`` of a circle's centre, padded by a beam on each side -- and circles beyond
+    ``max_range_m`` not at all.  Each tested pair is computed with the general path's
+    arithmetic, so the nearest hit of each beam is the same number.  Other scans
+    (a tilted one can meet the water and the tops of low obstacles) take the general path.
+
+    Returns
+    -------
+    ranges_m : np.ndarray, shape (n_beams,)
+        Slant range per beam, m; ``inf`` where nothing is hit within ``max_range_m``.
+    hits_water : np.ndarray of bool, shape (n_beams,)
+        True where the beam ended on the water surface (never for a level scan).
+    """
+    n = _beam_count(n_beams)
+    roll = _float("roll_rad", roll_rad)
+    pitch = _float("pitch_rad", pitch_rad)
+    beams = _level_beams(n)
+    if roll != 0.0 or pitch != 0.0 or n < _MIN_FAST_BEAMS:
+        return raycast_detailed(world, t_s, origin_ned_m, heading_rad, beams.angles_rad, max_range_m,
+                                roll_rad=roll, pitch_rad=pitch, mount_height_m=mount_height_m)
+    t = _float("t_s", t_s)
+    try:
+        on, oe = origin_ned_m
+    except (TypeError, ValueError):
+        on, oe = _point("origin_ned_m", origin_ned_m)
+    on = _float("origin_ned_m", on)
+    oe = _float("origin_ned_m", oe)
+    psi = _float("heading_rad", heading_rad)
+    max_range = _float("max_range_m", max_range_m)
+    if max_range <= 0.0:
+        _positive("max_range_m", max_range_m)
+    mount = _float("mount_height_m", mount_height_m)
+    if mount <= 0.0:
+        _positive("mount_height_m", mount_height_m)
+    geo, arr = _scan_arrays(world)
+    seg_vis, cir_vis = _visible(geo, arr, mount)
+    best2 = np.full(2 * n, np.inf)  # nearest hit per beam, over the doubled beam indices
+    if len(geo.seg_a_m) or len(geo.cir_r_m):
+        ch = np.array(math.cos(psi))
+        sh = np.array(math.sin(psi))
+        k = n / (2.0 * math.pi)  # beams per radian
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if len(geo.seg_a_m):
+                _level_segments(best2, arr, beams, ch, sh, seg_vis, t, on, oe, psi * k, k, n)
+            if len(geo.cir_r_m):
+                _level_circles(best2, geo, arr, beams, ch, sh, cir_vis, t, on, oe, psi * k, k, n,
+                               max_range * _CULL_FACTOR + _CULL_SLACK_M)
+    ranges = np.minimum(best2[:n], best2[n:])
+    ranges /= beams.horiz
+    ranges[ranges > max_range] = np.inf
+    return ranges, np.zeros(n, dtype=bool)
+
+
+# Every quantity a (beam, element) pair's hit is decided on is computed below by the
+# operations of raycast_detailed (with the beam's zero slope, its height test is
+# _visible), so each tested pair gives the general path's number and the minimum over
+# the tested pairs is its minimum: the windows only leave out pairs that miss.
+
+
+def _repeat(rows: np.ndarray, first: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The beam index (into the doubled beam arrays) of every pair of the windows
+    ``(first, count)`` and the elements' ``rows`` repeated to their pairs."""
+    ends = np.add.accumulate(count)
+    beam = np.arange(int(ends[-1])) + np.repeat(first + count - ends, count)
+    return beam, np.repeat(rows, count, axis=1)
+
+
+def _window_ints(lo: np.ndarray, length: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """First beam (in ``[0, n)``) and beam count of windows from ``lo`` over ``length``.
+
+    A window runs from ``floor(lo)`` over ``ceil(length)`` beams, padded by
+    :data:`_PAD_BEAMS` at both ends, and never over more than the ``n`` beams.
+    """
+    first = (np.floor(lo) - _PAD_BEAMS).astype(np.intp) % n
+    count = (np.ceil(length) + (1 + 2 * _PAD_BEAMS)).astype(np.intp)
+    np.minimum(count, n, out=count)
+    return first, count
+
+
+def _level_segments(
+    best2: np.ndarray,
+    arr: _ScanArrays,
+    beams: _LevelBeams,
+    ch: np.ndarray,
+    sh: np.ndarray,
+    vis: np.ndarray | None,
+    t: float,
+    on: float,
+    oe: float,
+    psi_k: float,
+    k: float,
+    n: int,
+) -> None:
+    m = len(arr.seg_near_m2)
+    if arr.seg_ends_pos_en_m is None:
+        ends = arr.seg_ends_en_m + t * arr.seg_ends_vel_en_m_s
+    else:
+        ends = arr.seg_ends_pos_en_m if math.copysign(1.0, t) > 0.0 else arr.seg_ends_neg_en_m
+    # rows: e_east, w_east, w_north, e_north, w x e; w = a + t * v - origin (starts, then
+    # the ends in columns m..2m, which are not repeated)
+    rows = arr.seg_rows.copy()
+    w_e = np.subtract(ends[0], oe, out=rows[1])
+    w_n = np.subtract(ends[1], on, out=rows[2])
+    e_e = arr.seg_e_e_m
+    e_n = arr.seg_e_n_m
+    w_x_e = np.subtract(w_n[:m] * e_e, w_e[:m] * e_n, out=rows[4, :m])
+    # Window: from the beam index of one end's bearing to the other's, the way the origin
+    # sees the segment (w x e > 0: the bearing grows from the start to the end, and the
+    # beam index falls).
+    f = np.arctan2(w_e, w_n)
+    f *= -k
+    f += psi_k
+    f_a = f[:m]
+    f_b = f[m:]
+    pos = w_x_e > 0.0
+    lo = np.where(pos, f_b, f_a)
+    length = f_a + f_b - lo - lo
+    length %= n
+    first, count = _window_ints(lo, length, n)
+    count[np.abs(w_x_e) <= arr.seg_near_m2] = n
+    if vis is not None:
+        count *= vis
+    beam, p = _repeat(rows[:, :m], first, count)
+    if not len(beam):
+        return
+    fwd = beams.fwd2.take(beam)
+    right = beams.right2.take(beam)
+    dn = ch * fwd - sh * right
+    de = sh * fwd + ch * right
+    denom = dn * p[0] - de * p[3]  # D x E
+    s = p[4] / denom
+    u = (p[2] * de - p[1] * dn) / denom  # w x D / D x E
+    ok = (np.minimum(s, u) >= 0.0) & (u <= 1.0)
+    np.minimum.at(best2, beam, np.where(ok, s, np.inf))
+
+
+def _level_circles(
+    best2: np.ndarray,
+    geo: _Geometry,
+    arr: _ScanArrays,
+    beams: _LevelBeams,
+    ch: np.ndarray,
+    sh: np.ndarray,
+    vis: np.ndarray | None,
+    t: float,
+    on: float,
+    oe: float,
+    psi_k: float,
+    k: float,
+    n: int,
+    cull_m: float,
+) -> None:
+    if arr.cir_pos_m is None:
+        w = geo.cir_c_m + t * geo.cir_vel_m_s - (on, oe)  # (K, 2), as the general path
+    else:
+        w = (arr.cir_pos_m if math.copysign(1.0, t) > 0.0 else arr.cir_neg_m) - (on, oe)
+    rows = np.empty((3, len(w)))  # w north, w east, |w|^2 - r^2
+    rows[:2] = w.T
+    np.subtract(np.einsum("ij,ij->i", w, w), arr.cir_r2_m2, out=rows[2])
+    w_n = rows[0]
+    w_e = rows[1]
+    r = geo.cir_r_m
+    dist = np.hypot(w_n, w_e)
+    gap = dist - r
+    # Window: within asin(r / d) of the beam index of the centre's bearing.
+    half = np.arcsin(np.minimum(r / dist, 1.0))
+    half *= k
+    lo = np.arctan2(w_e, w_n)
+    lo *= -k
+    lo += psi_k
+    lo -= half
+    first, count = _window_ints(lo, half + half, n)
+    count[gap <= _NEAR_M] = n
+    count[gap > cull_m] = 0
+    if vis is not None:
+        count *= vis
+    beam, p = _repeat(rows, first, count)
+    if not len(beam):
+        return
+    fwd = beams.fwd2.take(beam)
+    right = beams.right2.take(beam)
+    b = (ch * fwd - sh * right) * p[0] + (sh * fwd + ch * right) * p[1]
+    disc = b * b - p[2]
+    hit = disc >= 0.0
+    s_in = b - np.sqrt(np.where(hit, disc, 0.0))
+    ok = hit & (s_in >= 0.0)
+    np.minimum.at(best2, beam, np.where(ok, s_in, np.inf))
 
 
 # --------------------------------------------------------------------------------------

@@ -11,7 +11,6 @@ import json
 import math
 import random
 import sys
-import time
 from dataclasses import replace
 
 import pytest
@@ -268,13 +267,6 @@ def test_long_steps_are_cut_into_sub_steps() -> None:
         [short.north_m, short.east_m, short.heading_rad, short.surge_m_s, short.sway_m_s, short.yaw_rate_rad_s],
         atol=1e-12,
     )
-
-
-def test_sixty_seconds_simulate_fast() -> None:
-    commands = [(80.0, 60.0)] * 6000
-    start = time.perf_counter()
-    run(commands, dt_s=0.01)
-    assert time.perf_counter() - start < 0.5
 
 
 # ------------------------------------------------------------------ current

@@ -2,8 +2,10 @@
 
 :func:`sitl.boat_model.boat_steps` against repeated :func:`sitl.boat_model.boat_step`,
 the sensor models with their variates given against the drawing ones, the plain-float
-hull clearance against the vectorized :func:`sitl.world.hull_clearance_m`, and the
-:class:`sitl.world.HullClearanceTracker` against evaluating every step.
+hull clearance against the vectorized :func:`sitl.world.hull_clearance_m`, the
+:class:`sitl.world.HullClearanceTracker` against evaluating every step, and the level
+ray-casting path of :func:`sitl.world.raycast_scan` against the general
+:func:`sitl.world.raycast_detailed`, bit for bit.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from sitl.sensors import (
     gps_error_step,
     imu_measure,
     imu_measure_series,
+    lidar_beam_angles_ccw_deg,
     lidar_scan,
     lidar_scan_from_variates,
 )
@@ -36,7 +39,11 @@ from sitl.world import (
     WorldError,
     hull_clearance_fast_m,
     hull_clearance_m,
+    list_scenarios,
     load_scenario,
+    raycast_detailed,
+    raycast_scan,
+    scan_beam_angles_ccw_rad,
 )
 
 PARAMS = BoatParams()
@@ -300,3 +307,155 @@ def test_tracker_inside_a_polygon() -> None:
 def test_tracker_windows_need_asking_for() -> None:
     with pytest.raises(WorldError, match="windows=True"):
         HullClearanceTracker(NORTH_WALL_5M).take_window_min()
+
+
+# --------------------------------------------------------------------------------------
+# Ray casting a uniform revolution: the level fast path against the general one
+# --------------------------------------------------------------------------------------
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def _both(world: World, t_s: float, origin: tuple[float, float], heading_rad: float, n_beams: int,
+          max_range_m: float, roll_rad: float = 0.0, pitch_rad: float = 0.0,
+          mount_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """(fast, general) ranges of one revolution, with the hits-water flags checked equal."""
+    angles = scan_beam_angles_ccw_rad(n_beams)
+    fast, water_fast = raycast_scan(world, t_s, origin, heading_rad, n_beams, max_range_m, roll_rad, pitch_rad,
+                                    mount_m)
+    ref, water_ref = raycast_detailed(world, t_s, origin, heading_rad, angles, max_range_m, roll_rad, pitch_rad,
+                                      mount_m)
+    assert np.array_equal(water_fast, water_ref)
+    return fast, ref
+
+
+def _moving_variant(world: World, rng: np.random.Generator) -> World:
+    """The world with every obstacle given a velocity, plus a moving buoy and a moving box."""
+    circles = tuple(Circle(c.center_ned_m, c.radius_m, tuple(rng.uniform(-0.5, 0.5, 2)), c.height_m)
+                    for c in world.circles)
+    polygons = tuple(Polygon(p.vertices_ned_m, tuple(rng.uniform(-0.3, 0.3, 2)), p.height_m) for p in world.polygons)
+    return World(walls=world.walls,
+                 circles=(*circles, Circle((3.0, 10.0), 0.4, (0.2, -0.5), 1.0)),
+                 polygons=(*polygons, Polygon(((2.0, 5.0), (3.0, 5.0), (3.0, 6.5), (2.0, 6.0)), (-0.2, 0.3), 1.0)))
+
+
+def _bounds(world: World) -> tuple[np.ndarray, np.ndarray]:
+    pts = [p for w in world.walls for p in w] + [c.center_ned_m for c in world.circles]
+    pts += [v for p in world.polygons for v in p.vertices_ned_m] + [(0.0, 0.0)]
+    arr = np.array(pts)
+    return arr.min(axis=0) - 3.0, arr.max(axis=0) + 3.0
+
+
+@pytest.mark.parametrize("moving", [False, True])
+@pytest.mark.parametrize("name", list_scenarios())
+def test_level_scan_is_the_general_path_bit_for_bit(name: str, moving: bool) -> None:
+    rng = np.random.default_rng(sum(map(ord, name)) + moving)
+    world = load_scenario(name).world
+    if moving:
+        world = _moving_variant(world, rng)
+    lo, hi = _bounds(world)
+    for i in range(60):
+        t_s = float(rng.uniform(0.0, 40.0))
+        origin = (float(rng.uniform(lo[0], hi[0])), float(rng.uniform(lo[1], hi[1])))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        n_beams = (360, 360, 16, 90, 720, 1000)[i % 6]
+        max_range = (12.0, 3.0, 40.0)[i % 3]
+        mount = (0.3, 0.3, 0.6, 0.05)[i % 4]  # 0.6: the 0.5 m buoys and boxes drop out of a level scan
+        fast, ref = _both(world, t_s, origin, heading, n_beams, max_range, mount_m=mount)
+        assert _same_bits(fast, ref), (i, origin, heading, n_beams)
+
+
+@pytest.mark.parametrize(("roll", "pitch", "n_beams"), [(0.02, 0.03, 360), (0.0, -0.05, 360), (-0.0, 0.0, 360),
+                                                         (0.0, 0.0, 7), (0.0, 0.0, 1)])
+def test_tilted_and_small_scans_take_the_general_path(roll: float, pitch: float, n_beams: int) -> None:
+    world = load_scenario("towing-tank-1").world
+    fast, ref = _both(world, 2.0, (0.3, 6.0), 1.2, n_beams, 12.0, roll, pitch)
+    assert _same_bits(fast, ref)
+
+
+def test_beam_grazing_a_circle() -> None:
+    # Beam 0 from the origin heading north runs along east = 0, the tangent of a circle of
+    # radius 1 about (10, 1): the discriminant is 10^2 - (101 - 1) = 0, a hit at 10 m.
+    world = World(circles=(Circle((10.0, 1.0), 1.0),))
+    fast, ref = _both(world, 0.0, (0.0, 0.0), 0.0, 360, 20.0)
+    assert _same_bits(fast, ref)
+    assert fast[0] == 10.0
+    assert math.isinf(fast[1])  # 1 deg to port misses it
+    # 1 deg to starboard: b = w . d = 10 cos 1deg + sin 1deg, hit at b - sqrt(b^2 - (101 - 1))
+    b = 10.0 * math.cos(math.radians(1.0)) + math.sin(math.radians(1.0))
+    assert fast[359] == pytest.approx(b - math.sqrt(b * b - 100.0), abs=1e-9)
+
+
+def test_beam_through_a_wall_end_point_and_a_corner() -> None:
+    # Beam 0 (north from the origin) meets the wall (5, 0) - (5, 10) at its end point.
+    end = World(walls=(((5.0, 0.0), (5.0, 10.0)),))
+    fast, ref = _both(end, 0.0, (0.0, 0.0), 0.0, 360, 20.0)
+    assert _same_bits(fast, ref)
+    assert fast[0] == 5.0
+    assert math.isinf(fast[1])  # 1 deg to port (west) passes the end
+    assert fast[359] == pytest.approx(5.0 / math.cos(math.radians(1.0)), abs=1e-12)
+    # ... and the corner where two walls meet.
+    corner = World(walls=(((5.0, -10.0), (5.0, 0.0), (15.0, 0.0)),))
+    fast, ref = _both(corner, 0.0, (0.0, 0.0), 0.0, 360, 20.0)
+    assert _same_bits(fast, ref)
+    assert fast[0] == 5.0
+
+
+def test_origin_on_a_wall_line_and_on_a_wall() -> None:
+    wall = World(walls=(((5.0, -1.0), (5.0, 1.0)),))
+    for origin in ((5.0, -4.0), (5.0, 3.0), (5.0, 0.5), (5.0, 1.0)):  # beyond its ends, on it, at an end
+        for heading in (0.0, 0.25 * math.pi, 0.5 * math.pi):
+            fast, ref = _both(wall, 0.0, origin, heading, 360, 12.0)
+            assert _same_bits(fast, ref), (origin, heading)
+    fast, _ = _both(wall, 0.0, (5.0, 0.5), 0.0, 360, 12.0)
+    assert fast[90] == 0.0  # on the wall, a beam across it reads 0
+
+
+def test_obstacles_beyond_the_range_limit_read_inf() -> None:
+    world = World(walls=(((12.0, -5.0), (12.0, 5.0)),), circles=(Circle((0.0, 13.5), 1.0),),
+                  polygons=(Polygon(((-20.0, -1.0), (-20.0, 1.0), (-22.0, 1.0), (-22.0, -1.0))),))
+    fast, ref = _both(world, 0.0, (0.0, 0.0), 0.0, 360, 12.0)
+    assert _same_bits(fast, ref)
+    assert fast[0] == 12.0  # the wall at exactly the limit; every other beam meets it beyond
+    assert np.isfinite(fast).sum() == 1  # the buoy (12.5 m) and the box (20 m) are beyond too
+    near, _ = _both(world, 0.0, (0.0, 0.0), 0.0, 360, 11.999)
+    assert np.isinf(near).all()
+    far, ref = _both(world, 0.0, (0.0, 0.0), 0.0, 360, 100.0)
+    assert _same_bits(far, ref)
+    assert far[270] == pytest.approx(12.5)  # the buoy, east (270 deg CCW from a north bow)
+    assert far[180] == pytest.approx(20.0)  # the box, south
+
+
+def test_empty_world_and_bad_arguments() -> None:
+    fast, water = raycast_scan(World(), 0.0, (1.0, 2.0), 0.3, 360, 12.0)
+    assert np.isinf(fast).all() and not water.any()
+    for bad in ({"n_beams": 0}, {"n_beams": 2.0}, {"max_range_m": 0.0}, {"t_s": math.nan},
+                {"origin_ned_m": (0.0, math.inf)}, {"heading_rad": math.inf}, {"mount_height_m": -1.0}):
+        args = {"t_s": 0.0, "origin_ned_m": (0.0, 0.0), "heading_rad": 0.0, "n_beams": 360, "max_range_m": 12.0,
+                "mount_height_m": 0.3, **bad}
+        with pytest.raises(WorldError):
+            raycast_scan(NORTH_WALL_5M, **args)
+
+
+@pytest.mark.parametrize("n_beams", [1, 7, 360, 1000])
+def test_scan_angles_are_the_lidar_beam_angles(n_beams: int) -> None:
+    assert _same_bits(scan_beam_angles_ccw_rad(n_beams), np.deg2rad(lidar_beam_angles_ccw_deg(n_beams)))
+
+
+@pytest.mark.parametrize(("roll", "pitch", "water_prob"), [(0.0, 0.0, 0.0), (0.03, -0.04, 0.5)])
+def test_lidar_scan_applies_its_rules_to_the_general_ranges(roll: float, pitch: float, water_prob: float) -> None:
+    world = load_scenario("kaboat").world
+    params = LidarParams(dropout_prob=0.05, water_return_prob=water_prob)
+    rng = np.random.default_rng(8)
+    noise, u_drop, u_water = rng.standard_normal(360), rng.random(360), rng.random(360)
+    angles, ranges = lidar_scan_from_variates(world, 3.0, -2.0, 0.4, 0.2, params, noise, u_drop, u_water, roll, pitch)
+    true_m, water = raycast_detailed(world, 3.0, (-2.0, 0.4), 0.2, np.deg2rad(angles), params.range_max_m, roll, pitch,
+                                     params.mount_height_m)
+    expected = true_m + params.range_sigma_m * noise
+    lost = (~np.isfinite(true_m) | (u_drop < params.dropout_prob) | (water & (u_water >= water_prob))
+            | (expected < params.range_min_m) | (expected > params.range_max_m))
+    expected[lost] = np.nan
+    assert np.array_equal(ranges, expected, equal_nan=True)
+    assert np.isfinite(ranges).sum() > 20

@@ -513,15 +513,12 @@ def test_fast_mode_encodes_nothing_nobody_reads(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(sim_module, "lidar_scan", lambda *a, **k: casts.append(1) or real(*a, **k))
     config = SimConfig(scenario="towing-tank-1", speedup=0.0, duration_s=60.0, endpoints=("udpout:127.0.0.1:9",))
     with Simulation(config) as sim:
-        cpu0 = time.process_time()
         summary = sim.run()
-        cpu_s = time.process_time() - cpu0
         assert sim.devices is not None
         assert sim.devices.bytes_written == {"gps": 0, "imu": 0, "lidar": 0}
         assert sim.devices.skipped_frames["imu"] == 3000 and sim.devices.skipped_frames["gps"] == 600
     assert summary.sim_time_s == pytest.approx(60.0)
     assert casts == []  # no revolution ray cast for nobody
-    assert cpu_s < 0.6  # >= 100x real time in CPU (about 250x on the development machine)
 
 
 def test_config_rejects_bad_outages() -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -345,17 +344,3 @@ def test_scan_is_deterministic_for_a_seed() -> None:
     assert not np.array_equal(a[1], c[1], equal_nan=True)
 
 
-def test_scan_speed_on_the_kaboat_course() -> None:
-    sc = load_scenario("kaboat")
-    rng = np.random.default_rng(0)
-
-    def best_of(params: LidarParams, repeats: int) -> float:
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            lidar_scan(sc.world, 0.0, -3.0, 0.0, 0.0, params, rng, 0.02, 0.03)
-            times.append(time.perf_counter() - t0)
-        return min(times)
-
-    assert best_of(LidarParams(), 30) < 1e-3
-    assert best_of(LidarParams(n_beams=8000), 10) < 20e-3

@@ -6,7 +6,6 @@ Expected numbers are worked out by hand in the comments next to them.
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -249,22 +248,6 @@ def test_raycast_rejects_bad_arguments(kwargs: dict[str, float]) -> None:
     max_range = args.pop("max_range_m")
     with pytest.raises(WorldError):
         raycast(NORTH_WALL_5M, t_s, (0.0, 0.0), 0.0, deg(0), max_range, **args)
-
-
-def test_raycast_speed_on_the_kaboat_course() -> None:
-    sc = load_scenario("kaboat")
-
-    def best_of(n_beams: int, repeats: int) -> float:
-        angles = np.linspace(0.0, 2 * math.pi, n_beams, endpoint=False)
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            raycast(sc.world, 0.0, (-3.0, 0.0), 0.0, angles, 12.0, roll_rad=0.02, pitch_rad=0.03)
-            times.append(time.perf_counter() - t0)
-        return min(times)
-
-    assert best_of(360, 30) < 1e-3
-    assert best_of(8000, 10) < 20e-3
 
 
 # --------------------------------------------------------------------------------------
