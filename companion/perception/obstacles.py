@@ -365,7 +365,11 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     # A run starts at a return whose previous beam has none or differs by more than η2.
     starts = np.empty(idx.size, dtype=bool)
     starts[0] = True
-    np.greater(np.abs(rv[1:] - rv[:-1]), eta2, out=starts[1:])
+    jump = np.empty(idx.size)  # |range step| from the previous return (kept for the split below)
+    jump[0] = 0.0
+    np.subtract(rv[1:], rv[:-1], out=jump[1:])
+    np.abs(jump, out=jump)
+    np.greater(jump[1:], eta2, out=starts[1:])
     starts[1:] |= (idx[1:] - idx[:-1]) != 1
     shift = 0
     if geo.full_circle and abs(float(r[0]) - float(r[-1])) <= eta2:  # a run wraps through the ends
@@ -377,6 +381,7 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
             r = np.concatenate((r[shift:], r[:shift]))
             idx = np.concatenate((idx[j:] - shift, idx[:j] + (n - shift)))
             rv = np.concatenate((rv[j:], rv[:j]))
+            jump = None  # the steps changed with the order
             starts = np.concatenate((starts[j:], starts[:j]))
             starts[idx.size - j] = False  # the last and the first beam are one run
     first, counts, means, maxdev = _segment_stats(rv, starts)
@@ -385,9 +390,12 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     if params.split_spread_failures and failing_runs.any():
         # Cut failing runs where the range has drifted by η2 since the piece began:
         # total variation below η2 keeps every range within ±η2 of the piece's mean.
-        step = np.empty(idx.size)
-        step[0] = 0.0
-        np.abs(rv[1:] - rv[:-1], out=step[1:])
+        if jump is None:
+            step = np.empty(idx.size)
+            step[0] = 0.0
+            np.abs(rv[1:] - rv[:-1], out=step[1:])
+        else:
+            step = jump
         step[starts] = 0.0
         travel = np.cumsum(step)
         travel -= np.repeat(travel[first], counts)

@@ -10,6 +10,7 @@ A waypoint is reached inside a 2.5 m radius, about twice the boat's length (Foss
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -98,20 +99,57 @@ def fence_points_ccw(polygon_ned_m: tuple[tuple[float, float], ...], north_m: fl
     """
     if not polygon_ned_m:
         return np.empty(0), np.empty(0)
-    pts = []
+    try:
+        edges = _fence_edges(polygon_ned_m, spacing_m)
+    except TypeError:  # vertices given as lists: not hashable, so not cached
+        edges = _fence_edges.__wrapped__(polygon_ned_m, spacing_m)
+    if len(edges) == 1:
+        pn, pe = edges[0][1], edges[0][2]
+    else:
+        # Edges whose segment lies beyond reach hold no point within it (a margin covers
+        # the rounding of the sampled points); the others keep their order.
+        near_edges = [(pn, pe) for seg, pn, pe in edges
+                      if _segment_distance_m(seg, north_m, east_m) <= reach_m + 1e-6]
+        if not near_edges:
+            return np.empty(0), np.empty(0)
+        if len(near_edges) == 1:
+            pn, pe = near_edges[0]
+        else:
+            pn = np.concatenate([e[0] for e in near_edges])
+            pe = np.concatenate([e[1] for e in near_edges])
+    dn, de = pn - north_m, pe - east_m
+    rng = np.hypot(dn, de)
+    near = rng <= reach_m
+    bearing = np.degrees(np.arctan2(de[near], dn[near]))  # clockwise from north
+    return (-(bearing - heading_deg) + 180.0) % 360.0 - 180.0, rng[near]
+
+
+def _segment_distance_m(seg: tuple[float, float, float, float], north_m: float, east_m: float) -> float:
+    """Distance from a point to the segment (n1, e1)-(n2, e2)."""
+    n1, e1, n2, e2 = seg
+    dn, de = n2 - n1, e2 - e1
+    length2 = dn * dn + de * de
+    u = 0.0 if length2 == 0.0 else min(1.0, max(0.0, ((north_m - n1) * dn + (east_m - e1) * de) / length2))
+    return math.hypot(north_m - (n1 + u * dn), east_m - (e1 + u * de))
+
+
+@functools.lru_cache(maxsize=16)
+def _fence_edges(polygon_ned_m: tuple[tuple[float, float], ...], spacing_m: float
+                 ) -> tuple[tuple[tuple[float, float, float, float], np.ndarray, np.ndarray], ...]:
+    """Each edge of the polygon: its end points and its samples every ``spacing_m``
+    (north and east, read-only), computed once per polygon."""
+    out = []
     n = len(polygon_ned_m)
     for i in range(n):
         (n1, e1), (n2, e2) = polygon_ned_m[i], polygon_ned_m[(i + 1) % n]
         length = math.hypot(n2 - n1, e2 - e1)
         k = max(2, int(math.ceil(length / spacing_m)) + 1)
         u = np.linspace(0.0, 1.0, k)
-        pts.append(np.column_stack((n1 + u * (n2 - n1), e1 + u * (e2 - e1))))
-    p = np.concatenate(pts)
-    dn, de = p[:, 0] - north_m, p[:, 1] - east_m
-    rng = np.hypot(dn, de)
-    near = rng <= reach_m
-    bearing = np.degrees(np.arctan2(de[near], dn[near]))  # clockwise from north
-    return (-(bearing - heading_deg) + 180.0) % 360.0 - 180.0, rng[near]
+        pn, pe = n1 + u * (n2 - n1), e1 + u * (e2 - e1)
+        pn.setflags(write=False)
+        pe.setflags(write=False)
+        out.append(((float(n1), float(e1), float(n2), float(e2)), pn, pe))
+    return tuple(out)
 
 
 def distance_m(north_m: float, east_m: float, target_north_m: float, target_east_m: float) -> float:

@@ -253,14 +253,17 @@ def safety_zones(recognition: Recognition, detection_range_m: float) -> tuple[tu
         free = (nxt - last - 1) % n  # the last gap wraps round to the first obstacle
         end = ang[nxt]
         end[-1] += 360.0
-        st = ang[last].tolist()
-        en = end.tolist()
-        edge_st = rec.ranges_m[last].tolist()
-        edge_en = rec.ranges_m[nxt].tolist()
-        return tuple(
-            SafetyZone(st[j], en[j], dist[j], dist[(j + 1) % m], edge_st[j], edge_en[j])
-            for j in (free > 0).nonzero()[0].tolist()
-        ), in_range
+        zone_j = (free > 0).nonzero()[0]  # zone j lies between obstacles j and j + 1
+        if zone_j.size < m:
+            last, nxt, end = last[zone_j], nxt[zone_j], end[zone_j]
+        if m == 1:
+            d_st = d_en = dist * zone_j.size
+        else:
+            d_st = dist_a[zone_j].tolist() if zone_j.size < m else dist
+            d_en = dist_a[zone_j + 1 - m].tolist()  # obstacle (j + 1) % m
+        rr = rec.ranges_m
+        return tuple(map(SafetyZone, ang[last].tolist(), end.tolist(), d_st, d_en, rr[last].tolist(),
+                         rr[nxt].tolist())), in_range
     zones: list[SafetyZone] = []
     f, l = first.tolist(), last.tolist()
     rr = rec.ranges_m
@@ -402,15 +405,15 @@ def _swept_intervals(phi: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front
     r = np.maximum(ranges_m, 1e-9)
     inv_r = 1.0 / r
     rows, k = w.shape[0], r.size
-    beta = w * inv_r  # (L, K); 90° when r <= w
-    np.minimum(beta, 1.0, out=beta)
+    # One array for both angles: rows 0..L-1 hold β (90° when r <= w), rows L..2L-1 hold
+    # γ (0° when r <= front).
+    ang = np.concatenate((w, front)) * inv_r
+    np.minimum(ang, 1.0, out=ang)
+    beta, gamma = ang[:rows], ang[rows:]
     np.arcsin(beta, out=beta)
-    beta *= _DEG
-    beta += spread_deg
-    gamma = front * inv_r  # 0° when r <= front
-    np.minimum(gamma, 1.0, out=gamma)
     np.arccos(gamma, out=gamma)
-    gamma *= _DEG
+    ang *= _DEG
+    beta += spread_deg
     if spread_deg:
         gamma -= spread_deg
         np.maximum(gamma, 0.0, out=gamma)
@@ -475,10 +478,14 @@ def _rasterise(lo_deg: np.ndarray, hi_deg: np.ndarray, valid: np.ndarray, inv_st
                offsets: np.ndarray) -> np.ndarray:
     """:func:`rasterise_free` with the grid's constants given (``offsets``: :func:`_row_offsets`)."""
     rows = lo_deg.shape[0]
-    k0 = lo_deg * inv_step
+    size = rows * (2 * m + 1)
+    # Interval starts (first half) and stops (second half), as bins of the flat count array.
+    at = np.empty((2,) + lo_deg.shape)
+    k0, stop = at[0], at[1]
+    np.multiply(lo_deg, inv_step, out=k0)
     k0 -= 0.5
     np.ceil(k0, out=k0)  # the first grid sector the interval reaches
-    stop = hi_deg * inv_step
+    np.multiply(hi_deg, inv_step, out=stop)
     stop += 0.5
     np.floor(stop, out=stop)  # the last one
     stop -= k0
@@ -492,14 +499,19 @@ def _rasterise(lo_deg: np.ndarray, hi_deg: np.ndarray, valid: np.ndarray, inv_st
     k0 -= wrap
     k0 += offsets
     stop += k0
-    size = rows * (2 * m + 1)
-    marks = np.bincount(k0.astype(np.intp).ravel(), minlength=size)
-    marks -= np.bincount(stop.astype(np.intp).ravel(), minlength=size)
-    # Every interval starts and stops in its own row: each row's marks sum to zero, so
-    # one running sum over all rows counts the intervals over each grid sector.
-    count = marks.cumsum().reshape(rows, 2 * m + 1)
-    free = count[:, :m]
-    free += count[:, m:2 * m]
+    stop += size
+    both = np.bincount(at.astype(np.intp).ravel(), minlength=2 * size)
+    marks = both[:size]
+    marks -= both[size:]
+    # Every interval starts and stops in its own row, within its first 2·m bins (k0 < m,
+    # the span at most m): with the rows' halves A and B, count(k) + count(k + m) =
+    # cumsum(A + B)(k) + ΣA, and each row of A + B sums to zero, so one running sum over
+    # all rows serves.
+    per_row = marks.reshape(rows, 2 * m + 1)
+    first = per_row[:, :m]
+    folded = first + per_row[:, m:2 * m]
+    free = folded.ravel().cumsum().reshape(rows, m)
+    free += first.sum(axis=1)[:, None]
     return free == 0
 
 
@@ -529,54 +541,53 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
     near = (r * r <= reach2_m2).nonzero()[0]
     rows, n_pts, n_near = w.shape[0], r.size, near.size
     j = n_pts + n_near  # columns: the points ahead, then the near points behind
-    beta = np.empty((rows, j))
-    gamma = np.empty((rows, j))
-    ok = np.empty((rows, j), dtype=bool)
-    k_all = np.empty(j)
-    b, g = beta[:, :n_pts], gamma[:, :n_pts]
-    np.multiply(w, inv_r, out=b)
-    np.minimum(b, 1.0, out=b)
-    np.arcsin(b, out=b)
-    b *= _DEG
-    b += spread_deg
-    np.multiply(front, inv_r, out=g)
-    np.minimum(g, 1.0, out=g)
-    np.arccos(g, out=g)
-    g *= _DEG
+    # One array for both angles: rows 0..L-1 hold β, rows L..2L-1 hold γ; the near
+    # points' columns repeat theirs (the same β; γ is replaced below).
+    if n_near:
+        inv_r = np.concatenate((inv_r, inv_r[near]))
+    ang = np.concatenate((w, front)) * inv_r
+    np.minimum(ang, 1.0, out=ang)
+    beta, gamma = ang[:rows], ang[rows:]
+    np.arcsin(beta, out=beta)
+    np.arccos(gamma, out=gamma)
+    ang *= _DEG
+    beta += spread_deg
     if spread_deg:
-        g -= spread_deg
-        np.maximum(g, 0.0, out=g)
+        gamma -= spread_deg
+        np.maximum(gamma, 0.0, out=gamma)
+    k_all = np.empty(j)
     np.remainder(k, m, out=k_all[:n_pts], casting="unsafe")
     if n_near:  # behind the hull: about φ + 180°, from acos(back/r) to β
         lower = np.degrees(np.arccos(np.minimum(1.0, back / r[near])))
         lower -= spread_deg
         np.maximum(lower, 0.0, out=lower)
-        beta[:, n_pts:] = b[:, near]
         gamma[:, n_pts:] = lower
         k_all[n_pts:] = k_all[near]
         k_all[n_pts:] += m // 2
         k_all[n_pts:] %= m
-    np.less_equal(gamma, beta, out=ok)
-    big = beta * inv
-    big += 0.5
-    np.floor(big, out=big)  # B
-    small = gamma
-    small *= inv
-    small -= 0.5
-    np.ceil(small, out=small)  # G
-    lo = np.empty((rows, 2, j))
-    np.subtract(k_all + (m + 0.0), big, out=lo[:, 0])  # k - B, one turn up
-    np.add(k_all, small, out=lo[:, 1])  # k + G
+    ok = gamma <= beta
+    ang *= inv
+    beta += 0.5
+    np.floor(beta, out=beta)  # B
+    gamma -= 0.5
+    np.ceil(gamma, out=gamma)  # G
+    # Interval starts (two per point and row) and, after them, their ends.
+    marks_at = np.empty((2, rows, 2, j))
+    lo = marks_at[0]
+    np.subtract(k_all + (m + 0.0), beta, out=lo[:, 0])  # k - B, one turn up
+    np.add(k_all, gamma, out=lo[:, 1])  # k + G
     lo += offsets3[:, :, None]
-    span = big
-    span -= small
+    span = beta
+    span -= gamma
     np.minimum(span, m - 1, out=span)
     span += 1.0
     span *= ok
-    hi = lo + span[:, None, :]
     size = rows * (3 * m + 1)
-    marks = np.bincount(lo.astype(np.intp).ravel(), minlength=size)
-    marks -= np.bincount(hi.astype(np.intp).ravel(), minlength=size)
+    np.add(lo, span[:, None, :], out=marks_at[1])
+    marks_at[1] += size
+    both = np.bincount(marks_at.astype(np.intp).ravel(), minlength=2 * size)
+    marks = both[:size]
+    marks -= both[size:]
     # Fold the three turns before the running sum: with the rows' thirds A, B, C,
     # count(k) + count(k + m) + count(k + 2m) = cumsum(A + B + C)(k) + 2·ΣA + ΣB.
     per_row = marks.reshape(rows, 3 * m + 1)
@@ -640,6 +651,7 @@ class _OursTables(NamedTuple):
     reach_const_m: float  # the parts of the point reach that do not depend on the goal
     binary_step: bool  # the step is a power of two (grid headings k·step are exact)
     offsets3: np.ndarray  # for _free_on_grid
+    level_cost: np.ndarray  # (levels + 1,): level_penalty_deg per level short of the strongest, by level; inf last (level -1)
 
 
 _OURS_CACHE: dict[tuple[int, float, float], tuple[ZoneParams, _OursTables]] = {}
@@ -669,7 +681,8 @@ def _ours_tables(zp: ZoneParams, half_l: float, half_w: float) -> _OursTables:
     tables = _OursTables(margins, looks, pad, widths, fronts, back, float((back * back + widths * widths).max()), m,
                          _row_offsets(pad.size, m), grid, turn_cost,
                          max(zp.slow_clearance_m + half_l + half_w, half_l + zp.stop_gap_m + zp.ttc_s * CRUISE_SPEED_M_S),
-                         math.frexp(step)[0] == 0.5 and m % 2 == 0, _row_offsets3(pad.size, m))
+                         math.frexp(step)[0] == 0.5 and m % 2 == 0, _row_offsets3(pad.size, m),
+                         np.append(zp.level_penalty_deg * np.arange(zp.margin_levels - 1, -1, -1), np.inf))
     if len(_OURS_CACHE) >= 16:
         _OURS_CACHE.pop(next(iter(_OURS_CACHE)))
     _OURS_CACHE[key] = (zp, tables)
@@ -779,8 +792,7 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
                 k = int(round(exact / step)) % m
                 turn_cost[k] = zp.turn_weight * _angle_apart_one_deg(float(cand[k]), 0.0)
     cost = _angle_apart_deg(cand, target)
-    penalty = (n_levels - 1) - level_of
-    cost += zp.level_penalty_deg * penalty
+    cost += tab.level_cost[level_of]  # the penalty per level short of the strongest; inf at level -1
     if zp.turn_weight:
         cost += turn_cost  # turning costs time and room
     if prefer_ccw_deg is not None:
@@ -788,7 +800,6 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
         switch *= 0.5
         np.minimum(switch, zp.hysteresis_deg, out=switch)
         cost += switch
-    np.copyto(cost, np.inf, where=level_of < 0)
     k = int(np.argmin(cost))
     heading = signed_bearing_ccw(float(cand[k]))
     chosen = None
@@ -818,21 +829,30 @@ def _hull_distances(pa: np.ndarray, pr: np.ndarray, half_l: float, half_w: float
     if trig is None:
         th = pa * (1.0 / _DEG)
         trig = np.cos(th), np.sin(th)
-    x = pr * trig[0]
-    y = pr * trig[1]
-    np.abs(y, out=y)
-    qx = np.abs(x)
-    qx -= half_l
-    qy = y - half_w
-    inside = np.maximum(qx, qy)  # the signed distance to the hull rectangle: hypot of the outside parts ...
-    np.minimum(inside, 0.0, out=inside)  # ... plus the inside part
-    sdf = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
-    sdf += inside
-    corridor = y <= corridor_half_width_m
-    corridor &= x > 0.0
+    xy = np.empty((2, pa.size))
+    np.multiply(pr, trig[0], out=xy[0])
+    np.multiply(pr, trig[1], out=xy[1])
+    q = np.abs(xy)  # |x|, |y|
+    corridor = q[1] <= corridor_half_width_m
+    corridor &= xy[0] > 0.0
+    q -= _hull_half_extents(half_l, half_w)  # qx = |x| - half_l, qy = |y| - half_w
+    qx = q[0]
     corridor &= qx > 0.0
     ahead = float(np.where(corridor, qx, np.inf).min())
+    inside = np.maximum(qx, q[1])  # the signed distance to the hull rectangle: hypot of the outside parts ...
+    np.minimum(inside, 0.0, out=inside)  # ... plus the inside part
+    np.maximum(q, 0.0, out=q)
+    sdf = np.hypot(q[0], q[1])
+    sdf += inside
     return (None if ahead == math.inf else ahead), float(sdf.min())
+
+
+@functools.lru_cache(maxsize=16)
+def _hull_half_extents(half_l: float, half_w: float) -> np.ndarray:
+    """The column (half length, half width), read-only."""
+    col = np.array([[half_l], [half_w]])
+    col.setflags(write=False)
+    return col
 
 
 def _speed_limit_m_s(ahead_m: float | None, clear_now_m: float | None, zp: ZoneParams) -> float | None:
