@@ -219,6 +219,8 @@ class Companion:
         """
         self.heading_deg: float | None = None
         self.yaw_rate_deg_s: float | None = None
+        self.roll_deg: float | None = None  # for the LiDAR's tilt
+        self.pitch_deg: float | None = None
         self.att_new = False
         self.att_arrival = 0.0  # host monotonic time of the newest attitude (latency without a LiDAR)
         self.gps_fix: tuple[float, float, float] | None = None  # (t_s, lat, lon)
@@ -541,6 +543,7 @@ class Companion:
                 return
             self.heading_deg = math.degrees(att.heading_rad) % 360.0
             self.yaw_rate_deg_s = math.degrees(att.yaw_rate_rad_s)
+            self.roll_deg, self.pitch_deg = math.degrees(att.roll_rad), math.degrees(att.pitch_rad)
             self.att_new = True
             self.att_arrival = time.monotonic()
             kf = self._kf_at(att.t_s)
@@ -640,6 +643,8 @@ class Companion:
                 if not math.isfinite(sample.heading_rad):
                     continue
                 self.heading_deg = math.degrees(sample.heading_rad) % 360.0
+                if math.isfinite(sample.roll_rad) and math.isfinite(sample.pitch_rad):
+                    self.roll_deg, self.pitch_deg = math.degrees(sample.roll_rad), math.degrees(sample.pitch_rad)
                 if sample.gyro_frd_rad_s is not None:
                     self.yaw_rate_deg_s = math.degrees(sample.gyro_frd_rad_s[2])
                 self.att_new = True
@@ -672,7 +677,8 @@ class Companion:
         scan = (self.scan_item.angles_ccw_deg, self.scan_item.ranges_m) if self.scan_item is not None else None
         speed = kf.speed_m_s if kf is not None else self.speed_m_s
         inputs = AutopilotInputs(t, pos[0] if pos else None, pos[1] if pos else None, self.heading_deg,
-                                 self.yaw_rate_deg_s, scan, lidar_age, gps_age, speed)
+                                 self.yaw_rate_deg_s, scan, lidar_age, gps_age, speed,
+                                 roll_deg=self.roll_deg, pitch_deg=self.pitch_deg)
         self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
         engaged = self.engagement is not None and self.engagement.engaged
         latency = None
@@ -834,7 +840,7 @@ class Companion:
             tb = int((self.clock.t_s or 0.0) * 1000)
             for name, value in (("DES_HDG", out.desired_heading_deg), ("HDG_ERR", out.heading_error_deg),
                                 ("N0", out.n0_pct), ("ZONE_BRG", out.zone_bearing_deg),
-                                ("MOVING", float(out.moving_obstacles))):
+                                ("MOVING", float(out.moving_obstacles)), ("WATER", float(out.water_returns))):
                 if value is not None:
                     self.link.named_value_float(tb, name, value)
         if self.scan_item is not None and now - self.last_obstacle_wall >= 0.1:

@@ -36,6 +36,7 @@ from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, 
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
+from companion.perception.tilt import drop_water_returns
 from companion.perception.tracking import TrackSet, inject_predicted, moving_tracks, scan_clusters, track_step
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
 from companion.planning.mode import select_heading
@@ -68,6 +69,8 @@ class AutopilotInputs:
     gps_age_s: float | None = None
     speed_m_s: float | None = None  # speed through the water or over ground, for braking
     surge_m_s: float | None = None  # signed speed along the bow (ahead > 0), when known
+    roll_deg: float | None = None  # attitude (starboard down, bow up positive), for the LiDAR's tilt
+    pitch_deg: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +99,7 @@ class AutopilotOutput:
     arrived_at: int | None
     plan: ScanPlan | None = None
     moving_obstacles: int = 0  # tracked obstacles taken as moving at this step
+    water_returns: int = 0  # returns taken out as the water surface (a tilted scan plane)
 
 
 STOP = ThrustCommand(0.0, 0.0)
@@ -165,7 +169,7 @@ def autopilot_step(
     lidar_stale = failsafe.use_lidar and (inputs.lidar_age_s is None or inputs.lidar_age_s > failsafe.lidar_timeout_s)
     plan = None
     tracks = state.tracks
-    n_moving = 0
+    n_moving = n_water = 0
     if failsafe.use_lidar and not lidar_stale and inputs.scan is not None:
         goal = None
         if goal_heading is not None:
@@ -177,6 +181,10 @@ def autopilot_step(
         if mission.keep_in_ned_m and zp.planner == "ours":
             fence = fence_points_ccw(mission.keep_in_ned_m, here[0], here[1], inputs.heading_deg, FENCE_REACH_M)
         ranges = inputs.scan[1]
+        if params.lidar_tilt.enabled and inputs.roll_deg is not None and inputs.pitch_deg is not None:
+            # a tilted scan plane: returns where a dipping beam meets the water are no obstacles
+            ranges, n_water = drop_water_returns(inputs.scan[0], ranges, math.radians(inputs.roll_deg),
+                                                 math.radians(inputs.pitch_deg), params.lidar_tilt)
         tp = params.tracking
         if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
             clusters = scan_clusters(inputs.scan[0], ranges, here[0], here[1], inputs.heading_deg,
@@ -200,7 +208,7 @@ def autopilot_step(
             n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
             thrust = mix_thrust(n0, 0.0, params.thrust.limits)
         out = AutopilotOutput("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
-                              progress.index, None, guide.arrived_at, plan, n_moving)
+                              progress.index, None, guide.arrived_at, plan, n_moving, n_water)
         return AutopilotState(progress, PidState(), None, leg_start, done_t, tracks), out
 
     pid_state, pid_out = heading_pid_step(
@@ -241,5 +249,5 @@ def autopilot_step(
         n = 0.0
     thrust = mix_thrust(n0, n, params.thrust.limits)
     out = AutopilotOutput(mode, thrust, decision.desired_heading_deg, pid_out.error_deg, n0, n, pid_out, nearest,
-                          zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan, n_moving)
+                          zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan, n_moving, n_water)
     return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start, None, tracks), out

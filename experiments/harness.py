@@ -31,7 +31,7 @@ from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
 from companion.planning.guidance import Mission, Waypoint
 from companion.types import FailsafeParams
-from sitl.boat_model import BoatParams, BoatState, boat_steps
+from sitl.boat_model import BoatParams, BoatState, WaveParams, boat_steps, wave_attitude
 from sitl.sensors import (
     GPS_NORMALS_PER_FIX,
     IMU_NORMALS_PER_SAMPLE,
@@ -107,8 +107,13 @@ def run_scenario(
     boat: BoatParams | None = None,
     record: bool = True,
     observer: Callable[[float, BoatState, AutopilotInputs, AutopilotOutput], None] | None = None,
+    waves: WaveParams | None = None,
 ) -> RunResult:
     """Run the companion's autopilot on a scenario until the mission ends or time runs out.
+
+    ``waves``, when given, rolls and pitches the hull (:func:`sitl.boat_model.wave_attitude`,
+    held over each 0.1 s block): the LiDAR's scan plane tilts with it and the AHRS reports
+    it to the autopilot.
 
     ``observer``, when given, is called after every control step with the time, the true
     boat state, the autopilot's inputs and its output (with the plan), for diagnosis.
@@ -142,6 +147,7 @@ def run_scenario(
     scan = None
     scan_t = None
     heading_meas = yaw_rate_meas = None
+    roll_meas = pitch_meas = 0.0
     max_err = 0.0
     reached = False
     done_t = math.inf
@@ -154,6 +160,9 @@ def run_scenario(
     while k0 < steps:
         # One block: the physics steps up to the next scan, with the commands held.
         n_block = min(LIDAR_EVERY, steps - k0)
+        roll = pitch = 0.0
+        if waves is not None:
+            roll, pitch = wave_attitude((k0 + n_block) * PHYSICS_DT_S, waves)
         prev_n, prev_e = state.north_m, state.east_m
         state, track = boat_steps(state, cmd_port, cmd_stbd, boat, PHYSICS_DT_S, n_block, sample_every=IMU_EVERY)
         ts = [(k0 + i) * PHYSICS_DT_S for i in range(1, n_block + 1)]
@@ -170,7 +179,7 @@ def run_scenario(
         n_norm = IMU_NORMALS_PER_SAMPLE * n_imu + ((GPS_NORMALS_PER_FIX + n_beams) if full else 0)
         normals = rng.standard_normal(n_norm)
         imu_w = normals[: IMU_NORMALS_PER_SAMPLE * n_imu].tolist()
-        imu_state, imu = imu_measure_series(imu_state, imu_params, imu_dt_s, imu_w, 0.0, 0.0,
+        imu_state, imu = imu_measure_series(imu_state, imu_params, imu_dt_s, imu_w, roll, pitch,
                                             track.heading_rad[IMU_EVERY - 1 :: IMU_EVERY], track.yaw_rate_rad_s,
                                             track.surge_accel_m_s2, track.sway_accel_m_s2)
         for i in range(n_imu):
@@ -195,7 +204,10 @@ def run_scenario(
                 kf.update_heading(t, heading_meas)
         uniforms = rng.random(2 * n_beams)
         scan = lidar_scan_from_variates(sc.world, t, state.north_m, state.east_m, state.heading_rad, lidar,
-                                        normals[o + GPS_NORMALS_PER_FIX :], uniforms[:n_beams], uniforms[n_beams:])
+                                        normals[o + GPS_NORMALS_PER_FIX :], uniforms[:n_beams], uniforms[n_beams:],
+                                        roll, pitch)
+        if n_imu:
+            roll_meas, pitch_meas = imu.roll_rad[-1], imu.pitch_rad[-1]
         scan_t = t
         if heading_meas is None or pos_raw is None:
             continue
@@ -213,7 +225,8 @@ def run_scenario(
             speed = est.speed_m_s
             surge = est.vel_north_m_s * math.cos(heading_meas) + est.vel_east_m_s * math.sin(heading_meas)
         inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),
-                                 scan, t - scan_t, t - gps_t, speed, surge)
+                                 scan, t - scan_t, t - gps_t, speed, surge,
+                                 math.degrees(roll_meas), math.degrees(pitch_meas))
         ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
         cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
         if observer is not None:
@@ -258,8 +271,8 @@ def with_planner(params: CompanionParams, planner: str) -> CompanionParams:
     is dropped, a dropout is a gap: ``split_spread_failures = False``,
     ``fill_gap_beams = 0``) and n0 set by the distance to the nearest obstacle, with no
     slow-down for the heading error (``n0_distance = "nearest"``,
-    ``turn_slowdown_deg = 0``), and no moving-obstacle tracking (the paper's static world:
-    ``tracking.enabled = False``).  Everything else -- estimation, the heading PID, the
+    ``turn_slowdown_deg = 0``), no moving-obstacle tracking (the paper's static world:
+    ``tracking.enabled = False``) and no tilt compensation (``lidar_tilt.enabled = False``).  Everything else -- estimation, the heading PID, the
     n0 schedule's numbers -- is shared, so the two are compared on the same boat.
     ``"ours"`` only sets ``planner = "ours"``.
     """
@@ -267,7 +280,8 @@ def with_planner(params: CompanionParams, planner: str) -> CompanionParams:
         return replace(params, safety_zone=replace(params.safety_zone, planner="paper"),
                        obstacles=replace(params.obstacles, fill_gap_beams=0, split_spread_failures=False),
                        thrust=replace(params.thrust, n0_distance="nearest", turn_slowdown_deg=0.0),
-                       tracking=replace(params.tracking, enabled=False))
+                       tracking=replace(params.tracking, enabled=False),
+                       lidar_tilt=replace(params.lidar_tilt, enabled=False))
     if planner != "ours":
         raise ValueError(f"planner must be 'paper' or 'ours', got {planner!r}")
     return replace(params, safety_zone=replace(params.safety_zone, planner="ours"))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
@@ -28,6 +29,7 @@ from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import NoReturn
 
+from sitl.boat_model import WaveParams
 from sitl.mavlink_server import load_signing_key, validate_endpoint
 from sitl.serial_devices import DEVICE_NAMES
 from sitl.sim import Outage, OutageError, SimConfig, Simulation
@@ -75,6 +77,28 @@ def _outage(text: str) -> Outage:
         return Outage.parse(text)
     except OutageError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _waves(text: str) -> WaveParams:
+    parts = text.split(":")
+    try:
+        amp = float(parts[0])
+        period = float(parts[1]) if len(parts) > 1 else 2.5
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected DEG[:PERIOD_S], got {text!r}") from None
+    if len(parts) > 2 or not (math.isfinite(amp) and 0.0 <= amp < 45.0) or not (math.isfinite(period) and period > 0.0):
+        raise argparse.ArgumentTypeError(f"expected DEG in [0, 45) and PERIOD_S > 0, got {text!r}")
+    return WaveParams(roll_amplitude_deg=amp, pitch_amplitude_deg=amp, period_s=period)
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be within [0, 1], got {text}")
+    return value
 
 
 def _serial_list(text: str) -> tuple[str, ...]:
@@ -130,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="serial devices to emulate: comma list of gps,imu,lidar, or none (default all)",
     )
+    p.add_argument("--waves", type=_waves, default=None, metavar="DEG[:PERIOD_S]",
+                   help="roll and pitch the hull by DEG in waves of PERIOD_S (default 2.5 s); the LiDAR's plane tilts")
+    p.add_argument("--water-returns", type=_probability, default=0.0, metavar="P",
+                   help="probability that a LiDAR beam meeting the water returns (a choppy surface; default 0)")
     p.add_argument("--gps-fix-delay", type=_nonneg_float, default=1.0, metavar="S", help="time to first GPS fix (default 1)")
     p.add_argument(
         "--no-mission",
@@ -173,6 +201,8 @@ def _config(args: argparse.Namespace) -> SimConfig:
         gps_link=args.gps_link,
         imu_link=args.imu_link,
         lidar_beams=args.lidar_beams,
+        lidar_water_returns=args.water_returns,
+        **({"waves": args.waves} if args.waves is not None else {}),
         gps_fix_delay_s=args.gps_fix_delay,
         preload_mission=not args.no_mission,
         gps_outages=tuple(args.gps_outage),

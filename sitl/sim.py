@@ -269,6 +269,7 @@ class SimConfig:
     gps_link: str | None = None
     imu_link: str | None = None
     lidar_beams: int = 360
+    lidar_water_returns: float = 0.0  # probability that a beam meeting the water returns (a choppy surface)
     boat: BoatParams = field(default_factory=BoatParams)
     waves: WaveParams = field(default_factory=WaveParams)
     gps_noise: GpsNoiseParams | None = None
@@ -373,7 +374,7 @@ class Simulation:
         self._rng_gps, self._rng_imu, self._rng_lidar = root.spawn(3)
         self._gps_state = gps_stationary_state(self.gps_noise, self._rng_gps)
         self._imu_state = ImuState()
-        self._lidar = LidarParams(n_beams=config.lidar_beams)
+        self._lidar = LidarParams(n_beams=config.lidar_beams, water_return_prob=config.lidar_water_returns)
         self._gps_every = _Every(self.gps_noise.period_s, config.dt_s)
         self._imu_every = _Every(0.02, config.dt_s)
         self._lidar_every = _Every(0.1, config.dt_s)

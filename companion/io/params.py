@@ -25,6 +25,7 @@ from companion.control.mixer import BaseThrustSchedule, SpeedTable, ThrustLimits
 from companion.control.pid import HeadingGains
 from companion.estimation.lpf import GpsFilterParams
 from companion.perception.obstacles import ObstacleParams
+from companion.perception.tilt import TiltParams
 from companion.perception.tracking import TrackingParams
 from companion.planning.guidance import GuidanceParams
 from companion.planning.safety_zone import ZoneParams
@@ -75,6 +76,7 @@ class CompanionParams:
     obstacles: ObstacleParams = ObstacleParams()
     safety_zone: ZoneParams = ZoneParams()
     tracking: TrackingParams = TrackingParams()
+    lidar_tilt: TiltParams = TiltParams()
     thrust: ThrustParams = ThrustParams()
     speed_table: SpeedTable = SpeedTable()
     estimation: EstimationParams = EstimationParams()
@@ -148,6 +150,12 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "slow_clearance_m": Spec("float", 0.0, 10.0, gcs_name="ZONE_SLOW_CLR_M"),
         "stop_clearance_m": Spec("float", 0.0, 10.0, gcs_name="ZONE_STOP_CLR_M"),
         "min_speed_m_s": Spec("float", 0.0, 5.0),
+    },
+    "lidar_tilt": {
+        "enabled": Spec("bool", gcs_name="TILT_ENABLE"),
+        "mount_height_m": Spec("float", 0.01, 10.0, gcs_name="TILT_LIDAR_H_M"),
+        "water_margin": Spec("float", 0.0, 0.99, gcs_name="TILT_WATER_MARG"),
+        "min_dip_deg": Spec("float", 0.0, 45.0),
     },
     "tracking": {
         "enabled": Spec("bool", gcs_name="TRK_ENABLE"),

@@ -1,0 +1,81 @@
+"""A tilted scan plane: the water returns it makes, found from the boat's attitude.
+
+The paper's second named limit: roll and pitch tilt a 2D LiDAR's scan plane and spoil
+detection.  A scan centre ``h`` above the water, rolled by φ (starboard down positive)
+and pitched by θ (bow up positive), sends the beam at α (counter-clockwise from the bow;
+in FRD the direction ``(cos α, −sin α, 0)``) down at
+
+    s(α) = −sin θ · cos α − cos θ · sin φ · sin α        (the sine of its dip)
+
+— the z component of the body direction turned by roll and pitch into the level frame,
+as the flight controller's ATTITUDE gives them.  A beam that dips (s > 0) meets the
+water ``h / s`` along it.  A choppy surface sends some of those beams back: an arc of
+"obstacles" at 2-4 m ahead when the bow dips 5-8°, which a planner that trusts every
+return steers away from and slows for.  Here, with no clock and no I/O:
+
+- :func:`beam_dip_sin` gives s(α) for a scan;
+- :func:`drop_water_returns` takes out every return at or beyond the water range of its
+  beam, less a tolerance for the attitude's error (``water_margin``, a fraction of that
+  range) — nothing solid can be seen past the water, and a return there is the water
+  itself — and puts the others on the level (a return ``r`` along a beam that dips by
+  s lies ``r·√(1 − s²)`` away over the water).
+
+A beam that rises (s < 0) passes over low obstacles beyond ``(H − h) / −s`` for an
+obstacle of height H: that is not corrected here (nothing in one scan says what it
+missed) and is measured in ``experiments/tilt.py``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class TiltParamsError(ValueError):
+    """A tilt parameter out of its range."""
+
+
+@dataclass(frozen=True, slots=True)
+class TiltParams:
+    """Tilt compensation of the scan (ours: the paper has none)."""
+
+    enabled: bool = True
+    mount_height_m: float = 0.3
+    water_margin: float = 0.25
+    min_dip_deg: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mount_height_m) and self.mount_height_m > 0.0):
+            raise TiltParamsError(f"mount_height_m must be > 0, got {self.mount_height_m}")
+        if not (math.isfinite(self.water_margin) and 0.0 <= self.water_margin < 1.0):
+            raise TiltParamsError(f"water_margin must be within [0, 1), got {self.water_margin}")
+        if not (math.isfinite(self.min_dip_deg) and 0.0 <= self.min_dip_deg < 90.0):
+            raise TiltParamsError(f"min_dip_deg must be within [0, 90), got {self.min_dip_deg}")
+
+
+def beam_dip_sin(angles_ccw_deg: np.ndarray, roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """The sine of each beam's dip below the horizontal (positive: toward the water)."""
+    a = np.radians(np.asarray(angles_ccw_deg, dtype=float))
+    return -math.sin(pitch_rad) * np.cos(a) - math.cos(pitch_rad) * math.sin(roll_rad) * np.sin(a)
+
+
+def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float,
+                       params: TiltParams = TiltParams()) -> tuple[np.ndarray, int]:
+    """The scan's ranges with water returns taken out (NaN: no return), put on the level.
+
+    Returns the new ranges and how many returns were taken as water.  With the attitude
+    level within ``min_dip_deg`` on every beam, the input array itself and 0.
+    """
+    r = np.asarray(ranges_m, dtype=float)
+    s = beam_dip_sin(angles_ccw_deg, roll_rad, pitch_rad)
+    if float(np.abs(s).max(initial=0.0)) < math.sin(math.radians(params.min_dip_deg)):
+        return ranges_m, 0
+    out = r * np.sqrt(np.maximum(0.0, 1.0 - s * s))
+    dips = s > math.sin(math.radians(params.min_dip_deg))
+    water_m = np.full(r.shape, np.inf)
+    water_m[dips] = params.mount_height_m / s[dips]
+    with np.errstate(invalid="ignore"):
+        water = np.isfinite(r) & (r > 0.0) & (r >= (1.0 - params.water_margin) * water_m)
+    out[water] = np.nan
+    return out, int(water.sum())
