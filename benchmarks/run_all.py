@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks import in_process, mavlink_loop, planner  # noqa: E402
 
-#: Issue 5's goals: key -> (comparison, value, unit).
+#: The goals on a 2-core machine: key -> (comparison, value, unit).
 GOALS: dict[str, tuple[str, float, str]] = {
     "loop_latency_ms.p99": ("<=", 5.0, "ms"),
     "fast_time_factor.in_process": (">=", 500.0, "x"),

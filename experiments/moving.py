@@ -23,7 +23,6 @@ campaign's, and per speed band (``by_speed``) the collision rates.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import math
 import sys
 import time
@@ -35,7 +34,7 @@ import numpy as np
 
 from companion.io.params import CompanionParams, load_params
 from experiments.harness import run_scenario, with_planner
-from experiments.navigation import ExperimentError, ProgressBar, _executor, draw_world, scenario_result, summarise
+from experiments.navigation import ExperimentError, draw_world, run_tasks, scenario_result, summarise
 from sitl.world import Circle, Scenario, World, load_scenario
 
 CONFIGS = ("paper", "ours_static", "ours")
@@ -109,16 +108,8 @@ def moving_obstacles(n: int = 60, seed: int = 0, workers: int | None = None, max
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ExperimentError(f"n must be a positive integer, got {n!r}")
     tasks = [EncounterTask(seed, i, c, max_time_s, params) for i in range(n) for c in CONFIGS]
-    bar = ProgressBar(len(tasks), progress)
     t0 = time.monotonic()
-    executor, close = _executor(workers, None)
-    results: list[dict[str, Any]] = []
-    try:
-        for future in concurrent.futures.as_completed([executor.submit(run_encounter, t) for t in tasks]):
-            results.append(future.result())
-            bar.update()
-    finally:
-        close()
+    results = run_tasks(run_encounter, tasks, workers, None, progress)
     results.sort(key=lambda r: (r["index"], CONFIGS.index(r["config"])))
     if runs is not None:
         runs.extend(results)

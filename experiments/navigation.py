@@ -495,6 +495,22 @@ def _executor(workers: int | None, scheduler: str | None) -> tuple[concurrent.fu
     return executor, close
 
 
+def run_tasks(fn: Callable[[Any], dict[str, Any]], tasks: list[Any], workers: int | None = None,
+              scheduler: str | None = None, progress: TextIO | None = sys.stderr) -> list[dict[str, Any]]:
+    """``fn(task)`` for every task, on a process pool of ``workers`` (default: all cores) or
+    on the Dask cluster at ``scheduler``; results in the order they finish, with a progress bar."""
+    bar = ProgressBar(len(tasks), progress)
+    executor, close = _executor(workers, scheduler)
+    results: list[dict[str, Any]] = []
+    try:
+        for future in concurrent.futures.as_completed([executor.submit(fn, task) for task in tasks]):
+            results.append(future.result())
+            bar.update()
+    finally:
+        close()
+    return results
+
+
 def campaign(
     n: int,
     seed: int = 0,
@@ -542,17 +558,8 @@ def campaign(
         if planner not in PLANNERS:
             raise ExperimentError(f"planner must be one of {PLANNERS}, got {planner!r}")
     tasks = [CampaignTask(seed, i, planner, max_time_s, params) for i in range(n) for planner in planners]
-    bar = ProgressBar(len(tasks), progress)
     t0 = time.monotonic()
-    executor, close = _executor(workers, scheduler)
-    results: list[dict[str, Any]] = []
-    try:
-        futures = [executor.submit(run_campaign_task, task) for task in tasks]
-        for future in concurrent.futures.as_completed(futures):
-            results.append(future.result())
-            bar.update()
-    finally:
-        close()
+    results = run_tasks(run_campaign_task, tasks, workers, scheduler, progress)
     results.sort(key=lambda r: (r["index"], r["planner"]))
     if runs is not None:
         runs.extend(results)

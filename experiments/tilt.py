@@ -23,7 +23,6 @@ reached the goal.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import math
 import sys
 import time
@@ -35,7 +34,7 @@ import numpy as np
 
 from companion.io.params import CompanionParams, load_params
 from experiments.harness import run_scenario, with_planner
-from experiments.navigation import ExperimentError, ProgressBar, _executor, scenario_result, summarise
+from experiments.navigation import ExperimentError, run_tasks, scenario_result, summarise
 from sitl.boat_model import WaveParams
 from sitl.sensors import LidarParams
 from sitl.world import load_scenario
@@ -94,16 +93,8 @@ def lidar_tilt(n: int = 10, seed: int = 0, workers: int | None = None, max_time_
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ExperimentError(f"n must be a positive integer, got {n!r}")
     tasks = [TiltTask(seed, i, a, c, max_time_s, params) for a in AMPLITUDES_DEG for i in range(n) for c in CONFIGS]
-    bar = ProgressBar(len(tasks), progress)
     t0 = time.monotonic()
-    executor, close = _executor(workers, None)
-    results: list[dict[str, Any]] = []
-    try:
-        for future in concurrent.futures.as_completed([executor.submit(run_tilt, t) for t in tasks]):
-            results.append(future.result())
-            bar.update()
-    finally:
-        close()
+    results = run_tasks(run_tilt, tasks, workers, None, progress)
     results.sort(key=lambda r: (r["amplitude_deg"], r["index"], CONFIGS.index(r["config"])))
     if runs is not None:
         runs.extend(results)
@@ -149,7 +140,7 @@ def _print(result: dict[str, Any]) -> None:
 
 
 def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
-    """Success rate and mean time to the goal against the wave amplitude."""
+    """The 5th-percentile clearance and the mean time to the goal against the wave amplitude."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,20 +148,21 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
 
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    amps = [a for a in AMPLITUDES_DEG]
+    amps = list(AMPLITUDES_DEG)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     for c, colour, label in (("no_compensation", "tab:red", "every return an obstacle"),
                              ("compensated", "tab:blue", "water returns taken out")):
         rows = [result[f"{a:g}deg"][c] for a in amps]
-        ax1.plot(amps, [100 * r["success_rate"] for r in rows], "o-", color=colour, label=label)
+        ax1.plot(amps, [r["min_clearance_m_p5"] for r in rows], "o-", color=colour,
+                 label=f"{label}; reached: {min(r['success_rate'] for r in rows):.0%} at worst")
         ax2.plot(amps, [r["mean_time_s"] if r["mean_time_s"] is not None else math.nan for r in rows], "o-",
                  color=colour, label=label)
+    ax1.axhline(0.25, color="k", ls=":", lw=1)
     ax1.set_xlabel("roll and pitch amplitude (deg)")
-    ax1.set_ylabel("runs reaching the goal without contact (%)")
-    ax1.set_ylim(-5, 105)
+    ax1.set_ylabel("5th percentile of the runs' min clearance (m)")
     ax2.set_xlabel("roll and pitch amplitude (deg)")
     ax2.set_ylabel("mean time to the goal (s)")
-    ax1.legend()
+    ax1.legend(loc="upper right", fontsize=8)
     fig.suptitle(f"KABOAT course in waves, {result['n']} runs per point", fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=90)

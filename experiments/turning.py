@@ -63,7 +63,7 @@ __all__ = [
 PHYSICS_DT_S = 0.01
 IMU_EVERY = 2  # 50 Hz
 CONTROL_EVERY = 10  # 10 Hz, the paper's loop rate
-#: Goals for the tuned controller (issue 5): at most this overshoot and settling time.
+#: Goals for the tuned controller: at most this overshoot and settling time.
 GOALS: dict[str, float] = {"overshoot_pct": 5.0, "settling_time_s": 5.0}
 FIGURE_KEYS = ("overshoot_pct", "rise_time_s", "settling_time_s")
 

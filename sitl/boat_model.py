@@ -566,6 +566,21 @@ def boat_steps(
     pi = math.pi
     two_pi = _TWO_PI
 
+    def stage(psi_s: float, u_s: float, v_s: float, r_s: float, x_t: float, n_t: float
+              ) -> tuple[float, float, float, float, float]:
+        """boat_step's deriv() at one RK4 stage: d(north, east)/dt and d(u, v, r)/dt."""
+        c = cos(psi_s)
+        s = sin(psi_s)
+        if still_water:
+            ur, vr = u_s, v_s
+        else:
+            ur = u_s - (cur_n * c + cur_e * s)
+            vr = v_s - (-cur_n * s + cur_e * c)
+        return (u_s * c - v_s * s, u_s * s + v_s * c,
+                (x_t + m22 * v_s * r_s - (xu + xuu * abs(ur)) * ur) * inv_m11,
+                (neg_m11 * u_s * r_s - (yv + yvv * abs(vr)) * vr) * inv_m22,
+                (n_t - (nr + nrr * abs(r_s)) * r_s) * inv_m33)
+
     north = state.north_m
     east = state.east_m
     heading = state.heading_rad
@@ -594,69 +609,16 @@ def boat_steps(
             f_stbd = ts * (ahead if ts >= 0.0 else astern)
             x_t = f_port + f_stbd
             n_t = (f_port - f_stbd) * lever_m + dist
-            # k1 .. k4 of boat_step's deriv(), written out (same operations, same order).
-            c = cos(psi)
-            s = sin(psi)
-            if still_water:
-                ur, vr = u, v
-            else:
-                ur = u - (cur_n * c + cur_e * s)
-                vr = v - (-cur_n * s + cur_e * c)
-            k1n = u * c - v * s
-            k1e = u * s + v * c
-            k1u = (x_t + m22 * v * r - (xu + xuu * abs(ur)) * ur) * inv_m11
-            k1v = (neg_m11 * u * r - (yv + yvv * abs(vr)) * vr) * inv_m22
-            k1r = (n_t - (nr + nrr * abs(r)) * r) * inv_m33
+            # k1 .. k4 of boat_step's deriv() (same operations, same order).
+            k1n, k1e, k1u, k1v, k1r = stage(psi, u, v, r, x_t, n_t)
             if vel_n0 is None:
                 vel_n0, vel_e0 = k1n, k1e
-            p2 = psi + half_h * r
-            u2 = u + half_h * k1u
-            v2 = v + half_h * k1v
             r2 = r + half_h * k1r
-            c = cos(p2)
-            s = sin(p2)
-            if still_water:
-                ur, vr = u2, v2
-            else:
-                ur = u2 - (cur_n * c + cur_e * s)
-                vr = v2 - (-cur_n * s + cur_e * c)
-            k2n = u2 * c - v2 * s
-            k2e = u2 * s + v2 * c
-            k2u = (x_t + m22 * v2 * r2 - (xu + xuu * abs(ur)) * ur) * inv_m11
-            k2v = (neg_m11 * u2 * r2 - (yv + yvv * abs(vr)) * vr) * inv_m22
-            k2r = (n_t - (nr + nrr * abs(r2)) * r2) * inv_m33
-            p3 = psi + half_h * r2
-            u3 = u + half_h * k2u
-            v3 = v + half_h * k2v
+            k2n, k2e, k2u, k2v, k2r = stage(psi + half_h * r, u + half_h * k1u, v + half_h * k1v, r2, x_t, n_t)
             r3 = r + half_h * k2r
-            c = cos(p3)
-            s = sin(p3)
-            if still_water:
-                ur, vr = u3, v3
-            else:
-                ur = u3 - (cur_n * c + cur_e * s)
-                vr = v3 - (-cur_n * s + cur_e * c)
-            k3n = u3 * c - v3 * s
-            k3e = u3 * s + v3 * c
-            k3u = (x_t + m22 * v3 * r3 - (xu + xuu * abs(ur)) * ur) * inv_m11
-            k3v = (neg_m11 * u3 * r3 - (yv + yvv * abs(vr)) * vr) * inv_m22
-            k3r = (n_t - (nr + nrr * abs(r3)) * r3) * inv_m33
-            p4 = psi + h * r3
-            u4 = u + h * k3u
-            v4 = v + h * k3v
+            k3n, k3e, k3u, k3v, k3r = stage(psi + half_h * r2, u + half_h * k2u, v + half_h * k2v, r3, x_t, n_t)
             r4 = r + h * k3r
-            c = cos(p4)
-            s = sin(p4)
-            if still_water:
-                ur, vr = u4, v4
-            else:
-                ur = u4 - (cur_n * c + cur_e * s)
-                vr = v4 - (-cur_n * s + cur_e * c)
-            k4n = u4 * c - v4 * s
-            k4e = u4 * s + v4 * c
-            k4u = (x_t + m22 * v4 * r4 - (xu + xuu * abs(ur)) * ur) * inv_m11
-            k4v = (neg_m11 * u4 * r4 - (yv + yvv * abs(vr)) * vr) * inv_m22
-            k4r = (n_t - (nr + nrr * abs(r4)) * r4) * inv_m33
+            k4n, k4e, k4u, k4v, k4r = stage(psi + h * r3, u + h * k3u, v + h * k3v, r4, x_t, n_t)
             north += sixth_h * (k1n + 2.0 * k2n + 2.0 * k3n + k4n)
             east += sixth_h * (k1e + 2.0 * k2e + 2.0 * k3e + k4e)
             psi += sixth_h * (r + 2.0 * r2 + 2.0 * r3 + r4)
