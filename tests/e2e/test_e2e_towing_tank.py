@@ -92,15 +92,17 @@ def test_tank_slows_near_the_boxes(tank: Rig) -> None:
         elif gap > 3.0:
             n0_open.append(fnum(r, "n0_pct"))
     assert len(n0_near) > 10 and len(n0_open) > 10
-    # the boat carries its way: its speed falls while it passes a box, not at its front edge
-    slowest = [min(fnum(r, "surge_m_s") for r in truth_rows if abs(fnum(r, "east_m") - b) < 2.0) for b in BOXES_EAST_M]
-    cruise = statistics.median(fnum(r, "surge_m_s") for r in truth_rows
-                               if BOXES_EAST_M[0] < fnum(r, "east_m") < BOXES_EAST_M[-1]
-                               and min(abs(fnum(r, "east_m") - b) for b in BOXES_EAST_M) > 3.0)
+    # the boat carries its way: its speed falls while it passes a box, not at its front edge.
+    # For the boxes after the first (the boat is still getting under way at the first):
+    # the fastest it goes in the open stretch before a box, against the slowest beside it.
+    def surge(lo_m: float, hi_m: float) -> list[float]:
+        return [fnum(r, "surge_m_s") for r in truth_rows if lo_m < fnum(r, "east_m") < hi_m]
+
+    drops = [max(surge(a + 3.0, b - 3.0)) - min(surge(b - 2.0, b + 2.0)) for a, b in zip(BOXES_EAST_M, BOXES_EAST_M[1:])]
     print(f"towing tank: n0 near boxes {statistics.mean(n0_near):.1f} %, open {statistics.mean(n0_open):.1f} %; "
-          f"slowest passing each box {[round(v, 2) for v in slowest]} m/s, open-stretch median {cruise:.2f} m/s")
+          f"speed lost from the open stretch to beside each box {[round(v, 2) for v in drops]} m/s")
     assert statistics.mean(n0_near) < statistics.mean(n0_open) - 5.0
-    assert statistics.mean(slowest) < cruise - 0.05
+    assert statistics.mean(drops) > 0.05
 
 
 def test_obstacle_distance_reaches_the_gcs(tank: Rig) -> None:
