@@ -34,6 +34,7 @@ import math
 import threading
 import time
 from array import array
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,7 @@ from companion.io.mission_io import GeoMission, MissionFileError, download_missi
 from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
+from companion.perception.tilt import attitude_at
 from companion.planning.guidance import Mission, Waypoint
 from companion.planning.safety_zone import ScanPlan
 from companion.types import FailsafeParams
@@ -69,6 +71,7 @@ logger = logging.getLogger(__name__)
 # the ground station's telemetry is not touched).  0 Hz switches off a default stream the
 # loop does not read, so that it parses only what it uses (GLOBAL_POSITION_INT is the
 # autopilot's EKF output; the companion fuses GPS_RAW_INT itself).
+ATTITUDE_HISTORY = 100  # attitude samples kept (2 s at 50 Hz): a scan's own attitude is looked up in them
 STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     mavlink.MAVLINK_MSG_ID_SCALED_IMU: 50.0,
@@ -221,6 +224,8 @@ class Companion:
         self.yaw_rate_deg_s: float | None = None
         self.roll_deg: float | None = None  # for the LiDAR's tilt
         self.pitch_deg: float | None = None
+        self.attitudes: deque[tuple[float, float, float]] = deque(maxlen=ATTITUDE_HISTORY)  # (t_s, roll, pitch) deg
+        self.scan_attitude: tuple[float, float] | None = None  # (roll, pitch) when the newest scan was measured
         self.att_new = False
         self.att_arrival = 0.0  # host monotonic time of the newest attitude (latency without a LiDAR)
         self.gps_fix: tuple[float, float, float] | None = None  # (t_s, lat, lon)
@@ -544,6 +549,8 @@ class Companion:
             self.heading_deg = math.degrees(att.heading_rad) % 360.0
             self.yaw_rate_deg_s = math.degrees(att.yaw_rate_rad_s)
             self.roll_deg, self.pitch_deg = math.degrees(att.roll_rad), math.degrees(att.pitch_rad)
+            if not self.attitudes or att.t_s > self.attitudes[-1][0]:
+                self.attitudes.append((att.t_s, self.roll_deg, self.pitch_deg))
             self.att_new = True
             self.att_arrival = time.monotonic()
             kf = self._kf_at(att.t_s)
@@ -633,6 +640,8 @@ class Companion:
             item = self.lidar_thread.newest()
             if item is not None:
                 self.scan_t, self.scan_arrival, self.scan_item = t, item.arrival_s, item
+                # the attitude when its beams were measured, not when it was read (tilt.py)
+                self.scan_attitude = attitude_at(self.attitudes, t - self.params.lidar_tilt.scan_delay_s)
                 new_scan = True
         if self.gps_thread is not None and t is not None:
             for _, fix in self.gps_thread.drain():
@@ -645,6 +654,8 @@ class Companion:
                 self.heading_deg = math.degrees(sample.heading_rad) % 360.0
                 if math.isfinite(sample.roll_rad) and math.isfinite(sample.pitch_rad):
                     self.roll_deg, self.pitch_deg = math.degrees(sample.roll_rad), math.degrees(sample.pitch_rad)
+                    if not self.attitudes or t > self.attitudes[-1][0]:
+                        self.attitudes.append((t, self.roll_deg, self.pitch_deg))
                 if sample.gyro_frd_rad_s is not None:
                     self.yaw_rate_deg_s = math.degrees(sample.gyro_frd_rad_s[2])
                 self.att_new = True
@@ -676,9 +687,10 @@ class Companion:
         lidar_age = None if self.scan_t is None else max(0.0, t - self.scan_t)
         scan = (self.scan_item.angles_ccw_deg, self.scan_item.ranges_m) if self.scan_item is not None else None
         speed = kf.speed_m_s if kf is not None else self.speed_m_s
+        roll, pitch = self.scan_attitude if self.scan_attitude is not None else (self.roll_deg, self.pitch_deg)
         inputs = AutopilotInputs(t, pos[0] if pos else None, pos[1] if pos else None, self.heading_deg,
                                  self.yaw_rate_deg_s, scan, lidar_age, gps_age, speed,
-                                 roll_deg=self.roll_deg, pitch_deg=self.pitch_deg)
+                                 roll_deg=roll, pitch_deg=pitch)
         self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
         engaged = self.engagement is not None and self.engagement.engaged
         latency = None

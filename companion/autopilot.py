@@ -32,12 +32,15 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, thrust_for_speed_from_rest_pct
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
-from companion.perception.tilt import drop_water_returns
-from companion.perception.tracking import TrackSet, inject_predicted, moving_tracks, scan_clusters, track_step
+from companion.perception.tilt import drop_water_returns, rising_toward
+from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
+                                          remembered_tracks, scan_clusters, track_step)
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
 from companion.planning.mode import select_heading
 from companion.frames import wrap_180_deg
@@ -181,10 +184,11 @@ def autopilot_step(
         if mission.keep_in_ned_m and zp.planner == "ours":
             fence = fence_points_ccw(mission.keep_in_ned_m, here[0], here[1], inputs.heading_deg, FENCE_REACH_M)
         ranges = inputs.scan[1]
+        tilted = None
         if params.lidar_tilt.enabled and inputs.roll_deg is not None and inputs.pitch_deg is not None:
             # a tilted scan plane: returns where a dipping beam meets the water are no obstacles
-            ranges, n_water = drop_water_returns(inputs.scan[0], ranges, math.radians(inputs.roll_deg),
-                                                 math.radians(inputs.pitch_deg), params.lidar_tilt)
+            tilted = (math.radians(inputs.roll_deg), math.radians(inputs.pitch_deg))
+            ranges, n_water = drop_water_returns(inputs.scan[0], ranges, tilted[0], tilted[1], params.lidar_tilt)
         tp = params.tracking
         if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
             clusters = scan_clusters(inputs.scan[0], ranges, here[0], here[1], inputs.heading_deg,
@@ -192,8 +196,15 @@ def autopilot_step(
             tracks = track_step(tracks, clusters, inputs.t_s, tp)
             moving = moving_tracks(tracks, tp)
             n_moving = len(moving)
+            unseen = remembered_tracks(tracks, inputs.t_s, moving, tp) if tilted is not None else ()
+            if unseen:  # out of view where the tilted plane rises: perhaps passed over, not gone
+                over = rising_toward(np.array([tr.north_m for tr in unseen]), np.array([tr.east_m for tr in unseen]),
+                                     here[0], here[1], inputs.heading_deg, tilted[0], tilted[1], params.lidar_tilt)
+                unseen = tuple(tr for tr, o in zip(unseen, over) if o)
             ranges = inject_predicted(inputs.scan[0], ranges, moving, inputs.t_s, here[0], here[1],
                                       inputs.heading_deg, inputs.speed_m_s, params.obstacles.range_max_m, tp)
+            ranges = inject_remembered(inputs.scan[0], ranges, unseen, inputs.t_s, here[0], here[1],
+                                       inputs.heading_deg, params.obstacles.range_max_m, tp)
         plan = plan_scan(inputs.scan[0], ranges, params.obstacles, zp, goal, prefer,
                          guide.distance_to_waypoint_m, params.boat.length_m, params.boat.width_m, fence)
     zone_bearing = plan.desired_bearing_deg if plan is not None else None

@@ -156,6 +156,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "mount_height_m": Spec("float", 0.01, 10.0, gcs_name="TILT_LIDAR_H_M"),
         "water_margin": Spec("float", 0.0, 0.99, gcs_name="TILT_WATER_MARG"),
         "min_dip_deg": Spec("float", 0.0, 45.0),
+        "scan_delay_s": Spec("float", 0.0, 1.0, gcs_name="TILT_SCAN_DLY_S"),
     },
     "tracking": {
         "enabled": Spec("bool", gcs_name="TRK_ENABLE"),
@@ -175,6 +176,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "sample_s": Spec("float", 0.05, 5.0),
         "margin_m": Spec("float", 0.0, 5.0, gcs_name="TRK_MARGIN_M"),
         "clear_of_boat_m": Spec("float", 0.0, 10.0),
+        "remember_hits": Spec("int", 0, 100),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

@@ -20,13 +20,21 @@ return steers away from and slows for.  Here, with no clock and no I/O:
   itself — and puts the others on the level (a return ``r`` along a beam that dips by
   s lies ``r·√(1 − s²)`` away over the water).
 
+The attitude must be the scan's own: a scan is read some time after its beams were
+measured (an RPLidar's revolution is complete only when the next one begins, about one
+revolution later: ``scan_delay_s``), and in waves of 8° and 2.5 s the attitude moves 2° in
+0.1 s — enough to leave most of the water in.  :func:`attitude_at` interpolates the
+attitude samples at that instant.
+
 A beam that rises (s < 0) passes over low obstacles beyond ``(H − h) / −s`` for an
 obstacle of height H: that is not corrected here (nothing in one scan says what it
 missed) and is measured in ``experiments/tilt.py``.
 """
 from __future__ import annotations
 
+import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +52,7 @@ class TiltParams:
     mount_height_m: float = 0.3
     water_margin: float = 0.25
     min_dip_deg: float = 1.0
+    scan_delay_s: float = 0.1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mount_height_m) and self.mount_height_m > 0.0):
@@ -52,6 +61,8 @@ class TiltParams:
             raise TiltParamsError(f"water_margin must be within [0, 1), got {self.water_margin}")
         if not (math.isfinite(self.min_dip_deg) and 0.0 <= self.min_dip_deg < 90.0):
             raise TiltParamsError(f"min_dip_deg must be within [0, 90), got {self.min_dip_deg}")
+        if not (math.isfinite(self.scan_delay_s) and 0.0 <= self.scan_delay_s <= 1.0):
+            raise TiltParamsError(f"scan_delay_s must be within [0, 1], got {self.scan_delay_s}")
 
 
 def beam_dip_sin(angles_ccw_deg: np.ndarray, roll_rad: float, pitch_rad: float) -> np.ndarray:
@@ -79,3 +90,33 @@ def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_ra
         water = np.isfinite(r) & (r > 0.0) & (r >= (1.0 - params.water_margin) * water_m)
     out[water] = np.nan
     return out, int(water.sum())
+
+
+def attitude_at(samples: Sequence[tuple[float, float, float]], t_s: float) -> tuple[float, float] | None:
+    """(roll, pitch) at ``t_s``, linearly between the samples ``(t_s, roll, pitch)`` around it.
+
+    The samples are in time order; before the first or after the last, the nearest one.
+    None without samples.
+    """
+    n = len(samples)
+    if n == 0:
+        return None
+    i = bisect.bisect_left(samples, t_s, key=lambda s: s[0])
+    if i <= 0:
+        return samples[0][1], samples[0][2]
+    if i >= n:
+        return samples[-1][1], samples[-1][2]
+    (t0, r0, p0), (t1, r1, p1) = samples[i - 1], samples[i]
+    w = 0.0 if t1 <= t0 else (t_s - t0) / (t1 - t0)
+    return r0 + w * (r1 - r0), p0 + w * (p1 - p0)
+
+
+def rising_toward(north_m: np.ndarray, east_m: np.ndarray, boat_north_m: float, boat_east_m: float,
+                  heading_deg: float, roll_rad: float, pitch_rad: float, params: TiltParams = TiltParams()) -> np.ndarray:
+    """Whether the beam toward each NED point rises by more than ``min_dip_deg``: the scan
+    plane may pass over an obstacle there, so that not seeing it says nothing."""
+    from companion.frames import ned_to_scan
+
+    angles, _ = ned_to_scan(np.asarray(north_m, dtype=float), np.asarray(east_m, dtype=float),
+                            boat_north_m, boat_east_m, heading_deg)
+    return beam_dip_sin(angles, roll_rad, pitch_rad) < -math.sin(math.radians(params.min_dip_deg))

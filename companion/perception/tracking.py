@@ -34,8 +34,9 @@ with no clock and no I/O like the other cores:
 """
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -68,6 +69,7 @@ class TrackingParams:
     sample_s: float = 0.25
     margin_m: float = 0.3
     clear_of_boat_m: float = 1.5
+    remember_hits: int = 3
 
     def __post_init__(self) -> None:
         positive = ("cluster_gap_m", "max_extent_m", "gate_m", "accel_sigma_m_s2", "meas_sigma_m",
@@ -80,6 +82,8 @@ class TrackingParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise TrackingParamsError(f"{name} must be >= 0, got {v}")
+        if not 0 <= self.remember_hits <= 100:
+            raise TrackingParamsError(f"remember_hits must be within 0..100, got {self.remember_hits}")
         if not 0 <= self.bridge_beams <= 10:
             raise TrackingParamsError(f"bridge_beams must be within 0..10, got {self.bridge_beams}")
         if self.min_hits < 1:
@@ -368,6 +372,41 @@ def moving_tracks(tracks: TrackSet, params: TrackingParams = TrackingParams()) -
         if math.hypot(vn, ve) >= params.min_speed_m_s:
             out.append(tr._replace(vel_north_m_s=vn, vel_east_m_s=ve))
     return tuple(out)
+
+
+def remembered_tracks(tracks: TrackSet, t_s: float, moving: tuple[Track, ...],
+                      params: TrackingParams = TrackingParams()) -> tuple[Track, ...]:
+    """The tracks not seen in the scan of ``t_s`` that are still kept: obstacles out of view.
+
+    A buoy drops out of a scan for a scan or a few — a rising scan plane passes over it in
+    waves, another buoy hides it, its returns drop out — while it is still there.  Those
+    with at least ``remember_hits`` updates are returned as still (velocity zero) where they
+    were last seen, or, if they are among ``moving``, with their (corrected) velocity, so
+    that :func:`inject_remembered` can put them back into the scan until ``max_age_s``.
+    """
+    if params.remember_hits <= 0:
+        return ()
+    moving_by_id = {tr.track_id: tr for tr in moving}
+    out = []
+    for tr in tracks.tracks:
+        if tr.t_s < t_s and tr.hits >= params.remember_hits:
+            out.append(moving_by_id.get(tr.track_id, tr._replace(vel_north_m_s=0.0, vel_east_m_s=0.0)))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=16)
+def _remembered_params(params: TrackingParams) -> TrackingParams:
+    return replace(params, horizon_s=0.0, margin_m=0.0, clear_of_boat_m=0.0)
+
+
+def inject_remembered(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, remembered: tuple[Track, ...], t_s: float,
+                      north_m: float, east_m: float, heading_deg: float, range_max_m: float,
+                      params: TrackingParams = TrackingParams()) -> np.ndarray:
+    """The scan's ranges with the obstacles out of view put back, each as it was last seen
+    (its radius, where it has got to at ``t_s``): :func:`inject_predicted` with no sweep and
+    no margin.  Without any, the input array itself."""
+    return inject_predicted(angles_ccw_deg, ranges_m, remembered, t_s, north_m, east_m, heading_deg, None,
+                            range_max_m, _remembered_params(params))
 
 
 def inject_predicted(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, moving: tuple[Track, ...], t_s: float,

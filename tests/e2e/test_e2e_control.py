@@ -277,9 +277,10 @@ def test_hold_releases_the_overrides_and_manual_reengages(control: Rig) -> None:
     assert all(m.chan1_raw in (0, 65535) and m.chan3_raw in (0, 65535) for m in between)
     releases = [m for m in sent[:i_rel] if m.get_type() == "RC_CHANNELS_OVERRIDE" and m.chan3_raw == 0]
     assert releases, "no explicit release (0) before the STATUSTEXT"
-    # back in MANUAL: overrides again within a second
-    again = [c3 for t, _, c3 in rc if t_manual <= t <= t_manual + 1.0]
-    assert any(c3 != TRIM_US for c3 in again)
+    # back in MANUAL: overrides again within a second (steering, throttle or both: with a
+    # large heading error the boat turns before it goes, n0 = 0 and the throttle at trim)
+    again = [(c1, c3) for t, c1, c3 in rc if t_manual <= t <= t_manual + 1.0]
+    assert any(c1 != TRIM_US or c3 != TRIM_US for c1, c3 in again), again
 
 
 def test_parameter_out_of_range_is_refused_and_a_valid_one_applied(control: Rig) -> None:

@@ -103,3 +103,30 @@ def test_the_tilt_experiment_reports_each_amplitude_and_config() -> None:
             fig = out[f"{a:g}deg"][c]
             assert fig["runs"] == 1
             assert set(fig) >= {"success_rate", "collision_rate", "timeout_rate", "mean_time_s", "min_clearance_m_p5"}
+
+
+def test_the_attitude_of_a_scan_is_interpolated_at_its_instant() -> None:
+    from companion.perception.tilt import attitude_at
+
+    samples = [(1.00, 2.0, -4.0), (1.02, 3.0, -5.0), (1.04, 5.0, -5.0)]
+    assert attitude_at(samples, 1.01) == pytest.approx((2.5, -4.5))
+    assert attitude_at(samples, 1.03) == pytest.approx((4.0, -5.0))
+    assert attitude_at(samples, 1.02) == pytest.approx((3.0, -5.0))
+    assert attitude_at(samples, 0.5) == (2.0, -4.0)  # before the first: the first
+    assert attitude_at(samples, 9.0) == (5.0, -5.0)  # after the last: the last
+    assert attitude_at([], 1.0) is None
+    with pytest.raises(TiltParamsError, match="scan_delay_s"):
+        TiltParams(scan_delay_s=2.0)
+
+
+def test_rising_beams_are_found_toward_points() -> None:
+    from companion.perception.tilt import rising_toward
+
+    # Bow up 5°, heading north: a point ahead is under a rising beam, one astern under a
+    # dipping one, one abeam under a level one.
+    n = np.array([5.0, -5.0, 0.0])
+    e = np.array([0.0, 0.0, 5.0])
+    assert rising_toward(n, e, 0.0, 0.0, 0.0, 0.0, math.radians(5.0)).tolist() == [True, False, False]
+    # heading east, starboard down 5°: the starboard beam (south) dips, the port one (north) rises
+    assert rising_toward(np.array([5.0, -5.0]), np.array([0.0, 0.0]), 0.0, 0.0, 90.0,
+                         math.radians(5.0), 0.0).tolist() == [True, False]

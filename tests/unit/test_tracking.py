@@ -255,3 +255,24 @@ def test_bad_tracking_params_are_refused() -> None:
         TrackingParams(horizon_s=-1.0)
     with pytest.raises(TrackingParamsError, match="bridge_beams"):
         TrackingParams(bridge_beams=11)
+
+
+def test_unseen_tracks_are_remembered_as_still_and_put_back() -> None:
+    from companion.perception.tracking import inject_remembered, remembered_tracks
+
+    seen_now = _track(1, 0.3, 0.0, hits=5, n=5.0, e=0.0)._replace(t_s=1.0)
+    unseen = _track(2, 0.3, 0.0, hits=5, n=5.0, e=0.0)._replace(t_s=0.8)  # last seen 0.2 s ago
+    young = _track(3, 0.0, 0.0, hits=2)._replace(t_s=0.8)
+    moving = _track(4, 0.0, 0.5, hits=20, n=8.0, e=-1.0)._replace(t_s=0.5)
+    tracks = TrackSet((seen_now, unseen, young, moving), 5)
+    kept = remembered_tracks(tracks, 1.0, (moving,))
+    assert [tr.track_id for tr in kept] == [2, 4]
+    assert (kept[0].vel_north_m_s, kept[0].vel_east_m_s) == (0.0, 0.0)  # a still one stays where it was
+    assert kept[1].vel_east_m_s == 0.5  # a moving one goes on
+    assert remembered_tracks(tracks, 1.0, (), TrackingParams(remember_hits=0)) == ()
+    # put back as it was seen: radius 0.4 m, no margin, no sweep: the bow beam at 5 - 0.4 m
+    r = inject_remembered(ANGLES, np.full(360, np.inf), kept[:1], 1.0, 0.0, 0.0, 0.0, 12.0)
+    assert r[0] == pytest.approx(4.6, abs=1e-9)
+    half = math.degrees(math.asin(0.4 / 5.0))  # 4.6°
+    assert np.isfinite(r[4]) and np.isinf(r[6]) and np.isfinite(r[356]) and np.isinf(r[354])
+    assert half == pytest.approx(4.59, abs=0.01)
