@@ -38,7 +38,7 @@ from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, 
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
-from companion.perception.tilt import drop_water_returns, rising_toward
+from companion.perception.tilt import drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
@@ -197,9 +197,10 @@ def autopilot_step(
             moving = moving_tracks(tracks, tp)
             n_moving = len(moving)
             unseen = remembered_tracks(tracks, inputs.t_s, moving, tp) if tilted is not None else ()
-            if unseen:  # out of view where the tilted plane rises: perhaps passed over, not gone
-                over = rising_toward(np.array([tr.north_m for tr in unseen]), np.array([tr.east_m for tr in unseen]),
-                                     here[0], here[1], inputs.heading_deg, tilted[0], tilted[1], params.lidar_tilt)
+            if unseen:  # out of view where the tilt may hide it: perhaps passed over or taken as water, not gone
+                over = tilt_may_hide(np.array([tr.north_m for tr in unseen]), np.array([tr.east_m for tr in unseen]),
+                                     np.array([tr.radius_m for tr in unseen]), here[0], here[1], inputs.heading_deg,
+                                     tilted[0], tilted[1], params.lidar_tilt)
                 unseen = tuple(tr for tr, o in zip(unseen, over) if o)
             ranges = inject_predicted(inputs.scan[0], ranges, moving, inputs.t_s, here[0], here[1],
                                       inputs.heading_deg, inputs.speed_m_s, params.obstacles.range_max_m, tp)

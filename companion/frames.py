@@ -230,11 +230,14 @@ class LocalNedFrame:
     def to_ned(self, lat_deg, lon_deg):
         """(north_m, east_m) of WGS84 points (scalars or arrays) about the origin."""
         e, n = self.grid.to_grid(lat_deg, lon_deg)
-        de = (np.asarray(e) - self.origin_easting_m) / self.point_scale
-        dn = (np.asarray(n) - self.origin_northing_m) / self.point_scale
-        # Rotate grid axes onto true north: a grid bearing b is a true bearing b + conv.
-        north = dn * self._cos - de * self._sin
-        east = dn * self._sin + de * self._cos
+        # A point the projection cannot take (a latitude beyond ±90°) comes back as inf:
+        # its north and east are then not finite, which callers test, without a warning.
+        with np.errstate(invalid="ignore", over="ignore"):
+            de = (np.asarray(e) - self.origin_easting_m) / self.point_scale
+            dn = (np.asarray(n) - self.origin_northing_m) / self.point_scale
+            # Rotate grid axes onto true north: a grid bearing b is a true bearing b + conv.
+            north = dn * self._cos - de * self._sin
+            east = dn * self._sin + de * self._cos
         if np.ndim(north) == 0:
             return float(north), float(east)
         return north, east

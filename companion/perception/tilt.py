@@ -111,12 +111,23 @@ def attitude_at(samples: Sequence[tuple[float, float, float]], t_s: float) -> tu
     return r0 + w * (r1 - r0), p0 + w * (p1 - p0)
 
 
-def rising_toward(north_m: np.ndarray, east_m: np.ndarray, boat_north_m: float, boat_east_m: float,
-                  heading_deg: float, roll_rad: float, pitch_rad: float, params: TiltParams = TiltParams()) -> np.ndarray:
-    """Whether the beam toward each NED point rises by more than ``min_dip_deg``: the scan
-    plane may pass over an obstacle there, so that not seeing it says nothing."""
+def tilt_may_hide(north_m: np.ndarray, east_m: np.ndarray, radius_m: np.ndarray, boat_north_m: float,
+                  boat_east_m: float, heading_deg: float, roll_rad: float, pitch_rad: float,
+                  params: TiltParams = TiltParams()) -> np.ndarray:
+    """Whether the tilt may hide an obstacle at each NED point (of ``radius_m``).
+
+    Where the beam toward it rises by more than ``min_dip_deg`` the scan plane may pass
+    over it; where it dips, an obstacle whose near side lies beyond ``(1 − water_margin)``
+    of the beam's water range is either behind the water or taken out with it by
+    :func:`drop_water_returns`.  Either way, not seeing it there says nothing.
+    """
     from companion.frames import ned_to_scan
 
-    angles, _ = ned_to_scan(np.asarray(north_m, dtype=float), np.asarray(east_m, dtype=float),
-                            boat_north_m, boat_east_m, heading_deg)
-    return beam_dip_sin(angles, roll_rad, pitch_rad) < -math.sin(math.radians(params.min_dip_deg))
+    angles, dist = ned_to_scan(np.asarray(north_m, dtype=float), np.asarray(east_m, dtype=float),
+                               boat_north_m, boat_east_m, heading_deg)
+    s = beam_dip_sin(angles, roll_rad, pitch_rad)
+    level = math.sin(math.radians(params.min_dip_deg))
+    rising = s < -level
+    dipping = s > level
+    water_m = np.where(dipping, params.mount_height_m / np.where(dipping, s, 1.0), np.inf)
+    return rising | (dipping & (dist - np.asarray(radius_m, dtype=float) >= (1.0 - params.water_margin) * water_m))

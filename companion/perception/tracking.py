@@ -378,7 +378,7 @@ def remembered_tracks(tracks: TrackSet, t_s: float, moving: tuple[Track, ...],
                       params: TrackingParams = TrackingParams()) -> tuple[Track, ...]:
     """The tracks not seen in the scan of ``t_s`` that are still kept: obstacles out of view.
 
-    A buoy drops out of a scan for a scan or a few — a rising scan plane passes over it in
+    A buoy drops out of a scan for a scan or a few — a tilted scan plane passes over it in
     waves, another buoy hides it, its returns drop out — while it is still there.  Those
     with at least ``remember_hits`` updates are returned as still (velocity zero) where they
     were last seen, or, if they are among ``moving``, with their (corrected) velocity, so

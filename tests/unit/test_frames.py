@@ -119,3 +119,16 @@ def test_bad_coordinates_raise(lat, lon):
 def test_bad_projection_name_raises():
     with pytest.raises(GeodesyError, match="projection"):
         LocalNedFrame(35.0, 129.0, projection="mercator")  # type: ignore[arg-type]
+
+
+def test_a_point_off_the_globe_is_not_finite_and_warns_nothing() -> None:
+    import warnings
+
+    from companion.frames import LocalNedFrame
+
+    frame = LocalNedFrame(35.135, 129.145)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for lat in (95.0, float("inf"), float("nan")):
+            n, e = frame.to_ned(lat, 129.0)
+            assert not (math.isfinite(n) and math.isfinite(e))

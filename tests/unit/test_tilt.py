@@ -119,14 +119,17 @@ def test_the_attitude_of_a_scan_is_interpolated_at_its_instant() -> None:
         TiltParams(scan_delay_s=2.0)
 
 
-def test_rising_beams_are_found_toward_points() -> None:
-    from companion.perception.tilt import rising_toward
+def test_where_the_tilt_may_hide_an_obstacle() -> None:
+    from companion.perception.tilt import tilt_may_hide
 
-    # Bow up 5°, heading north: a point ahead is under a rising beam, one astern under a
-    # dipping one, one abeam under a level one.
-    n = np.array([5.0, -5.0, 0.0])
-    e = np.array([0.0, 0.0, 5.0])
-    assert rising_toward(n, e, 0.0, 0.0, 0.0, 0.0, math.radians(5.0)).tolist() == [True, False, False]
-    # heading east, starboard down 5°: the starboard beam (south) dips, the port one (north) rises
-    assert rising_toward(np.array([5.0, -5.0]), np.array([0.0, 0.0]), 0.0, 0.0, 90.0,
-                         math.radians(5.0), 0.0).tolist() == [True, False]
+    # Bow up 5°, heading north: a buoy (0.25 m) ahead is under a rising beam; astern the
+    # beam dips and meets the water at 0.3 / sin 5° = 3.44 m, so a buoy whose near side is
+    # beyond 0.75 × 3.44 = 2.58 m may be hidden (5 m astern) and one at 2 m may not; abeam
+    # the beam is level.
+    n = np.array([5.0, -5.0, -2.25, 0.0])
+    e = np.array([0.0, 0.0, 0.0, 5.0])
+    hide = tilt_may_hide(n, e, np.full(4, 0.25), 0.0, 0.0, 0.0, 0.0, math.radians(5.0))
+    assert hide.tolist() == [True, True, False, False]
+    # heading east, starboard down 5°: the port beam (north) rises
+    assert tilt_may_hide(np.array([5.0]), np.array([0.0]), np.array([0.25]), 0.0, 0.0, 90.0,
+                         math.radians(5.0), 0.0).tolist() == [True]
