@@ -290,6 +290,21 @@ def effective_thrust_pct(cmd_pct: float, params: BoatParams) -> float:
 
 
 
+def _check_step_inputs(dt_s: float, cmd_port_pct: float, cmd_stbd_pct: float, current_ned_m_s: tuple[float, float],
+                       disturbance_yaw_moment_n_m: float) -> tuple[float, float]:
+    """Check a step's inputs (finite; ``dt_s`` > 0); return the current's two components."""
+    _check_finite("dt_s", dt_s)
+    if dt_s <= 0.0:
+        raise BoatModelError(f"dt_s must be > 0, got {dt_s!r}")
+    _check_finite("cmd_port_pct", cmd_port_pct)
+    _check_finite("cmd_stbd_pct", cmd_stbd_pct)
+    current_n_m_s, current_e_m_s = current_ned_m_s
+    _check_finite("current_ned_m_s[0]", current_n_m_s)
+    _check_finite("current_ned_m_s[1]", current_e_m_s)
+    _check_finite("disturbance_yaw_moment_n_m", disturbance_yaw_moment_n_m)
+    return current_n_m_s, current_e_m_s
+
+
 def boat_step(
     state: BoatState,
     cmd_port_pct: float,
@@ -327,15 +342,8 @@ def boat_step(
         If ``dt_s`` is not a finite positive number, or a command, the current or the
         disturbance is not finite.
     """
-    _check_finite("dt_s", dt_s)
-    if dt_s <= 0.0:
-        raise BoatModelError(f"dt_s must be > 0, got {dt_s!r}")
-    _check_finite("cmd_port_pct", cmd_port_pct)
-    _check_finite("cmd_stbd_pct", cmd_stbd_pct)
-    current_n_m_s, current_e_m_s = current_ned_m_s
-    _check_finite("current_ned_m_s[0]", current_n_m_s)
-    _check_finite("current_ned_m_s[1]", current_e_m_s)
-    _check_finite("disturbance_yaw_moment_n_m", disturbance_yaw_moment_n_m)
+    current_n_m_s, current_e_m_s = _check_step_inputs(dt_s, cmd_port_pct, cmd_stbd_pct, current_ned_m_s,
+                                                      disturbance_yaw_moment_n_m)
     dt_s = float(dt_s)
 
     steps = max(1, math.ceil(dt_s / params.max_step_s - 1e-9))
@@ -538,19 +546,11 @@ def boat_steps(
     BoatModelError
         As :func:`boat_step`, or if ``n_steps`` or ``sample_every`` is not an int >= 1.
     """
-    _check_finite("dt_s", dt_s)
-    if dt_s <= 0.0:
-        raise BoatModelError(f"dt_s must be > 0, got {dt_s!r}")
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
         raise BoatModelError(f"n_steps must be an int >= 1, got {n_steps!r}")
     if isinstance(sample_every, bool) or not isinstance(sample_every, int) or sample_every < 1:
         raise BoatModelError(f"sample_every must be an int >= 1, got {sample_every!r}")
-    _check_finite("cmd_port_pct", cmd_port_pct)
-    _check_finite("cmd_stbd_pct", cmd_stbd_pct)
-    cur_n, cur_e = current_ned_m_s
-    _check_finite("current_ned_m_s[0]", cur_n)
-    _check_finite("current_ned_m_s[1]", cur_e)
-    _check_finite("disturbance_yaw_moment_n_m", disturbance_yaw_moment_n_m)
+    cur_n, cur_e = _check_step_inputs(dt_s, cmd_port_pct, cmd_stbd_pct, current_ned_m_s, disturbance_yaw_moment_n_m)
     dt_s = float(dt_s)
     cur_n = float(cur_n)
     cur_e = float(cur_e)
