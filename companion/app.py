@@ -741,7 +741,9 @@ class Companion:
             self._say("Boxed in: no safety zone, stopped", warn)
         elif mode == "done":
             self._say("Mission complete: stopped")
-        elif prev_mode in ("no-gps", "lidar-stale", "blocked"):
+        elif mode == "back-out":
+            self._say("Dead end: backing out", warn)
+        elif prev_mode in ("no-gps", "lidar-stale", "blocked", "back-out"):
             self._say(f"Resumed: {mode}")
 
     def _send_command(self, cmd: ActuationCommand) -> None:

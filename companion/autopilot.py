@@ -13,7 +13,10 @@ Failsafes decided here, from data (a stale sensor is data):
   neutral (stop);
 - mission complete → brake astern while the boat still goes ahead (when its speed is
   known; for at most ``BRAKE_MAX_S``), then both thrusters neutral; the last waypoint is approached at reduced n0;
-- obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held.
+- obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held;
+- a dead end (standing still for ``STUCK_S``, aligned with a heading whose way is shut, so
+  that the speed limit keeps n0 at 0) → back out astern (``back-out``) for ``BACK_OUT_S``
+  with the heading held, if the scan shows nothing near astern; then plan again.
 
 Beyond the paper, n0 shrinks with the heading error (``thrust.turn_slowdown_deg``): the
 boat turns before it goes, instead of sweeping wide at cruise speed.  With the planner
@@ -84,11 +87,13 @@ class AutopilotState:
     leg_start_ned_m: tuple[float, float] | None = None  # where the current leg began (line of sight)
     done_t_s: float | None = None  # when the mission completed (braking is limited in time)
     tracks: TrackSet = TrackSet()  # moving-obstacle tracking (companion.perception.tracking)
+    stuck_since_s: float | None = None  # since when the boat has stood still with no way ahead
+    backing_until_s: float | None = None  # backing out of a dead end until this time
 
 
 @dataclass(frozen=True, slots=True)
 class AutopilotOutput:
-    mode: str  # waypoint, avoid, blocked, done, no-gps, lidar-stale
+    mode: str  # waypoint, avoid, blocked, back-out, done, no-gps, lidar-stale
     thrust: ThrustCommand
     desired_heading_deg: float | None
     heading_error_deg: float | None
@@ -117,6 +122,13 @@ TURN_AFTER_STOP_DEG = 45.0  # a heading error beyond this at more than TURN_SPEE
 TURN_SPEED_M_S = 0.4  # ... with the way ahead free for the stopping distance: brake straight first
 BRAKE_DECEL_M_S2 = 0.7  # what braking astern achieves, conservatively (about 0.9 m/s^2 at -40 %)
 OVERSPEED_M_S = 0.2  # faster than the planner's speed limit by more than this: brake (speed estimates are noisy)
+STUCK_S = 8.0  # standing still this long, aligned with a heading whose way is shut: a dead end ...
+STUCK_SPEED_M_S = 0.25  # (the estimate of a boat at rest reads 0.1-0.15 m/s)
+STUCK_ERROR_DEG = 20.0
+BACK_OUT_S = 3.0  # ... back out astern this long (about half a metre) at BACK_OUT_PCT, then plan again
+BACK_OUT_PCT = -25.0
+BACK_OUT_FREE_M = 1.5  # only if nothing is nearer than this astern (the stern is 0.6 m behind the scan centre)
+BACK_OUT_SECTOR_DEG = 30.0  # half-width of the sector astern that must be free
 
 
 def ahead_speed_m_s(inputs: AutopilotInputs) -> float | None:
@@ -259,7 +271,39 @@ def autopilot_step(
     n = pid_out.output_pct
     if mode == "blocked" or hold_heading:
         n = 0.0
+    # A dead end: the chosen heading's way is shut (the speed limit holds the boat at rest),
+    # the boat is aligned with it and has not moved for STUCK_S.  Waiting will not open it:
+    # back out astern for BACK_OUT_S, heading held, if the way astern is free; then plan again.
+    stuck_since, backing_until = state.stuck_since_s, state.backing_until_s
+    t = inputs.t_s
+    if backing_until is not None and t < backing_until and _astern_free(inputs, params.obstacles.range_min_m):
+        mode, n0 = "back-out", BACK_OUT_PCT
+        stuck_since = None
+    else:
+        backing_until = None
+        speed = inputs.speed_m_s
+        if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed is not None and speed < STUCK_SPEED_M_S
+                and abs(pid_out.error_deg) < STUCK_ERROR_DEG):
+            stuck_since = t if stuck_since is None else stuck_since
+            if t - stuck_since >= STUCK_S and _astern_free(inputs, params.obstacles.range_min_m):
+                backing_until, stuck_since = t + BACK_OUT_S, None
+                mode, n0 = "back-out", BACK_OUT_PCT
+        else:
+            stuck_since = None
     thrust = mix_thrust(n0, n, params.thrust.limits)
     out = AutopilotOutput(mode, thrust, decision.desired_heading_deg, pid_out.error_deg, n0, n, pid_out, nearest,
                           zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan, n_moving, n_water)
-    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start, None, tracks), out
+    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start, None, tracks, stuck_since,
+                          backing_until), out
+
+
+def _astern_free(inputs: AutopilotInputs, range_min_m: float) -> bool:
+    """Nothing nearer than BACK_OUT_FREE_M within BACK_OUT_SECTOR_DEG of the stern in the scan."""
+    if inputs.scan is None:
+        return False
+    angles = np.asarray(inputs.scan[0], dtype=float)
+    ranges = np.asarray(inputs.scan[1], dtype=float)
+    astern = np.abs((angles - 180.0 + 180.0) % 360.0 - 180.0) <= BACK_OUT_SECTOR_DEG
+    with np.errstate(invalid="ignore"):
+        near = astern & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < BACK_OUT_FREE_M)
+    return not bool(near.any())
