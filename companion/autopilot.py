@@ -201,6 +201,8 @@ def autopilot_step(
             # a tilted scan plane: returns where a dipping beam meets the water are no obstacles
             tilted = (math.radians(inputs.roll_deg), math.radians(inputs.pitch_deg))
             ranges, n_water = drop_water_returns(inputs.scan[0], ranges, tilted[0], tilted[1], params.lidar_tilt)
+            if abs(math.sin(tilted[0])) + abs(math.sin(tilted[1])) < math.sin(math.radians(params.lidar_tilt.min_dip_deg)):
+                tilted = None  # level enough on every beam: nothing is hidden by the tilt
         tp = params.tracking
         if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
             clusters = scan_clusters(inputs.scan[0], ranges, here[0], here[1], inputs.heading_deg,

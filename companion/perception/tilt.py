@@ -78,12 +78,16 @@ def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_ra
     Returns the new ranges and how many returns were taken as water.  With the attitude
     level within ``min_dip_deg`` on every beam, the input array itself and 0.
     """
+    level = math.sin(math.radians(params.min_dip_deg))
+    # |s| <= |sin θ| + |sin φ| on every beam: a level enough attitude needs no arrays
+    if abs(math.sin(pitch_rad)) + abs(math.sin(roll_rad)) < level:
+        return ranges_m, 0
     r = np.asarray(ranges_m, dtype=float)
     s = beam_dip_sin(angles_ccw_deg, roll_rad, pitch_rad)
-    if float(np.abs(s).max(initial=0.0)) < math.sin(math.radians(params.min_dip_deg)):
+    if float(np.abs(s).max(initial=0.0)) < level:
         return ranges_m, 0
     out = r * np.sqrt(np.maximum(0.0, 1.0 - s * s))
-    dips = s > math.sin(math.radians(params.min_dip_deg))
+    dips = s > level
     water_m = np.full(r.shape, np.inf)
     water_m[dips] = params.mount_height_m / s[dips]
     with np.errstate(invalid="ignore"):
