@@ -27,8 +27,11 @@ revolution later: ``scan_delay_s``), and in waves of 8° and 2.5 s the attitude 
 attitude samples at that instant.
 
 A beam that rises (s < 0) passes over low obstacles beyond ``(H − h) / −s`` for an
-obstacle of height H: that is not corrected here (nothing in one scan says what it
-missed) and is measured in ``experiments/tilt.py``.
+obstacle of height H, and nothing in one scan says what it missed.  :func:`tilt_may_hide`
+tells where the tilt may hide an obstacle — under a rising beam, or beyond the kept part
+of a dipping one — so that the autopilot can put back the buoys it tracked there in
+earlier scans (``companion.perception.tracking.remembered_tracks``).  The effect is
+measured in ``experiments/tilt.py``.
 """
 from __future__ import annotations
 
