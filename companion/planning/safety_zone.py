@@ -397,16 +397,12 @@ def swept_hull_blocked_deg(
                             np.asarray(fronts_m, dtype=float)[:, None], back, reach2_m2, spread_deg)
 
 
-def _swept_intervals(phi: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.ndarray, back: np.ndarray,
-                     reach2_m2: float, spread_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`swept_hull_blocked_deg` on prepared arguments (``w``, ``front``: columns
-    (L, 1); ``back``: (L, 1) or (1, 1) when the same for all rows; ``reach2_m2``: the
-    largest ``back² + w²``)."""
-    r = np.maximum(ranges_m, 1e-9)
-    inv_r = 1.0 / r
-    rows, k = w.shape[0], r.size
-    # One array for both angles: rows 0..L-1 hold β (90° when r <= w), rows L..2L-1 hold
-    # γ (0° when r <= front).
+def _edge_angles_deg(w: np.ndarray, front: np.ndarray, inv_r: np.ndarray, spread_deg: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """β = asin(min(1, w/r)) + spread and γ = max(0, acos(min(1, front/r)) − spread), degrees,
+    rows × points (``w``, ``front``: columns (L, 1); ``inv_r``: 1/r per point), in one array:
+    returns it (2L rows) and its two halves β, γ (views)."""
+    rows = w.shape[0]
     ang = np.concatenate((w, front)) * inv_r
     np.minimum(ang, 1.0, out=ang)
     beta, gamma = ang[:rows], ang[rows:]
@@ -417,6 +413,19 @@ def _swept_intervals(phi: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front
     if spread_deg:
         gamma -= spread_deg
         np.maximum(gamma, 0.0, out=gamma)
+    return ang, beta, gamma
+
+
+def _swept_intervals(phi: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.ndarray, back: np.ndarray,
+                     reach2_m2: float, spread_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`swept_hull_blocked_deg` on prepared arguments (``w``, ``front``: columns
+    (L, 1); ``back``: (L, 1) or (1, 1) when the same for all rows; ``reach2_m2``: the
+    largest ``back² + w²``)."""
+    r = np.maximum(ranges_m, 1e-9)
+    inv_r = 1.0 / r
+    rows, k = w.shape[0], r.size
+    # β is 90° when r <= w, γ 0° when r <= front.
+    _, beta, gamma = _edge_angles_deg(w, front, inv_r, spread_deg)
     near = (r * r <= reach2_m2).nonzero()[0]
     n_near = near.size
     j = 2 * k + 2 * n_near
@@ -545,16 +554,7 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
     # points' columns repeat theirs (the same β; γ is replaced below).
     if n_near:
         inv_r = np.concatenate((inv_r, inv_r[near]))
-    ang = np.concatenate((w, front)) * inv_r
-    np.minimum(ang, 1.0, out=ang)
-    beta, gamma = ang[:rows], ang[rows:]
-    np.arcsin(beta, out=beta)
-    np.arccos(gamma, out=gamma)
-    ang *= _DEG
-    beta += spread_deg
-    if spread_deg:
-        gamma -= spread_deg
-        np.maximum(gamma, 0.0, out=gamma)
+    ang, beta, gamma = _edge_angles_deg(w, front, inv_r, spread_deg)
     k_all = np.empty(j)
     np.remainder(k, m, out=k_all[:n_pts], casting="unsafe")
     if n_near:  # behind the hull: about φ + 180°, from acos(back/r) to β
