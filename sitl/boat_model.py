@@ -342,101 +342,8 @@ def boat_step(
         If ``dt_s`` is not a finite positive number, or a command, the current or the
         disturbance is not finite.
     """
-    current_n_m_s, current_e_m_s = _check_step_inputs(dt_s, cmd_port_pct, cmd_stbd_pct, current_ned_m_s,
-                                                      disturbance_yaw_moment_n_m)
-    dt_s = float(dt_s)
-
-    steps = max(1, math.ceil(dt_s / params.max_step_s - 1e-9))
-    h = dt_s / steps
-    half_h = 0.5 * h
-    sixth_h = h / 6.0
-
-    target_port = effective_thrust_pct(float(cmd_port_pct), params)
-    target_stbd = effective_thrust_pct(float(cmd_stbd_pct), params)
-    tau = params.thruster_time_constant_s
-    keep = math.exp(-h / tau) if tau > 0.0 else 0.0
-
-    m11 = params.surge_mass_kg
-    m22 = params.sway_mass_kg
-    inv_m11 = 1.0 / m11
-    inv_m22 = 1.0 / m22
-    inv_m33 = 1.0 / params.yaw_total_inertia_kg_m2
-    xu = params.surge_linear_drag_n_s_m
-    xuu = params.surge_quadratic_drag_n_s2_m2
-    yv = params.sway_linear_drag_n_s_m
-    yvv = params.sway_quadratic_drag_n_s2_m2
-    nr = params.yaw_linear_drag_n_m_s_rad
-    nrr = params.yaw_quadratic_drag_n_m_s2_rad2
-    ahead_n_per_pct = params.max_thrust_n / 100.0
-    astern_n_per_pct = ahead_n_per_pct * params.reverse_thrust_ratio
-    lever_m = params.thruster_half_spacing_m
-    cur_n = float(current_n_m_s)
-    cur_e = float(current_e_m_s)
-    dist = float(disturbance_yaw_moment_n_m)
-
-    def deriv(psi: float, u: float, v: float, r: float, x_t: float, n_t: float) -> tuple[float, ...]:
-        c = math.cos(psi)
-        s = math.sin(psi)
-        ur = u - (cur_n * c + cur_e * s)
-        vr = v - (-cur_n * s + cur_e * c)
-        du = (x_t + m22 * v * r - (xu + xuu * abs(ur)) * ur) * inv_m11
-        dv = (-m11 * u * r - (yv + yvv * abs(vr)) * vr) * inv_m22
-        dr = (n_t - (nr + nrr * abs(r)) * r) * inv_m33
-        return (u * c - v * s, u * s + v * c, r, du, dv, dr)
-
-    north = state.north_m
-    east = state.east_m
-    psi = state.heading_rad
-    u = state.surge_m_s
-    v = state.sway_m_s
-    r = state.yaw_rate_rad_s
-    tp = state.thrust_port_pct
-    ts = state.thrust_stbd_pct
-    c0 = math.cos(psi)
-    s0 = math.sin(psi)
-    vel_n0 = u * c0 - v * s0
-    vel_e0 = u * s0 + v * c0
-    psi0 = psi
-
-    for _ in range(steps):
-        tp = target_port + (tp - target_port) * keep
-        ts = target_stbd + (ts - target_stbd) * keep
-        f_port = tp * (ahead_n_per_pct if tp >= 0.0 else astern_n_per_pct)
-        f_stbd = ts * (ahead_n_per_pct if ts >= 0.0 else astern_n_per_pct)
-        x_t = f_port + f_stbd
-        n_t = (f_port - f_stbd) * lever_m + dist
-
-        k1 = deriv(psi, u, v, r, x_t, n_t)
-        k2 = deriv(psi + half_h * k1[2], u + half_h * k1[3], v + half_h * k1[4], r + half_h * k1[5], x_t, n_t)
-        k3 = deriv(psi + half_h * k2[2], u + half_h * k2[3], v + half_h * k2[4], r + half_h * k2[5], x_t, n_t)
-        k4 = deriv(psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5], x_t, n_t)
-        north += sixth_h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        east += sixth_h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        psi += sixth_h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        u += sixth_h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-        v += sixth_h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-        r += sixth_h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
-
-    # Mean inertial acceleration over the step, in body axes at the mid-step heading.
-    c1 = math.cos(psi)
-    s1 = math.sin(psi)
-    acc_n = (u * c1 - v * s1 - vel_n0) / dt_s
-    acc_e = (u * s1 + v * c1 - vel_e0) / dt_s
-    psi_mid = 0.5 * (psi0 + psi)
-    cm = math.cos(psi_mid)
-    sm = math.sin(psi_mid)
-    return BoatState(
-        north_m=north,
-        east_m=east,
-        heading_rad=wrap_pi(psi),
-        surge_m_s=u,
-        sway_m_s=v,
-        yaw_rate_rad_s=r,
-        surge_accel_m_s2=acc_n * cm + acc_e * sm,
-        sway_accel_m_s2=-acc_n * sm + acc_e * cm,
-        thrust_port_pct=tp,
-        thrust_stbd_pct=ts,
-    )
+    return boat_steps(state, cmd_port_pct, cmd_stbd_pct, params, dt_s, 1, current_ned_m_s,
+                      disturbance_yaw_moment_n_m)[0]
 
 
 class BoatTrack(NamedTuple):
@@ -507,12 +414,11 @@ def boat_steps(
 ) -> tuple[BoatState, BoatTrack]:
     """``n_steps`` calls of :func:`boat_step` with the same commands, in one call.
 
-    The arithmetic is that of :func:`boat_step`, operation for operation (the heading is
-    wrapped after every step, as it is when each step starts from the returned state), so
-    the states are the same numbers; only the Python overhead of the separate calls is
-    saved.  With no current, the water-relative velocity is the velocity over ground
-    itself, which differs from subtracting a zero current at most in the sign of an
-    exact zero.
+    :func:`boat_step` is this with one step.  The heading is wrapped after every step, as
+    it is when each step starts from the returned state, so ``n`` steps here are the same
+    numbers as ``n`` calls of :func:`boat_step`; only the Python overhead of the separate
+    calls is saved.  With no current, the water-relative velocity is the velocity over
+    ground itself.
 
     Parameters
     ----------
@@ -522,7 +428,7 @@ def boat_steps(
         Thrust commands held over all the steps, percent (see :func:`boat_step`).
     params : BoatParams
     dt_s : float
-        Length of each step, s (> 0); cut into sub-steps as :func:`boat_step` does.
+        Length of each step, s (> 0); cut into sub-steps of at most ``params.max_step_s``.
     n_steps : int
         Number of steps (>= 1).
     current_ned_m_s : (float, float)
@@ -568,7 +474,7 @@ def boat_steps(
 
     def stage(psi_s: float, u_s: float, v_s: float, r_s: float, x_t: float, n_t: float
               ) -> tuple[float, float, float, float, float]:
-        """boat_step's deriv() at one RK4 stage: d(north, east)/dt and d(u, v, r)/dt."""
+        """The model's derivatives at one RK4 stage: d(north, east)/dt and d(u, v, r)/dt."""
         c = cos(psi_s)
         s = sin(psi_s)
         if still_water:
@@ -609,7 +515,7 @@ def boat_steps(
             f_stbd = ts * (ahead if ts >= 0.0 else astern)
             x_t = f_port + f_stbd
             n_t = (f_port - f_stbd) * lever_m + dist
-            # k1 .. k4 of boat_step's deriv() (same operations, same order).
+            # the four RK4 stages
             k1n, k1e, k1u, k1v, k1r = stage(psi, u, v, r, x_t, n_t)
             if vel_n0 is None:
                 vel_n0, vel_e0 = k1n, k1e
