@@ -115,6 +115,30 @@ def command(m, cmd: int, *params: float, timeout_s: float = 3.0) -> None:
     raise RuntimeError(f"command {cmd} not acknowledged")
 
 
+def start_mission(m, scenario) -> int:
+    """As the ground station: wait for the fix, upload the scenario's mission, MANUAL, arm.
+
+    Returns the number of waypoints uploaded.
+    """
+    wait_ready(m)
+    frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
+    points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
+    upload_mission(m, (scenario.home_lat_deg, scenario.home_lon_deg), points)
+    command(m, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
+    command(m, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    return len(points)
+
+
+def sitl_command(scenario_name: str, seed: int, fc_port: int, gcs_port: int, lidar_link: Path, truth_csv: Path,
+                 duration_s: float, *pace: str) -> list[str]:
+    """``boat-sitl`` with a TCP endpoint for the companion and one for the ground station,
+    the RPLidar on a pty at ``lidar_link``, ground truth to ``truth_csv``; ``pace`` are the
+    pacing options (``--speedup N``, or ``--fast`` and ``--lockstep``)."""
+    return [str(Path(sys.executable).parent / "boat-sitl"), "--scenario", scenario_name, "--seed", str(seed),
+            "--mavlink", f"tcpin:127.0.0.1:{fc_port}", "--mavlink", f"tcpin:127.0.0.1:{gcs_port}",
+            *pace, "--duration", f"{duration_s:g}", "--lidar-link", str(lidar_link), "--log", str(truth_csv)]
+
+
 def stop_processes(companion: subprocess.Popen | None, sitl: subprocess.Popen, timeout_s: float = 15.0) -> None:
     """Kill a companion that did not stop, then stop the SITL with SIGINT (kill if it hangs)."""
     if companion is not None and companion.poll() is None:
@@ -238,10 +262,8 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
     lidar_link = work / "lidar"
     truth = work / "truth.csv"
     pace = ["--fast"] if speedup == 0 else ["--speedup", str(speedup)]
-    sitl_cmd = [str(bindir / "boat-sitl"), "--scenario", scenario.name, "--seed", str(seed),
-                "--mavlink", f"tcpin:127.0.0.1:{fc_port}", "--mavlink", f"tcpin:127.0.0.1:{gcs_port}",
-                *pace, *(["--lockstep"] if lockstep else []), "--duration", "100000",
-                "--lidar-link", str(lidar_link), "--log", str(truth)]
+    sitl_cmd = sitl_command(scenario.name, seed, fc_port, gcs_port, lidar_link, truth, 100000.0,
+                            *pace, *(["--lockstep"] if lockstep else []))
     sitl_log_path = work / "sitl.log"
     companion = None
     logdir = work / "companion-log"
@@ -255,12 +277,7 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
         t0 = time.monotonic()
         try:
             gcs = connect_gcs(gcs_port)
-            wait_ready(gcs)
-            frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
-            points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
-            upload_mission(gcs, (scenario.home_lat_deg, scenario.home_lon_deg), points)
-            command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
-            command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            start_mission(gcs, scenario)
             gcs.close()  # reading it would cost the SITL time; FS_GCS_ENABLE is 0
             companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}",
                              "--lidar", str(lidar_link), "--log", str(logdir), "--exit-when-done",
@@ -426,21 +443,15 @@ def main(argv=None) -> int:
     fc_port, gcs_port = free_port(), free_port()
     lidar_link = work / "lidar"
     truth = out / f"demo-{scenario.name}-truth.csv"
-    sitl_cmd = [str(bindir / "boat-sitl"), "--scenario", scenario.name, "--seed", str(args.seed),
-                "--mavlink", f"tcpin:127.0.0.1:{fc_port}", "--mavlink", f"tcpin:127.0.0.1:{gcs_port}",
-                "--speedup", str(args.speedup), "--duration", "3600", "--lidar-link", str(lidar_link), "--log", str(truth)]
+    sitl_cmd = sitl_command(scenario.name, args.seed, fc_port, gcs_port, lidar_link, truth, 3600.0,
+                            "--speedup", str(args.speedup))
     print(f"demo: starting the SITL on {scenario.name} at x{args.speedup:g} ({scenario.description})")
     sitl = subprocess.Popen(sitl_cmd, stdout=open(work / "sitl.log", "w"), stderr=subprocess.STDOUT)
     companion = None
     try:
         gcs = connect_gcs(gcs_port)
-        wait_ready(gcs)
-        frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
-        points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
-        upload_mission(gcs, (scenario.home_lat_deg, scenario.home_lon_deg), points)
-        print(f"demo: ground station uploaded {len(points)} waypoint(s); MANUAL, arming")
-        command(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
-        command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        n_points = start_mission(gcs, scenario)
+        print(f"demo: ground station uploaded {n_points} waypoint(s); MANUAL, arming")
         logdir = out / "companion-log"
         companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}", "--lidar", str(lidar_link),
                          "--log", str(logdir), "--exit-when-done", "--max-runtime", str(args.timeout)]
