@@ -37,6 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion import _kernels
+
 
 class ScanError(ValueError):
     """A scan that cannot be a LiDAR revolution: bad shapes, unsorted or non-finite angles."""
@@ -354,13 +356,43 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     r = np.where(valid, ranges, np.nan)
     eta2 = params.eta2_m
     eta1_beams = max(1, int(round(params.eta1_deg / spacing))) if params.eta1_deg > 0.0 else 0
-    idx = valid.nonzero()[0]  # the beams with a return, ascending
-    if params.fill_gap_beams > 0 and 0 < idx.size < n:
-        idx = _fill_dropouts(r, valid, idx, params.fill_gap_beams, eta2)
+    if _kernels.COMPILED:  # the same runs, beam by beam
+        runs = _kernels.scan_runs(r, valid.view(np.uint8), eta2, params.fill_gap_beams, params.split_spread_failures,
+                                  geo.full_circle)
+    else:
+        runs = _scan_runs(r, valid, eta2, params.fill_gap_beams, params.split_spread_failures, geo.full_circle)
+    r, shift, idx, first, counts, means, maxdev, mins = runs
     if idx.size == 0:
         empty = np.empty(0, dtype=int)
         return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[:n], r, 0, eta1_beams,
                            empty, empty, np.empty(0), np.empty(0), empty, geo)
+    kept = counts > eta1_beams
+    kept &= maxdev <= eta2
+    keep = kept.nonzero()[0]
+    fk = first[keep]
+    kept_counts = counts[keep]
+    return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[shift:shift + n], r, shift,
+                       eta1_beams, idx[fk], idx[fk + kept_counts - 1], means[keep], mins[keep], kept_counts, geo,
+                       (idx, kept, counts))
+
+
+def _scan_runs(r: np.ndarray, valid: np.ndarray, eta2: float, fill_gap_beams: int, split_spread_failures: bool,
+               full_circle: bool) -> tuple:
+    """The runs of returns in one scan: ``(r, shift, idx, first, counts, means, maxdev, mins)``.
+
+    ``r`` (NaN where ``valid`` is false) and ``valid`` are filled in place across short
+    dropouts.  The ranges come back rotated to start at beam ``shift``, so that no run
+    wraps through the ends; ``idx`` lists the beams with a return in that order, and per
+    run: its first position in ``idx``, its beam count, mean range, largest deviation from
+    the mean and smallest range.  The arrays are empty when no beam has a return.
+    """
+    n = r.size
+    idx = valid.nonzero()[0]  # the beams with a return, ascending
+    if fill_gap_beams > 0 and 0 < idx.size < n:
+        idx = _fill_dropouts(r, valid, idx, fill_gap_beams, eta2)
+    if idx.size == 0:
+        empty = np.empty(0, dtype=int)
+        return r, 0, empty, empty, empty, np.empty(0), np.empty(0), np.empty(0)
     rv = r[idx]
     # A run starts at a return whose previous beam has none or differs by more than η2.
     starts = np.empty(idx.size, dtype=bool)
@@ -372,7 +404,7 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     np.greater(jump[1:], eta2, out=starts[1:])
     starts[1:] |= (idx[1:] - idx[:-1]) != 1
     shift = 0
-    if geo.full_circle and abs(float(r[0]) - float(r[-1])) <= eta2:  # a run wraps through the ends
+    if full_circle and abs(float(r[0]) - float(r[-1])) <= eta2:  # a run wraps through the ends
         later = starts[1:].nonzero()[0]
         if later.size:
             # Start just after the last boundary (beam shift - 1 | beam shift): no run wraps.
@@ -387,7 +419,7 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     first, counts, means, maxdev = _segment_stats(rv, starts)
 
     failing_runs = maxdev > eta2
-    if params.split_spread_failures and failing_runs.any():
+    if split_spread_failures and failing_runs.any():
         # Cut failing runs where the range has drifted by η2 since the piece began:
         # total variation below η2 keeps every range within ±η2 of the piece's mean.
         if jump is None:
@@ -405,15 +437,7 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
         np.not_equal(piece[1:], piece[:-1], out=new_piece[1:])
         starts |= new_piece & np.repeat(failing_runs, counts)
         first, counts, means, maxdev = _segment_stats(rv, starts)
-
-    kept = counts > eta1_beams
-    kept &= maxdev <= eta2
-    keep = kept.nonzero()[0]
-    fk = first[keep]
-    kept_counts = counts[keep]
-    return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[shift:shift + n], r, shift,
-                       eta1_beams, idx[fk], idx[fk + kept_counts - 1], means[keep],
-                       np.minimum.reduceat(rv, first)[keep], kept_counts, geo, (idx, kept, counts))
+    return r, shift, idx, first, counts, means, maxdev, np.minimum.reduceat(rv, first)
 
 
 def _fill_dropouts(r: np.ndarray, valid: np.ndarray, idx: np.ndarray, max_beams: int, eta2: float) -> np.ndarray:

@@ -48,6 +48,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from companion import _kernels
 from companion.frames import ccw_from_bow_to_cw_bearing_deg
 from companion.perception.obstacles import (Obstacle, ObstacleParams, Recognition, obstacle_points_with_trig,
                                            recognise_obstacles)
@@ -565,6 +566,8 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
         k_all[n_pts:] = k_all[near]
         k_all[n_pts:] += m // 2
         k_all[n_pts:] %= m
+    if _kernels.COMPILED:  # the same intervals, marked one by one
+        return _kernels.free_from_edges(k_all, beta, gamma, inv, m)
     ok = gamma <= beta
     ang *= inv
     beta += 0.5

@@ -1,0 +1,17 @@
+"""Build of the compiled inner loops (Cython, pure-Python mode); everything else is in pyproject.toml.
+
+The extensions are optional: without a C compiler the install still succeeds and the
+callers run their NumPy code instead (same results, slower).
+"""
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+KERNELS = ["companion/_kernels.py"]
+
+setup(
+    ext_modules=cythonize(
+        [Extension(path[:-3].replace("/", "."), [path], optional=True) for path in KERNELS],
+        language_level=3,
+        build_dir="build",
+    )
+)
