@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from companion import _kernels  # noqa: E402
 from experiments.harness import run_scenario  # noqa: E402
 from sitl.world import random_buoy_field  # noqa: E402
 
@@ -67,19 +68,37 @@ def fast_time_factor(scenario: str = "towing-tank-1", repeats: int = 3, seed: in
 
     ``cpu_factor`` is the same per second of this process's CPU time: on a machine shared
     with other work it is what an idle core would give, where the wall figure is not.
+    ``numpy_factor`` is the factor with the compiled kernels (:mod:`companion._kernels`)
+    switched off, as on a machine without a C compiler, measured in the same call, and
+    ``kernels_speedup`` the ratio of the two (None when the kernels are not built).
     """
     _one_run(scenario, seed)  # warm up: imports, caches
+    compiled = _kernels.COMPILED
     samples = []
+    numpy_samples = []
     cpu_samples = []
     sim_s = 0.0
     reached = True
-    for _ in range(repeats):
-        sim_s, wall_s, ok, cpu_s = _one_run(scenario, seed)
-        samples.append(sim_s / wall_s)
-        cpu_samples.append(sim_s / cpu_s)
-        reached = reached and ok
-    return {"scenario": scenario, "factor": statistics.median(samples), "samples": samples,
-            "cpu_factor": statistics.median(cpu_samples), "sim_s": sim_s, "reached": reached}
+    try:
+        for _ in range(repeats):
+            sim_s, wall_s, ok, cpu_s = _one_run(scenario, seed)
+            samples.append(sim_s / wall_s)
+            cpu_samples.append(sim_s / cpu_s)
+            reached = reached and ok
+            if compiled:
+                _kernels.COMPILED = False
+                sim_np, wall_np, ok, _ = _one_run(scenario, seed)
+                _kernels.COMPILED = True
+                numpy_samples.append(sim_np / wall_np)
+                reached = reached and ok
+    finally:
+        _kernels.COMPILED = compiled
+    factor = statistics.median(samples)
+    numpy_factor = statistics.median(numpy_samples) if numpy_samples else factor
+    return {"scenario": scenario, "factor": factor, "samples": samples,
+            "cpu_factor": statistics.median(cpu_samples), "sim_s": sim_s, "reached": reached,
+            "kernels_compiled": compiled, "numpy_factor": numpy_factor,
+            "kernels_speedup": factor / numpy_factor if compiled else None}
 
 
 def _field(seed: int) -> Any:
@@ -182,7 +201,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"in-process fast-time factor (towing-tank-1): x{out['fast_time']['factor']:.1f}")
+    ft = out["fast_time"]
+    print(f"in-process fast-time factor (towing-tank-1): x{ft['factor']:.1f}", end="")
+    if ft["kernels_compiled"]:
+        print(f" (NumPy code only: x{ft['numpy_factor']:.1f}; the compiled kernels x{ft['kernels_speedup']:.2f})")
+    else:
+        print(" (compiled kernels not built: NumPy code only)")
     c = out["campaign"]
     print(f"campaign: {c['runs_per_s']:.2f} runs/s on {c['workers']} processes, {c['serial_runs_per_s']:.2f} on one "
           f"(x{c['speedup']:.2f})")

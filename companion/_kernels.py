@@ -97,6 +97,20 @@ def _mark(marks: cython.longlong[:], start: cython.longlong, span: cython.longlo
 @cython.cfunc
 @cython.boundscheck(False)
 @cython.wraparound(False)
+def _true_positions(mask: cython.uchar[:], n: cython.Py_ssize_t, out: cython.longlong[:]) -> cython.Py_ssize_t:
+    """Write the positions ``i < n`` where ``mask[i]`` into ``out``; return how many."""
+    count: cython.Py_ssize_t = 0
+    i: cython.Py_ssize_t
+    for i in range(n):
+        if mask[i]:
+            out[count] = i
+            count += 1
+    return count
+
+
+@cython.cfunc
+@cython.boundscheck(False)
+@cython.wraparound(False)
 def _pairwise_sum(a: cython.double[:], lo: cython.Py_ssize_t, n: cython.Py_ssize_t) -> cython.double:
     """NumPy's pairwise summation of ``a[lo:lo + n]`` (the order ``np.add.reduce`` adds in)."""
     i: cython.Py_ssize_t
@@ -137,7 +151,7 @@ def _segment_stats(rv: cython.double[:], starts: cython.uchar[:], size: cython.P
     """Per run of ``rv[:size]`` (runs begin where ``starts``): first position, beam count,
     mean (``np.add.reduceat`` over the count), largest deviation from it, smallest range.
     Returns the number of runs."""
-    n_seg: cython.Py_ssize_t = 0
+    n_seg: cython.Py_ssize_t = _true_positions(starts, size, first)
     i: cython.Py_ssize_t
     s: cython.Py_ssize_t
     e: cython.Py_ssize_t
@@ -145,10 +159,6 @@ def _segment_stats(rv: cython.double[:], starts: cython.uchar[:], size: cython.P
     dev: cython.double
     worst: cython.double
     low: cython.double
-    for i in range(size):
-        if starts[i]:
-            first[n_seg] = i
-            n_seg += 1
     for s in range(n_seg):
         e = first[s + 1] if s + 1 < n_seg else size
         counts[s] = e - first[s]
@@ -186,7 +196,7 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
     n: cython.Py_ssize_t = r.shape[0]
     idx_arr = np.empty(n, dtype=np.int64)
     idx: cython.longlong[:] = idx_arr
-    size: cython.Py_ssize_t = 0
+    size: cython.Py_ssize_t
     i: cython.Py_ssize_t
     a: cython.Py_ssize_t
     c: cython.Py_ssize_t
@@ -196,10 +206,7 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
     rp: cython.double
     rq: cython.double
     d: cython.double
-    for i in range(n):
-        if valid[i]:
-            idx[size] = i
-            size += 1
+    size = _true_positions(valid, n, idx)
     if fill_gap_beams > 0 and 0 < size < n:
         filled: cython.Py_ssize_t = 0
         for a in range(size - 1):
@@ -216,11 +223,7 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
                         valid[c] = 1
                     filled += 1
         if filled:
-            size = 0
-            for i in range(n):
-                if valid[i]:
-                    idx[size] = i
-                    size += 1
+            size = _true_positions(valid, n, idx)
     r_arr = np.asarray(r)
     empty_i = np.empty(0, dtype=np.int64)
     if size == 0:
