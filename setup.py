@@ -3,10 +3,13 @@
 The extensions are optional: without a C compiler the install still succeeds and the
 callers run their NumPy code instead (same results, slower).
 """
+from glob import glob
+
 from Cython.Build import cythonize
 from setuptools import Extension, setup
 
-KERNELS = ["companion/_kernels.py"]
+#: Every module named ``_*kernels.py`` in a package is compiled.
+KERNELS = sorted(glob("*/_*kernels.py"))
 
 setup(
     ext_modules=cythonize(
