@@ -16,9 +16,10 @@ import cython
 import numpy as np
 
 if cython.compiled:
-    from cython.cimports.libc.math import ceil, floor
+    from cython.cimports.libc.math import INFINITY, ceil, floor, fmod, hypot
 else:  # pragma: no cover - the interpreted module is never used for speed
-    from math import ceil, floor
+    from math import ceil, floor, fmod, hypot
+    from math import inf as INFINITY
 
 #: True in the compiled module, False when this file runs as plain Python.
 COMPILED = cython.compiled
@@ -59,8 +60,8 @@ def free_from_edges(k_all: cython.const[cython.double][:], beta: cython.const[cy
             if not gamma[i, c] <= beta[i, c]:
                 continue
             kc = k_all[c]
-            b_bins = floor(beta[i, c] * inv_step + 0.5)
-            g_bins = ceil(gamma[i, c] * inv_step - 0.5)
+            b_bins = _floor_nonneg(beta[i, c] * inv_step + 0.5)
+            g_bins = _ceil_above_minus_one(gamma[i, c] * inv_step - 0.5)
             span = b_bins - g_bins
             if span > m - 1:
                 span = m - 1
@@ -76,14 +77,28 @@ def free_from_edges(k_all: cython.const[cython.double][:], beta: cython.const[cy
 
 @cython.cfunc
 @cython.inline
+def _floor_nonneg(x: cython.double) -> cython.double:
+    """floor(x) for 0 <= x < 2**52 (truncation; no library call)."""
+    return cython.cast(cython.double, cython.cast(cython.longlong, x))
+
+
+@cython.cfunc
+@cython.inline
+def _ceil_above_minus_one(x: cython.double) -> cython.double:
+    """ceil(x) for -1 < x < 2**52 (0.0, not -0.0, for -1 < x <= 0)."""
+    t: cython.double = cython.cast(cython.double, cython.cast(cython.longlong, x))
+    return t + 1.0 if t < x else t
+
+
+@cython.cfunc
+@cython.inline
 @cython.boundscheck(False)
 @cython.wraparound(False)
 @cython.cdivision(True)
 def _mark(marks: cython.longlong[:], start: cython.longlong, span: cython.longlong, m: cython.Py_ssize_t) -> cython.void:
-    """Count the grid sectors ``start .. start + span - 1`` (mod m, span <= m) as covered."""
-    s: cython.longlong = start % m
-    if s < 0:
-        s += m
+    """Count the grid sectors ``start .. start + span - 1`` (mod m; 0 <= start < 2m, span <= m)
+    as covered."""
+    s: cython.longlong = start - m if start >= m else start
     end: cython.longlong = s + span
     marks[s] += 1
     if end <= m:
@@ -295,3 +310,201 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
         n_seg = _segment_stats(rv, starts, size, first, counts, means, maxdev, mins)
     return (r_arr, shift, idx_arr[:size], first_arr[:n_seg], counts_arr[:n_seg], means_arr[:n_seg],
             maxdev_arr[:n_seg], mins_arr[:n_seg])
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def grid_levels(free: cython.const[cython.uchar][:, :], n_levels: cython.Py_ssize_t,
+                reach: cython.const[cython.longlong][:]) -> np.ndarray:
+    """Per grid heading: the number of free level rows less one, or -1 where the hull
+    cannot turn to it in place (``free[n_levels]``; ``reach``: ``_turn_reach``).
+
+    The ``level_of`` of :func:`companion.planning.safety_zone._plan_ours`: the sum of
+    ``free[:n_levels]`` down the rows, less one, and -1 where
+    :func:`companion.planning.safety_zone.turn_reachable` is false.
+    """
+    m: cython.Py_ssize_t = free.shape[1]
+    half: cython.Py_ssize_t = m // 2
+    out = np.empty(m, dtype=np.int64)
+    level_of: cython.longlong[:] = out
+    run_arr = np.empty(m, dtype=np.uint8)
+    run: cython.uchar[:] = run_arr
+    i: cython.Py_ssize_t
+    k: cython.Py_ssize_t
+    total: cython.longlong
+    for k in range(m):
+        total = 0
+        for i in range(n_levels):
+            total += free[i, k]
+        level_of[k] = total - 1
+    if not free[n_levels, 0]:
+        return out  # the bow itself is not free: every heading counts as reachable
+    # run[j - 1]: grid headings 1 .. j (counter-clockwise) all free
+    run[0] = free[n_levels, 1] if m > 1 else 1
+    for k in range(1, m - 1):
+        run[k] = run[k - 1] and free[n_levels, k + 1]
+    for k in range(1, half + 1):  # counter-clockwise turns of 1 .. half bins
+        if not run[reach[k - 1]]:
+            level_of[k] = -1
+    # run[j - 1]: grid headings m-1 .. m-j (clockwise) all free
+    run[0] = free[n_levels, m - 1] if m > 1 else 1
+    for k in range(1, m - 1):
+        run[k] = run[k - 1] and free[n_levels, m - 1 - k]
+    for k in range(1, m - half):  # clockwise turns of 1 .. m - half - 1 bins
+        if not run[reach[k - 1]]:
+            level_of[m - k] = -1
+    return out
+
+
+@cython.cfunc
+@cython.inline
+def _angle_apart(a: cython.double, b: cython.double) -> cython.double:
+    """|a - b| wrapped to [0, 180], with numpy's ``remainder`` (a Python float %)."""
+    t: cython.double = (a - b) + 180.0
+    mod: cython.double = fmod(t, 360.0)
+    if mod != 0.0:
+        if mod < 0.0:
+            mod += 360.0
+    else:
+        mod = 0.0
+    mod -= 180.0
+    return mod if mod >= 0.0 else -mod
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def cheapest_heading(cand: cython.const[cython.double][:], target: cython.double,
+                     level_of: cython.const[cython.longlong][:], level_cost: cython.const[cython.double][:],
+                     turn_cost: cython.const[cython.double][:], add_turn: cython.bint, prefer: cython.double,
+                     add_switch: cython.bint, hysteresis_deg: cython.double) -> cython.Py_ssize_t:
+    """The grid heading of least cost in :func:`companion.planning.safety_zone._plan_ours`.
+
+    Cost of heading k: its angle from ``target``, plus ``level_cost[level_of[k]]`` (the
+    last entry for level -1), plus ``turn_cost[k]`` when ``add_turn``, plus half its angle
+    from ``prefer``, at most ``hysteresis_deg``, when ``add_switch``; added in that order.
+    Returns the first k of least cost (as ``np.argmin``).
+    """
+    m: cython.Py_ssize_t = cand.shape[0]
+    n_cost: cython.Py_ssize_t = level_cost.shape[0]
+    best: cython.Py_ssize_t = 0
+    best_cost: cython.double = 0.0
+    k: cython.Py_ssize_t
+    lv: cython.longlong
+    cost: cython.double
+    switch: cython.double
+    for k in range(m):
+        cost = _angle_apart(cand[k], target)
+        lv = level_of[k]
+        cost += level_cost[lv if lv >= 0 else n_cost + lv]
+        if add_turn:
+            cost += turn_cost[k]
+        if add_switch:
+            switch = _angle_apart(cand[k], prefer) * 0.5
+            if not switch <= hysteresis_deg:
+                switch = hysteresis_deg
+            cost += switch
+        if k == 0 or cost < best_cost:
+            best, best_cost = k, cost
+    return best
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def thinned_points(idx: cython.const[cython.longlong][:], kept: cython.const[cython.uchar][:],
+                   counts: cython.const[cython.longlong][:], ranges_m: cython.const[cython.double][:],
+                   max_range_m: cython.double, table: cython.const[cython.longlong][:], shift: cython.Py_ssize_t,
+                   cos_t: cython.const[cython.double][:], sin_t: cython.const[cython.double][:],
+                   bin_deg: cython.double) -> tuple:
+    """:func:`companion.perception.obstacles.obstacle_points_with_trig` on a scan's tables.
+
+    ``idx``, ``kept``, ``counts``: the runs (beams with a return, kept flag and beam count
+    per run); ``table``, ``cos_t``, ``sin_t``: sector index and its centre's cos and sin per
+    ``angles2`` entry.  Returns ``(pos, r, angles, ranges, cos, sin, k)``: the kept beams
+    within ``max_range_m`` and their ranges, then per sector met (in beam order) the
+    centre angle, the nearest range, the cos and sin of the centre and the sector index.
+    """
+    n_runs: cython.Py_ssize_t = counts.shape[0]
+    total: cython.Py_ssize_t = idx.shape[0]
+    pos_arr = np.empty(total, dtype=np.int64)
+    r_arr = np.empty(total)
+    pos: cython.longlong[:] = pos_arr
+    r: cython.double[:] = r_arr
+    n: cython.Py_ssize_t = 0
+    p: cython.Py_ssize_t = 0
+    run: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    rr: cython.double
+    for run in range(n_runs):
+        if kept[run]:
+            for j in range(p, p + counts[run]):
+                rr = ranges_m[idx[j]]
+                if rr <= max_range_m:
+                    pos[n] = idx[j]
+                    r[n] = rr
+                    n += 1
+        p += counts[run]
+    a_arr = np.empty(n)
+    near_arr = np.empty(n)
+    c_arr = np.empty(n)
+    s_arr = np.empty(n)
+    k_arr = np.empty(n, dtype=np.int64)
+    a_out: cython.double[:] = a_arr
+    near: cython.double[:] = near_arr
+    c_out: cython.double[:] = c_arr
+    s_out: cython.double[:] = s_arr
+    k_out: cython.longlong[:] = k_arr
+    m: cython.Py_ssize_t = -1
+    sector: cython.longlong
+    at: cython.Py_ssize_t
+    for j in range(n):
+        at = pos[j] + shift
+        sector = table[at]
+        if m < 0 or sector != k_out[m]:
+            m += 1
+            k_out[m] = sector
+            a_out[m] = sector * bin_deg
+            near[m] = r[j]
+            c_out[m] = cos_t[at]
+            s_out[m] = sin_t[at]
+        elif r[j] < near[m]:
+            near[m] = r[j]
+    m += 1
+    return pos_arr[:n], r_arr[:n], a_arr[:m], near_arr[:m], c_arr[:m], s_arr[:m], k_arr[:m]
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def hull_distances(ranges_m: cython.const[cython.double][:], cos_t: cython.const[cython.double][:],
+                   sin_t: cython.const[cython.double][:], half_l: cython.double, half_w: cython.double,
+                   corridor_half_width_m: cython.double) -> tuple:
+    """:func:`companion.planning.safety_zone._hull_distances` point by point.
+
+    Returns ``(ahead, clear_now)``: the free distance ahead of the bow inside the corridor
+    (inf when nothing is there) and the smallest signed distance from the hull rectangle.
+    """
+    n: cython.Py_ssize_t = ranges_m.shape[0]
+    ahead: cython.double = INFINITY
+    clear: cython.double = INFINITY
+    j: cython.Py_ssize_t
+    x: cython.double
+    y: cython.double
+    qx: cython.double
+    qy: cython.double
+    inside: cython.double
+    d: cython.double
+    for j in range(n):
+        x = ranges_m[j] * cos_t[j]
+        y = ranges_m[j] * sin_t[j]
+        qx = (x if x >= 0.0 else -x) - half_l
+        qy = (y if y >= 0.0 else -y)
+        in_corridor = qy <= corridor_half_width_m and x > 0.0 and qx > 0.0
+        qy -= half_w
+        if in_corridor and qx < ahead:
+            ahead = qx
+        inside = qx if qx >= qy else qy
+        if inside > 0.0:
+            inside = 0.0
+        d = hypot(qx if qx > 0.0 else 0.0, qy if qy > 0.0 else 0.0) + inside
+        if d < clear:
+            clear = d
+    return ahead, clear

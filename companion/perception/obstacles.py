@@ -518,12 +518,20 @@ def obstacle_points_with_trig(rec: Recognition, max_range_m: float, bin_deg: flo
     """:func:`obstacle_points`, with ``(cos, sin, k)`` of each thinned point when the scan's
     tables give them (else None): ``np.cos(angle * (1 / (180/π)))``, the sine, and the
     sector index ``k`` (the angle is ``k·bin_deg``)."""
+    geo = rec._geometry
+    if _kernels.COMPILED and geo is not None and rec._runs is not None and rec.spacing_deg < bin_deg:
+        table, c, s, _ = geo.bins2(bin_deg)
+        idx, kept, counts = rec._runs
+        pos, r, a, near_r, cos_k, sin_k, k = _kernels.thinned_points(idx, kept.view(np.uint8), counts, rec.ranges_m,
+                                                                     max_range_m, table, rec.shift, c, s, bin_deg)
+        if pos.size < 2:
+            return rec.angles_deg[pos], r, None
+        return a, near_r, (cos_k, sin_k, k)
     pos = rec.obstacle_beam_index
     r = rec.ranges_m[pos]
     near = r <= max_range_m
     if not near.all():
         pos, r = pos[near], r[near]
-    geo = rec._geometry
     if rec.spacing_deg >= bin_deg or pos.size < 2:
         return rec.angles_deg[pos], r, None
     if geo is None:

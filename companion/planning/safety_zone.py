@@ -768,9 +768,12 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
         else:
             lo, hi, valid = _swept_intervals(pa, pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread)
             free = _rasterise(lo, hi, valid, 1.0 / step, m, tab.offsets)
-        level_of = np.add.reduce(free[:n_levels], axis=0)
-        level_of -= 1
-        level_of[~turn_reachable(free[n_levels], zp.turn_overshoot)] = -1
+        if _kernels.COMPILED:
+            level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
+        else:
+            level_of = np.add.reduce(free[:n_levels], axis=0)
+            level_of -= 1
+            level_of[~turn_reachable(free[n_levels], zp.turn_overshoot)] = -1
     else:
         level_of = np.full(m, n_levels - 1)
     if seen_lo is not None:
@@ -794,16 +797,21 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
             if exact is not None:
                 k = int(round(exact / step)) % m
                 turn_cost[k] = zp.turn_weight * _angle_apart_one_deg(float(cand[k]), 0.0)
-    cost = _angle_apart_deg(cand, target)
-    cost += tab.level_cost[level_of]  # the penalty per level short of the strongest; inf at level -1
-    if zp.turn_weight:
-        cost += turn_cost  # turning costs time and room
-    if prefer_ccw_deg is not None:
-        switch = _angle_apart_deg(cand, prefer_ccw_deg)
-        switch *= 0.5
-        np.minimum(switch, zp.hysteresis_deg, out=switch)
-        cost += switch
-    k = int(np.argmin(cost))
+    if _kernels.COMPILED:  # the same costs, heading by heading
+        k = _kernels.cheapest_heading(cand, target, level_of, tab.level_cost, turn_cost, bool(zp.turn_weight),
+                                      0.0 if prefer_ccw_deg is None else prefer_ccw_deg, prefer_ccw_deg is not None,
+                                      zp.hysteresis_deg)
+    else:
+        cost = _angle_apart_deg(cand, target)
+        cost += tab.level_cost[level_of]  # the penalty per level short of the strongest; inf at level -1
+        if zp.turn_weight:
+            cost += turn_cost  # turning costs time and room
+        if prefer_ccw_deg is not None:
+            switch = _angle_apart_deg(cand, prefer_ccw_deg)
+            switch *= 0.5
+            np.minimum(switch, zp.hysteresis_deg, out=switch)
+            cost += switch
+        k = int(np.argmin(cost))
     heading = signed_bearing_ccw(float(cand[k]))
     chosen = None
     for j, z in enumerate(zones):  # a loop over zones, not beams
@@ -832,6 +840,9 @@ def _hull_distances(pa: np.ndarray, pr: np.ndarray, half_l: float, half_w: float
     if trig is None:
         th = pa * (1.0 / _DEG)
         trig = np.cos(th), np.sin(th)
+    if _kernels.COMPILED:  # the same distances, point by point
+        ahead_m, clear_m = _kernels.hull_distances(pr, trig[0], trig[1], half_l, half_w, corridor_half_width_m)
+        return (None if ahead_m == math.inf else ahead_m), clear_m
     xy = np.empty((2, pa.size))
     np.multiply(pr, trig[0], out=xy[0])
     np.multiply(pr, trig[1], out=xy[1])

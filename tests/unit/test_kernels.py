@@ -70,7 +70,8 @@ def test_random_scans_recognise_and_plan_identically(monkeypatch):
         for planner in ("paper", "ours"):
             zpp = ZoneParams(detection_range_m=zp.detection_range_m, heading_weighting=zp.heading_weighting,
                              planner=planner)
-            pa, pb = _both(monkeypatch, lambda: plan_scan(a, r, op, zpp, goal_ccw_deg=10.0))
+            prefer = float(rng.uniform(-180.0, 180.0)) if i % 2 else None
+            pa, pb = _both(monkeypatch, lambda: plan_scan(a, r, op, zpp, goal_ccw_deg=10.0, prefer_ccw_deg=prefer))
             _assert_same_recognition(pa.recognition, pb.recognition, (i, planner))
             assert _plan_key(pa) == _plan_key(pb), (i, planner)
 
@@ -107,20 +108,22 @@ def test_every_recorded_scan_plans_identically(monkeypatch):
     count = 0
     for name, sid, angles, ranges in _recorded_scans():
         a, r, _, _ = sort_beams(angles, ranges)
-        for goal in (None, 30.0, -120.0):
-            pa, pb = _both(monkeypatch, lambda: plan_scan(a, r, params.obstacles, params.safety_zone, goal, None, 4.0,
-                                                          params.boat.length_m, params.boat.width_m))
+        for goal, prefer in ((None, None), (30.0, 25.0), (-120.0, 60.0)):
+            pa, pb = _both(monkeypatch, lambda: plan_scan(a, r, params.obstacles, params.safety_zone, goal, prefer,
+                                                          4.0, params.boat.length_m, params.boat.width_m))
             _assert_same_recognition(pa.recognition, pb.recognition, (name, sid))
             assert _plan_key(pa) == _plan_key(pb), (name, sid, goal)
         count += 1
     assert count == 363
 
 
-def test_a_harness_run_is_the_same_run(monkeypatch):
-    # The companion's code on the SITL's towing tank, step by step: the same trajectory.
+@pytest.mark.parametrize("scenario", ["towing-tank-1", "kaboat"])
+def test_a_harness_run_is_the_same_run(monkeypatch, scenario):
+    # The companion's code on the SITL's towing tank and on the buoy course (its keep-in
+    # fence joins the planner's points), step by step: the same trajectory.
     from experiments.harness import run_scenario
 
-    a, b = _both(monkeypatch, lambda: run_scenario("towing-tank-1", seed=0, record=True))
+    a, b = _both(monkeypatch, lambda: run_scenario(scenario, seed=0, record=True))
     assert a.reached and b.reached and a.collisions == b.collisions == 0
     assert a.time_s == b.time_s and a.min_clearance_m == b.min_clearance_m
     assert np.array_equal(a.north_m, b.north_m) and np.array_equal(a.heading_deg, b.heading_deg)
