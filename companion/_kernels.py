@@ -16,10 +16,11 @@ import cython
 import numpy as np
 
 if cython.compiled:
-    from cython.cimports.libc.math import INFINITY, ceil, floor, fmod, hypot
+    from cython.cimports.libc.math import INFINITY, NAN, ceil, floor, fmod, hypot
 else:  # pragma: no cover - the interpreted module is never used for speed
     from math import ceil, floor, fmod, hypot
     from math import inf as INFINITY
+    from math import nan as NAN
 
 #: True in the compiled module, False when this file runs as plain Python.
 COMPILED = cython.compiled
@@ -197,21 +198,33 @@ def _segment_stats(rv: cython.double[:], starts: cython.uchar[:], size: cython.P
 @cython.boundscheck(False)
 @cython.wraparound(False)
 @cython.cdivision(True)
-def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, fill_gap_beams: cython.Py_ssize_t,
-              split_spread_failures: cython.bint, full_circle: cython.bint) -> tuple:
-    """The runs of :func:`companion.perception.obstacles.recognise_obstacles`, beam by beam.
+def recognise_runs(ranges_m: cython.const[cython.double][:], range_lo_m: cython.double, range_hi_m: cython.double,
+                   unmasked: cython.const[cython.uchar][:], eta2: cython.double, eta1_beams: cython.Py_ssize_t,
+                   fill_gap_beams: cython.Py_ssize_t, split_spread_failures: cython.bint,
+                   full_circle: cython.bint) -> tuple:
+    """The runs and obstacles of :func:`companion.perception.obstacles.recognise_obstacles`, beam by beam.
 
-    ``r``: ranges with NaN where ``valid`` is false (both filled in place across short
-    dropouts, as ``_fill_dropouts`` does).  Returns ``(r, shift, idx, first, counts,
-    means, maxdev, mins)``: the ranges rotated to start at beam ``shift`` (so no run wraps
-    through the ends), the beams with a return in that order, and per run its first
-    position in ``idx``, beam count, mean range, largest deviation from the mean and
-    smallest range; the arrays are empty when no beam has a return.
+    A beam has a return when ``range_lo_m <= range <= range_hi_m`` (NaN: no) and, when
+    ``unmasked`` is not empty, ``unmasked[beam]``.  Returns ``(r, shift, idx, kept, counts,
+    first_pos, last_pos, mean_m, min_m, kept_counts)``: the ranges (NaN without a return,
+    short dropouts filled) rotated to start at beam ``shift`` so that no run wraps through
+    the ends; the beams with a return in that order; per run whether it is an obstacle
+    (more than ``eta1_beams`` beams, every range within ``eta2`` of the mean) and its beam
+    count; and per obstacle its first and last beam, mean and smallest range and beam
+    count.  ``idx`` is empty when no beam has a return.
     """
-    n: cython.Py_ssize_t = r.shape[0]
-    idx_arr = np.empty(n, dtype=np.int64)
-    idx: cython.longlong[:] = idx_arr
-    size: cython.Py_ssize_t
+    n: cython.Py_ssize_t = ranges_m.shape[0]
+    has_mask: cython.bint = unmasked.shape[0] > 0
+    nan: cython.double = NAN
+    raw_arr = np.empty(n)
+    raw: cython.double[:] = raw_arr
+    valid_arr = np.empty(n, dtype=np.uint8)
+    valid: cython.uchar[:] = valid_arr
+    ints_arr = np.empty(3 * n, dtype=np.int64)  # the beams with a return, then the runs' first positions and counts
+    ints: cython.longlong[:] = ints_arr
+    idx: cython.longlong[:] = ints[:n]
+    first: cython.longlong[:] = ints[n:2 * n]
+    counts: cython.longlong[:] = ints[2 * n:]
     i: cython.Py_ssize_t
     a: cython.Py_ssize_t
     c: cython.Py_ssize_t
@@ -221,7 +234,16 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
     rp: cython.double
     rq: cython.double
     d: cython.double
-    size = _true_positions(valid, n, idx)
+    v: cython.double
+    for i in range(n):
+        v = ranges_m[i]
+        if v >= range_lo_m and v <= range_hi_m and (not has_mask or unmasked[i]):
+            valid[i] = 1
+            raw[i] = v
+        else:
+            valid[i] = 0
+            raw[i] = nan
+    size: cython.Py_ssize_t = _true_positions(valid, n, idx)
     if fill_gap_beams > 0 and 0 < size < n:
         filled: cython.Py_ssize_t = 0
         for a in range(size - 1):
@@ -229,58 +251,64 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
             q = idx[a + 1]
             gap = q - p - 1
             if 0 < gap <= fill_gap_beams:
-                rp = r[p]
-                rq = r[q]
+                rp = raw[p]
+                rq = raw[q]
                 d = rq - rp
                 if (d if d >= 0.0 else -d) <= eta2:
                     for c in range(p + 1, q):
-                        r[c] = rp + d * cython.cast(cython.double, c - p) / cython.cast(cython.double, q - p)
+                        raw[c] = rp + d * cython.cast(cython.double, c - p) / cython.cast(cython.double, q - p)
                         valid[c] = 1
                     filled += 1
         if filled:
             size = _true_positions(valid, n, idx)
-    r_arr = np.asarray(r)
-    empty_i = np.empty(0, dtype=np.int64)
     if size == 0:
-        return r_arr, 0, empty_i, empty_i, empty_i, np.empty(0), np.empty(0), np.empty(0)
-    rv_arr = np.empty(size)
-    rv: cython.double[:] = rv_arr
+        return raw_arr, 0, ints_arr[:0], None, None, None, None, None, None, None
+    floats_arr = np.empty(4 * size)  # ranges of the returns in order, then per run: mean, deviation, minimum
+    floats: cython.double[:] = floats_arr
+    rv: cython.double[:] = floats[:size]
+    means: cython.double[:] = floats[size:2 * size]
+    maxdev: cython.double[:] = floats[2 * size:3 * size]
+    mins: cython.double[:] = floats[3 * size:]
     starts_arr = np.empty(size, dtype=np.uint8)
     starts: cython.uchar[:] = starts_arr
     for i in range(size):
-        rv[i] = r[idx[i]]
+        rv[i] = raw[idx[i]]
     starts[0] = 1
     for i in range(1, size):
         d = rv[i] - rv[i - 1]
         starts[i] = (d if d >= 0.0 else -d) > eta2 or idx[i] - idx[i - 1] != 1
     shift: cython.Py_ssize_t = 0
     j: cython.Py_ssize_t = 0
-    d = r[0] - r[n - 1]
+    r_arr = raw_arr
+    d = raw[0] - raw[n - 1]
     if full_circle and (d if d >= 0.0 else -d) <= eta2:  # a run wraps through the ends (NaN: no)
         for i in range(size - 1, 0, -1):
             if starts[i]:
                 j = i
                 break
         if j:
+            # Start just after the last boundary (beam shift - 1 | beam shift): no run wraps.
             shift = idx[j]
-            r_arr = np.concatenate((r_arr[shift:], r_arr[:shift]))
-            idx_arr = np.concatenate((idx_arr[j:size] - shift, idx_arr[:j] + (n - shift)))
-            idx = idx_arr
-            rv_arr = np.concatenate((rv_arr[j:], rv_arr[:j]))
-            rv = rv_arr
-            starts_arr = np.concatenate((starts_arr[j:], starts_arr[:j]))
-            starts = starts_arr
+            r_arr = np.empty(n)
+            r: cython.double[:] = r_arr
+            for i in range(n):
+                r[i] = raw[(i + shift) % n]
+            tmp_i = np.empty(size, dtype=np.int64)
+            ti: cython.longlong[:] = tmp_i
+            tmp_f = np.empty(size)
+            tf: cython.double[:] = tmp_f
+            tmp_s = np.empty(size, dtype=np.uint8)
+            ts: cython.uchar[:] = tmp_s
+            for i in range(size):
+                a = (i + j) % size
+                ti[i] = idx[a] - shift if a >= j else idx[a] + (n - shift)
+                tf[i] = rv[a]
+                ts[i] = starts[a]
+            for i in range(size):
+                idx[i] = ti[i]
+                rv[i] = tf[i]
+                starts[i] = ts[i]
             starts[size - j] = 0  # the last and the first beam are one run
-    first_arr = np.empty(size, dtype=np.int64)
-    counts_arr = np.empty(size, dtype=np.int64)
-    means_arr = np.empty(size)
-    maxdev_arr = np.empty(size)
-    mins_arr = np.empty(size)
-    first: cython.longlong[:] = first_arr
-    counts: cython.longlong[:] = counts_arr
-    means: cython.double[:] = means_arr
-    maxdev: cython.double[:] = maxdev_arr
-    mins: cython.double[:] = mins_arr
     n_seg: cython.Py_ssize_t = _segment_stats(rv, starts, size, first, counts, means, maxdev, mins)
     failing: cython.bint = False
     for a in range(n_seg):
@@ -296,20 +324,38 @@ def scan_runs(r: cython.double[:], valid: cython.uchar[:], eta2: cython.double, 
         seg: cython.Py_ssize_t = -1
         for i in range(size):
             if starts[i]:
-                seg += 1
-                # the step into a run's first beam counts as 0
+                seg += 1  # the step into a run's first beam counts as 0
+                base = travel
             else:
                 d = rv[i] - rv[i - 1]
                 travel += d if d >= 0.0 else -d
-            if starts[i]:
-                base = travel
             piece = floor((travel - base) / eta2)
             if i > 0 and piece != prev_piece and maxdev[seg] > eta2:
                 starts[i] = 1
             prev_piece = piece
         n_seg = _segment_stats(rv, starts, size, first, counts, means, maxdev, mins)
-    return (r_arr, shift, idx_arr[:size], first_arr[:n_seg], counts_arr[:n_seg], means_arr[:n_seg],
-            maxdev_arr[:n_seg], mins_arr[:n_seg])
+    kept_arr = np.empty(n_seg, dtype=np.uint8)
+    kept: cython.uchar[:] = kept_arr
+    n_kept: cython.Py_ssize_t = 0
+    for a in range(n_seg):
+        kept[a] = counts[a] > eta1_beams and maxdev[a] <= eta2
+        n_kept += kept[a]
+    obst_i_arr = np.empty(3 * n_kept, dtype=np.int64)
+    obst_i: cython.longlong[:] = obst_i_arr
+    obst_f_arr = np.empty(2 * n_kept)
+    obst_f: cython.double[:] = obst_f_arr
+    o: cython.Py_ssize_t = 0
+    for a in range(n_seg):
+        if kept[a]:
+            obst_i[o] = idx[first[a]]
+            obst_i[n_kept + o] = idx[first[a] + counts[a] - 1]
+            obst_i[2 * n_kept + o] = counts[a]
+            obst_f[o] = means[a]
+            obst_f[n_kept + o] = mins[a]
+            o += 1
+    return (r_arr, shift, ints_arr[:size], kept_arr.view(np.bool_), ints_arr[2 * n:2 * n + n_seg],
+            obst_i_arr[:n_kept], obst_i_arr[n_kept:2 * n_kept], obst_f_arr[:n_kept], obst_f_arr[n_kept:],
+            obst_i_arr[2 * n_kept:])
 
 
 @cython.boundscheck(False)

@@ -42,6 +42,8 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
+from sitl import _boat_kernels
+
 __all__ = [
     "BoatModelError",
     "BoatParams",
@@ -418,7 +420,8 @@ def boat_steps(
     it is when each step starts from the returned state, so ``n`` steps here are the same
     numbers as ``n`` calls of :func:`boat_step`; only the Python overhead of the separate
     calls is saved.  With no current, the water-relative velocity is the velocity over
-    ground itself.
+    ground itself.  When :mod:`sitl._boat_kernels` is compiled the loop runs there, with
+    the same operations in the same order (the same numbers to the last bit).
 
     Parameters
     ----------
@@ -462,11 +465,16 @@ def boat_steps(
     cur_e = float(cur_e)
     still_water = cur_n == 0.0 and cur_e == 0.0
     dist = float(disturbance_yaw_moment_n_m)
-    (n_sub, h, half_h, sixth_h, keep, neg_m11, m22, inv_m11, inv_m22, inv_m33,
-     xu, xuu, yv, yvv, nr, nrr, ahead, astern, lever_m) = _step_constants(params, dt_s)
-    sub_steps = range(int(n_sub))
+    consts = _step_constants(params, dt_s)
     target_port = effective_thrust_pct(float(cmd_port_pct), params)
     target_stbd = effective_thrust_pct(float(cmd_stbd_pct), params)
+    if _boat_kernels.COMPILED:  # the same loop, compiled
+        end, lists = _boat_kernels.boat_steps(state, target_port, target_stbd, consts, dt_s, n_steps, cur_n, cur_e,
+                                              dist, sample_every)
+        return BoatState(*end), BoatTrack._make(lists)
+    (n_sub, h, half_h, sixth_h, keep, neg_m11, m22, inv_m11, inv_m22, inv_m33,
+     xu, xuu, yv, yvv, nr, nrr, ahead, astern, lever_m) = consts
+    sub_steps = range(int(n_sub))
     cos = math.cos
     sin = math.sin
     pi = math.pi

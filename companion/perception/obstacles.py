@@ -39,6 +39,8 @@ import numpy as np
 
 from companion import _kernels
 
+_NO_MASK = np.empty(0, dtype=np.uint8)  # no masked sectors, for the compiled recognition
+
 
 class ScanError(ValueError):
     """A scan that cannot be a LiDAR revolution: bad shapes, unsorted or non-finite angles."""
@@ -349,31 +351,34 @@ def recognise_obstacles(angles_ccw_deg, ranges_m, params: ObstacleParams = Obsta
     n = geo.n
     spacing = geo.spacing_deg
     lo = params.range_min_m if params.range_min_m > 0.0 else 5e-324
-    valid = ranges >= lo  # NaN compares False
-    valid &= ranges <= params.range_max_m  # so does +inf
-    if params.mask_sectors_ccw_deg:
-        valid &= geo.unmasked(params.mask_sectors_ccw_deg)
-    r = np.where(valid, ranges, np.nan)
     eta2 = params.eta2_m
     eta1_beams = max(1, int(round(params.eta1_deg / spacing))) if params.eta1_deg > 0.0 else 0
-    if _kernels.COMPILED:  # the same runs, beam by beam
-        runs = _kernels.scan_runs(r, valid.view(np.uint8), eta2, params.fill_gap_beams, params.split_spread_failures,
-                                  geo.full_circle)
+    if _kernels.COMPILED:  # the same runs and obstacles, beam by beam
+        unmasked = geo.unmasked(params.mask_sectors_ccw_deg).view(np.uint8) if params.mask_sectors_ccw_deg else _NO_MASK
+        (r, shift, idx, kept, counts, first_pos, last_pos, mean_m, min_m, kept_counts) = _kernels.recognise_runs(
+            ranges, lo, params.range_max_m, unmasked, eta2, eta1_beams, params.fill_gap_beams,
+            params.split_spread_failures, geo.full_circle)
     else:
-        runs = _scan_runs(r, valid, eta2, params.fill_gap_beams, params.split_spread_failures, geo.full_circle)
-    r, shift, idx, first, counts, means, maxdev, mins = runs
+        valid = ranges >= lo  # NaN compares False
+        valid &= ranges <= params.range_max_m  # so does +inf
+        if params.mask_sectors_ccw_deg:
+            valid &= geo.unmasked(params.mask_sectors_ccw_deg)
+        r = np.where(valid, ranges, np.nan)
+        r, shift, idx, first, counts, means, maxdev, mins = _scan_runs(r, valid, eta2, params.fill_gap_beams,
+                                                                       params.split_spread_failures, geo.full_circle)
+        if idx.size:
+            kept = counts > eta1_beams
+            kept &= maxdev <= eta2
+            keep = kept.nonzero()[0]
+            fk = first[keep]
+            kept_counts = counts[keep]
+            first_pos, last_pos, mean_m, min_m = idx[fk], idx[fk + kept_counts - 1], means[keep], mins[keep]
     if idx.size == 0:
         empty = np.empty(0, dtype=int)
         return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[:n], r, 0, eta1_beams,
                            empty, empty, np.empty(0), np.empty(0), empty, geo)
-    kept = counts > eta1_beams
-    kept &= maxdev <= eta2
-    keep = kept.nonzero()[0]
-    fk = first[keep]
-    kept_counts = counts[keep]
     return Recognition(geo.full_circle, spacing, geo.first_angle_deg, geo.angles2_deg[shift:shift + n], r, shift,
-                       eta1_beams, idx[fk], idx[fk + kept_counts - 1], means[keep], mins[keep], kept_counts, geo,
-                       (idx, kept, counts))
+                       eta1_beams, first_pos, last_pos, mean_m, min_m, kept_counts, geo, (idx, kept, counts))
 
 
 def _scan_runs(r: np.ndarray, valid: np.ndarray, eta2: float, fill_gap_beams: int, split_spread_failures: bool,
