@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import importlib
 import json
 import os
 import pstats
@@ -29,8 +30,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from companion import _kernels  # noqa: E402
 from experiments.harness import run_scenario  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The compiled kernel modules (every ``*/_*kernels.py``, as setup.py builds them).
+KERNEL_MODULES = [importlib.import_module(p.relative_to(ROOT).with_suffix("").as_posix().replace("/", "."))
+                  for p in sorted(ROOT.glob("*/_*kernels.py"))]
+
+
+def _set_kernels(on: list[bool]) -> None:
+    for module, flag in zip(KERNEL_MODULES, on):
+        module.COMPILED = flag
 from sitl.world import random_buoy_field  # noqa: E402
 
 #: Stages of a harness step and the functions that make them (file suffix, function name).
@@ -68,12 +78,13 @@ def fast_time_factor(scenario: str = "towing-tank-1", repeats: int = 3, seed: in
 
     ``cpu_factor`` is the same per second of this process's CPU time: on a machine shared
     with other work it is what an idle core would give, where the wall figure is not.
-    ``numpy_factor`` is the factor with the compiled kernels (:mod:`companion._kernels`)
+    ``numpy_factor`` is the factor with every compiled kernel (:data:`KERNEL_MODULES`)
     switched off, as on a machine without a C compiler, measured in the same call, and
-    ``kernels_speedup`` the ratio of the two (None when the kernels are not built).
+    ``kernels_speedup`` the ratio of the two (None when no kernel is built).
     """
     _one_run(scenario, seed)  # warm up: imports, caches
-    compiled = _kernels.COMPILED
+    built = [m.COMPILED for m in KERNEL_MODULES]
+    compiled = any(built)
     samples = []
     numpy_samples = []
     cpu_samples = []
@@ -86,18 +97,19 @@ def fast_time_factor(scenario: str = "towing-tank-1", repeats: int = 3, seed: in
             cpu_samples.append(sim_s / cpu_s)
             reached = reached and ok
             if compiled:
-                _kernels.COMPILED = False
+                _set_kernels([False] * len(built))
                 sim_np, wall_np, ok, _ = _one_run(scenario, seed)
-                _kernels.COMPILED = True
+                _set_kernels(built)
                 numpy_samples.append(sim_np / wall_np)
                 reached = reached and ok
     finally:
-        _kernels.COMPILED = compiled
+        _set_kernels(built)
     factor = statistics.median(samples)
     numpy_factor = statistics.median(numpy_samples) if numpy_samples else factor
     return {"scenario": scenario, "factor": factor, "samples": samples,
             "cpu_factor": statistics.median(cpu_samples), "sim_s": sim_s, "reached": reached,
-            "kernels_compiled": compiled, "numpy_factor": numpy_factor,
+            "kernels_compiled": compiled, "kernels_built": {m.__name__: b for m, b in zip(KERNEL_MODULES, built)},
+            "numpy_factor": numpy_factor,
             "kernels_speedup": factor / numpy_factor if compiled else None}
 
 

@@ -291,8 +291,10 @@ def recognise_runs(ranges_m: cython.const[cython.double][:], range_lo_m: cython.
             shift = idx[j]
             r_arr = np.empty(n)
             r: cython.double[:] = r_arr
-            for i in range(n):
-                r[i] = raw[(i + shift) % n]
+            for i in range(n - shift):
+                r[i] = raw[i + shift]
+            for i in range(n - shift, n):
+                r[i] = raw[i + shift - n]
             tmp_i = np.empty(size, dtype=np.int64)
             ti: cython.longlong[:] = tmp_i
             tmp_f = np.empty(size)
@@ -300,7 +302,7 @@ def recognise_runs(ranges_m: cython.const[cython.double][:], range_lo_m: cython.
             tmp_s = np.empty(size, dtype=np.uint8)
             ts: cython.uchar[:] = tmp_s
             for i in range(size):
-                a = (i + j) % size
+                a = i + j if i + j < size else i + j - size
                 ti[i] = idx[a] - shift if a >= j else idx[a] + (n - shift)
                 tf[i] = rv[a]
                 ts[i] = starts[a]
@@ -329,7 +331,7 @@ def recognise_runs(ranges_m: cython.const[cython.double][:], range_lo_m: cython.
             else:
                 d = rv[i] - rv[i - 1]
                 travel += d if d >= 0.0 else -d
-            piece = floor((travel - base) / eta2)
+            piece = _floor_nonneg((travel - base) / eta2)
             if i > 0 and piece != prev_piece and maxdev[seg] > eta2:
                 starts[i] = 1
             prev_piece = piece
@@ -554,3 +556,36 @@ def hull_distances(ranges_m: cython.const[cython.double][:], cos_t: cython.const
         if d < clear:
             clear = d
     return ahead, clear
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def corridor_nearest(idx: cython.const[cython.longlong][:], kept: cython.const[cython.uchar][:],
+                     counts: cython.const[cython.longlong][:], ranges_m: cython.const[cython.double][:],
+                     cos2: cython.const[cython.double][:], sin2: cython.const[cython.double][:],
+                     shift: cython.Py_ssize_t, half_width_m: cython.double) -> cython.double:
+    """:func:`companion.perception.obstacles.corridor_clearance_m` beam by beam (inf: clear).
+
+    ``idx``, ``kept``, ``counts``: the runs; ``cos2``, ``sin2``: cos and sin of the scan's
+    doubled angle table, read from ``shift`` on (the prepared beams).
+    """
+    n_runs: cython.Py_ssize_t = counts.shape[0]
+    nearest: cython.double = INFINITY
+    p: cython.Py_ssize_t = 0
+    run: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    b: cython.Py_ssize_t
+    x: cython.double
+    y: cython.double
+    for run in range(n_runs):
+        if kept[run]:
+            for j in range(p, p + counts[run]):
+                b = idx[j]
+                x = ranges_m[b] * cos2[b + shift]
+                y = ranges_m[b] * sin2[b + shift]
+                if y < 0.0:
+                    y = -y
+                if x > 0.0 and y <= half_width_m and x < nearest:
+                    nearest = x
+        p += counts[run]
+    return nearest

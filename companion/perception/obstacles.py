@@ -571,6 +571,12 @@ def corridor_clearance_m(rec: Recognition, half_width_m: float) -> float | None:
     """
     if rec.first_pos.size == 0:
         return None
+    if _kernels.COMPILED and rec._geometry is not None and rec._runs is not None:
+        cos2, sin2 = rec._geometry.cos_sin2()
+        idx, kept, counts = rec._runs
+        nearest = _kernels.corridor_nearest(idx, kept.view(np.uint8), counts, rec.ranges_m, cos2, sin2, rec.shift,
+                                            half_width_m)
+        return None if nearest == math.inf else nearest
     pos = rec.obstacle_beam_index
     c, s = rec.prepared_cos_sin()
     r = rec.ranges_m[pos]

@@ -11,7 +11,7 @@ import pytest
 
 from companion import _kernels
 from companion.io.params import load_params
-from companion.perception.obstacles import ObstacleParams, recognise_obstacles, sort_beams
+from companion.perception.obstacles import ObstacleParams, corridor_clearance_m, recognise_obstacles, sort_beams
 from companion.planning.safety_zone import ZoneParams, plan_scan
 from tests.unit.test_safety_zone import SHARED_LIDAR, _random_scan, _recorded_scans
 
@@ -39,6 +39,11 @@ def _assert_same_recognition(a, b, what):
 def _plan_key(plan):
     return (plan.desired_ccw_deg, plan.chosen_zone, plan.nearest_obstacle_m, plan.level, plan.speed_limit_m_s,
             plan.ahead_free_m, [(z.start_ccw_deg, z.end_ccw_deg) for z in plan.zones])
+
+
+def _plan_and_corridor(a, r, op, zp, goal, prefer):
+    plan = plan_scan(a, r, op, zp, goal_ccw_deg=goal, prefer_ccw_deg=prefer)
+    return plan, corridor_clearance_m(plan.recognition, 0.45)
 
 
 def test_the_build_compiled_the_kernels():
@@ -71,9 +76,10 @@ def test_random_scans_recognise_and_plan_identically(monkeypatch):
             zpp = ZoneParams(detection_range_m=zp.detection_range_m, heading_weighting=zp.heading_weighting,
                              planner=planner)
             prefer = float(rng.uniform(-180.0, 180.0)) if i % 2 else None
-            pa, pb = _both(monkeypatch, lambda: plan_scan(a, r, op, zpp, goal_ccw_deg=10.0, prefer_ccw_deg=prefer))
+            (pa, ca), (pb, cb) = _both(monkeypatch, lambda: _plan_and_corridor(a, r, op, zpp, 10.0, prefer))
             _assert_same_recognition(pa.recognition, pb.recognition, (i, planner))
             assert _plan_key(pa) == _plan_key(pb), (i, planner)
+            assert ca == cb, (i, planner)
 
 
 def test_a_run_through_the_ends_of_a_full_circle_is_one_obstacle(monkeypatch):
