@@ -589,3 +589,55 @@ def corridor_nearest(idx: cython.const[cython.longlong][:], kept: cython.const[c
                     nearest = x
         p += counts[run]
     return nearest
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cython.const[cython.longlong][:],
+                      range_m: cython.const[cython.double][:], angles_deg: cython.const[cython.double][:],
+                      ranges_m: cython.const[cython.double][:], detection_range_m: cython.double) -> tuple:
+    """The safety zones of a full-circle scan, as :func:`companion.planning.safety_zone.safety_zones`.
+
+    Returns ``(in_range, fields)``: the indices of the obstacles within the detection range
+    (int64) and, when there are any, the six lists of the zones' fields (start and end
+    angle, bounding obstacles' mean ranges, edge beams' ranges), else None.
+    """
+    n_obst: cython.Py_ssize_t = range_m.shape[0]
+    n: cython.Py_ssize_t = angles_deg.shape[0]
+    sel_arr = np.empty(n_obst, dtype=np.int64)
+    sel: cython.longlong[:] = sel_arr
+    m: cython.Py_ssize_t = 0
+    j: cython.Py_ssize_t
+    for j in range(n_obst):
+        if range_m[j] <= detection_range_m:
+            sel[m] = j
+            m += 1
+    if m == 0:
+        return sel_arr[:0], None
+    starts = []
+    ends = []
+    d_st = []
+    d_en = []
+    e_st = []
+    e_en = []
+    last: cython.longlong
+    nxt: cython.longlong
+    gap: cython.longlong
+    end: cython.double
+    for j in range(m):
+        last = last_pos[sel[j]]
+        nxt = first_pos[sel[j + 1]] if j + 1 < m else first_pos[sel[0]]
+        gap = (nxt - last - 1) % n  # the last gap wraps round to the first obstacle
+        if gap < 0:
+            gap += n
+        if gap > 0:  # zone j lies between obstacles j and j + 1
+            end = angles_deg[nxt]
+            if j == m - 1:
+                end += 360.0
+            starts.append(angles_deg[last])
+            ends.append(end)
+            d_st.append(range_m[sel[j]])
+            d_en.append(range_m[sel[j + 1]] if j + 1 < m else range_m[sel[0]])
+            e_st.append(ranges_m[last])
+            e_en.append(ranges_m[nxt])
+    return sel_arr[:m], (starts, ends, d_st, d_en, e_st, e_en)

@@ -234,6 +234,12 @@ def safety_zones(recognition: Recognition, detection_range_m: float) -> tuple[tu
     """
     rec = recognition
     ang = rec.angles_deg
+    if rec.full_circle and _kernels.COMPILED:  # the same zones, obstacle by obstacle
+        in_range, fields = _kernels.full_circle_zones(rec.first_pos, rec.last_pos, rec.range_m, ang, rec.ranges_m,
+                                                      detection_range_m)
+        if fields is None:  # the whole circle is free: one zone centred on the bow
+            return (SafetyZone(-180.0, 180.0, None, None),), in_range
+        return tuple(map(SafetyZone, *fields)), in_range
     n = rec.n_beams
     sel = (rec.range_m <= detection_range_m).nonzero()[0]
     in_range = sel

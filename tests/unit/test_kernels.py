@@ -37,8 +37,9 @@ def _assert_same_recognition(a, b, what):
 
 
 def _plan_key(plan):
-    return (plan.desired_ccw_deg, plan.chosen_zone, plan.nearest_obstacle_m, plan.level, plan.speed_limit_m_s,
-            plan.ahead_free_m, [(z.start_ccw_deg, z.end_ccw_deg) for z in plan.zones])
+    return (plan.desired_ccw_deg, plan.desired_bearing_deg, plan.chosen_zone, plan.nearest_obstacle_m, plan.level,
+            plan.level_margin_m, plan.speed_limit_m_s, plan.ahead_free_m, plan.hull_clearance_m,
+            plan.in_range_index.tolist(), [tuple(z) for z in plan.zones])
 
 
 def _plan_and_corridor(a, r, op, zp, goal, prefer):
