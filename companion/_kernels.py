@@ -641,3 +641,56 @@ def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cyt
             e_st.append(ranges_m[last])
             e_en.append(ranges_m[nxt])
     return sel_arr[:m], (starts, ends, d_st, d_en, e_st, e_en)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+@cython.cdivision(True)
+def grid_columns(k: cython.const[cython.longlong][:], ranges_m: cython.const[cython.double][:],
+                 reach2_m2: cython.double, m: cython.Py_ssize_t) -> tuple:
+    """The columns of :func:`companion.planning.safety_zone._free_on_grid`.
+
+    Returns ``(inv_r, r_near, k_all)``: ``1 / max(r, 1e-9)`` of every point, then again of
+    the points near enough for the stern (``r² <= reach2_m2``); those near points'
+    ``max(r, 1e-9)``; and each column's grid heading (``k mod m``, then half a turn on for
+    the near points), as floats.
+    """
+    n_pts: cython.Py_ssize_t = ranges_m.shape[0]
+    half_turn: cython.longlong = m // 2
+    near_arr = np.empty(n_pts, dtype=np.int64)
+    near: cython.longlong[:] = near_arr
+    n_near: cython.Py_ssize_t = 0
+    c: cython.Py_ssize_t
+    r: cython.double
+    kc: cython.longlong
+    for c in range(n_pts):
+        r = ranges_m[c]
+        if not r >= 1e-9:  # np.maximum: NaN stays NaN
+            r = r if r != r else 1e-9
+        if r * r <= reach2_m2:
+            near[n_near] = c
+            n_near += 1
+    inv_arr = np.empty(n_pts + n_near)
+    inv_r: cython.double[:] = inv_arr
+    r_near_arr = np.empty(n_near)
+    r_near: cython.double[:] = r_near_arr
+    k_arr = np.empty(n_pts + n_near)
+    k_all: cython.double[:] = k_arr
+    for c in range(n_pts):
+        r = ranges_m[c]
+        if not r >= 1e-9:
+            r = r if r != r else 1e-9
+        inv_r[c] = 1.0 / r
+        kc = k[c] % m
+        if kc < 0:
+            kc += m
+        k_all[c] = kc
+    for c in range(n_near):
+        r = ranges_m[near[c]]
+        if not r >= 1e-9:
+            r = r if r != r else 1e-9
+        r_near[c] = r
+        inv_r[n_pts + c] = inv_r[near[c]]
+        kc = cython.cast(cython.longlong, k_all[near[c]]) + half_turn
+        k_all[n_pts + c] = kc - m if kc >= m else kc
+    return inv_arr, r_near_arr, k_arr

@@ -551,9 +551,19 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
     computed once per point and row instead of four times.  Sectors are counted over
     three turns (``k - B + m`` and ``k + G`` are both within ``[0, 2m)``) and folded.
     """
+    inv = 1.0 / step_deg
+    if _kernels.COMPILED:  # the same columns and intervals, point by point; the angles from NumPy
+        inv_r, r_near, k_all = _kernels.grid_columns(k.astype(np.int64, copy=False), ranges_m, reach2_m2, m)
+        n_pts = ranges_m.size
+        _, beta, gamma = _edge_angles_deg(w, front, inv_r, spread_deg)
+        if r_near.size:
+            lower = np.degrees(np.arccos(np.minimum(1.0, back / r_near)))
+            lower -= spread_deg
+            np.maximum(lower, 0.0, out=lower)
+            gamma[:, n_pts:] = lower
+        return _kernels.free_from_edges(k_all, beta, gamma, inv, m)
     r = np.maximum(ranges_m, 1e-9)
     inv_r = 1.0 / r
-    inv = 1.0 / step_deg
     near = (r * r <= reach2_m2).nonzero()[0]
     rows, n_pts, n_near = w.shape[0], r.size, near.size
     j = n_pts + n_near  # columns: the points ahead, then the near points behind
@@ -572,8 +582,6 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
         k_all[n_pts:] = k_all[near]
         k_all[n_pts:] += m // 2
         k_all[n_pts:] %= m
-    if _kernels.COMPILED:  # the same intervals, marked one by one
-        return _kernels.free_from_edges(k_all, beta, gamma, inv, m)
     ok = gamma <= beta
     ang *= inv
     beta += 0.5
