@@ -212,16 +212,15 @@ def run_scenario(
         if heading_meas is None or pos_raw is None:
             continue
         src = params.estimation.position_source
-        if src == "kf" and kf is not None and kf.initialised:
-            est = kf.estimate()
+        est = kf.estimate() if kf is not None and kf.initialised else None
+        if src == "kf" and est is not None:
             pos = (est.north_m, est.east_m)
         elif src in ("kf", "lpf"):
             pos = pos_lpf
         else:
             pos = pos_raw
         speed = surge = None
-        if kf is not None and kf.initialised:
-            est = kf.estimate()
+        if est is not None:
             speed = est.speed_m_s
             surge = est.vel_north_m_s * math.cos(heading_meas) + est.vel_east_m_s * math.sin(heading_meas)
         inputs = AutopilotInputs(t, pos[0], pos[1], math.degrees(heading_meas) % 360.0, math.degrees(yaw_rate_meas),

@@ -28,7 +28,9 @@ tests each wall segment, edge and buoy only against the beams of its angular win
 nearest wall or obstacle, and a value <= 0 when they touch or overlap;
 :func:`hull_clearance_fast_m` is the same in plain floats, and
 :class:`HullClearanceTracker` keeps a run's smallest clearance and collision count while
-evaluating only the steps and obstacles that can change them.
+evaluating only the steps and obstacles that can change them.  Where the compiled module
+:mod:`sitl._world_kernels` is built, the level scan and the tracker run its loops, with
+the same results bit for bit.
 
 Scenarios are TOML files in ``sitl/scenarios/`` (format: ``docs/scenarios.md``), loaded and
 validated by :func:`load_scenario`; :func:`random_buoy_field` draws random variants of the
@@ -47,6 +49,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sitl import _world_kernels
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -708,6 +712,7 @@ class _LevelBeams:
     horiz: np.ndarray  # (n,) norm of (cos a, -sin a) as computed, ~1
     fwd2: np.ndarray  # (2n,)
     right2: np.ndarray  # (2n,)
+    table: np.ndarray  # (n, 3) fwd, right, horiz, for the compiled path
 
 
 @functools.lru_cache(maxsize=16)
@@ -717,7 +722,7 @@ def _level_beams(n_beams: int) -> _LevelBeams:
     bx, by = np.cos(a), -np.sin(a)
     horiz = np.hypot(bx, by)
     return _LevelBeams(_readonly(a), _readonly(horiz), _readonly(np.tile(bx / horiz, 2)),
-                       _readonly(np.tile(by / horiz, 2)))
+                       _readonly(np.tile(by / horiz, 2)), _readonly(np.column_stack((bx / horiz, by / horiz, horiz))))
 
 
 @dataclass(frozen=True, slots=True)
@@ -732,6 +737,8 @@ class _ScanArrays:
     in and repeats to its (beam, segment) pairs: segment vector east, start east, start
     north, segment vector north and ``w x e``.
     Circles (``K``): the centres likewise, as ``(K, 2)`` north-east rows.
+    ``seg_table_m`` and ``cir_table_m`` hold the same numbers per element for
+    :func:`sitl._world_kernels.level_scan`.
     """
 
     seg_ends_en_m: np.ndarray  # (2, 2M)
@@ -747,6 +754,8 @@ class _ScanArrays:
     cir_neg_m: np.ndarray | None
     cir_r2_m2: np.ndarray  # (K,) squared radius, as the general path computes it
     visible: dict[float, tuple[np.ndarray | None, np.ndarray | None]]
+    seg_table_m: np.ndarray  # (M, 9) start n, e; end n, e; velocity n, e; vector n, e; seg_near_m2
+    cir_table_m: np.ndarray  # (K, 6) centre n, e; velocity n, e; radius; squared radius
 
 
 _SCAN_ARRAYS: dict[int, tuple[World, _Geometry, _ScanArrays]] = {}
@@ -773,6 +782,8 @@ def _scan_arrays(world: World) -> tuple[_Geometry, _ScanArrays]:
     rows[0, :m] = e[:, 1]
     rows[3, :m] = e[:, 0]
     length = np.hypot(e[:, 0], e[:, 1])
+    near = _NEAR_M * length
+    r2 = geo.cir_r_m**2
     # a zero-length edge (a repeated polygon vertex) is never hit: 0 / 0 in the general path
     arrays = _ScanArrays(
         seg_ends_en_m=_readonly(ends),
@@ -781,13 +792,15 @@ def _scan_arrays(world: World) -> tuple[_Geometry, _ScanArrays]:
         seg_ends_neg_en_m=_readonly(ends + -1.0 * vel) if seg_static else None,
         seg_e_n_m=_readonly(e[:, 0]),
         seg_e_e_m=_readonly(e[:, 1]),
-        seg_near_m2=_readonly(_NEAR_M * length),
+        seg_near_m2=_readonly(near),
         seg_rows=_readonly(rows),
         seg_height_m=_readonly(np.where(length > 0.0, geo.seg_height_m, -np.inf)),
         cir_pos_m=_readonly(geo.cir_c_m + 1.0 * geo.cir_vel_m_s) if cir_static else None,
         cir_neg_m=_readonly(geo.cir_c_m + -1.0 * geo.cir_vel_m_s) if cir_static else None,
-        cir_r2_m2=_readonly(geo.cir_r_m**2),
+        cir_r2_m2=_readonly(r2),
         visible={},
+        seg_table_m=_readonly(np.column_stack((geo.seg_a_m, geo.seg_a_m + e, geo.seg_vel_m_s, e, near))),
+        cir_table_m=_readonly(np.column_stack((geo.cir_c_m, geo.cir_vel_m_s, geo.cir_r_m, r2))),
     )
     if len(_SCAN_ARRAYS) >= _SCAN_ARRAYS_MAX:
         del _SCAN_ARRAYS[next(iter(_SCAN_ARRAYS))]
@@ -867,6 +880,12 @@ def raycast_scan(
         _positive("mount_height_m", mount_height_m)
     geo, arr = _scan_arrays(world)
     seg_vis, cir_vis = _visible(geo, arr, mount)
+    if _world_kernels.COMPILED:
+        k = n / (2.0 * math.pi)
+        ranges = _world_kernels.level_scan(arr.seg_table_m, seg_vis, arr.cir_table_m, cir_vis, beams.table, t, on, oe,
+                                           math.cos(psi), math.sin(psi), psi * k, k, max_range,
+                                           max_range * _CULL_FACTOR + _CULL_SLACK_M, _NEAR_M, _PAD_BEAMS)
+        return ranges, np.zeros(n, dtype=bool)
     best2 = np.full(2 * n, np.inf)  # nearest hit per beam, over the doubled beam indices
     if len(geo.seg_a_m) or len(geo.cir_r_m):
         ch = np.array(math.cos(psi))
@@ -1311,6 +1330,23 @@ def _polygon_boundary_dist_f(x: float, y: float, vertices: tuple[tuple[float, fl
     return best
 
 
+def _clearance_table(el: _Elements) -> np.ndarray:
+    """The elements as one array for :func:`sitl._world_kernels.clearance_update`.
+
+    The numbers of segments, circles and polygons; the six numbers of each segment and
+    the five of each circle as in :class:`_Elements`; per polygon its vertex count,
+    velocity north and east, and its vertices (north, east).
+    """
+    out = [float(len(el.segments)), float(len(el.circles)), float(len(el.polygons))]
+    for row in el.segments + el.circles:
+        out.extend(row)
+    for vertices, vn, ve in el.polygons:
+        out.extend((float(len(vertices)), vn, ve))
+        for v in vertices:
+            out.extend(v)
+    return _readonly(np.array(out, dtype=float))
+
+
 class _Pose:
     """The hull's pose at one time, with the body-frame transform (floats)."""
 
@@ -1439,6 +1475,7 @@ class HullClearanceTracker:
         self.in_collision = False
         self.window_min_m = math.inf
         self.evaluations = 0  # element evaluations, for the benchmarks
+        self._table = _clearance_table(el)
 
     def take_window_min(self) -> float:
         """The smallest clearance since the last call (or the start), and start a new window."""
@@ -1450,6 +1487,14 @@ class HullClearanceTracker:
 
     def update(self, t_s: list[float], north_m: list[float], east_m: list[float], heading_rad: list[float]) -> None:
         """Feed consecutive poses (one per physics step, in order)."""
+        if _world_kernels.COMPILED:
+            try:
+                same = len(t_s) == len(north_m) == len(east_m) == len(heading_rad)
+            except TypeError:  # iterators: the loop below
+                same = False
+            if same:
+                _world_kernels.clearance_update(self, self._table, t_s, north_m, east_m, heading_rad)
+                return
         eps = self.EPS_M
         radius = self._radius_m
         v_max = self._v_max
