@@ -643,54 +643,94 @@ def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cyt
     return sel_arr[:m], (starts, ends, d_st, d_en, e_st, e_en)
 
 
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
 @cython.cdivision(True)
 def grid_columns(k: cython.const[cython.longlong][:], ranges_m: cython.const[cython.double][:],
-                 reach2_m2: cython.double, m: cython.Py_ssize_t) -> tuple:
-    """The columns of :func:`companion.planning.safety_zone._free_on_grid`.
+                 w: cython.const[cython.double][:, :], front: cython.const[cython.double][:, :],
+                 back: cython.const[cython.double][:, :], reach2_m2: cython.double, m: cython.Py_ssize_t) -> tuple:
+    """The columns of :func:`companion.planning.safety_zone._free_on_grid`, before the angles.
 
-    Returns ``(inv_r, r_near, k_all)``: ``1 / max(r, 1e-9)`` of every point, then again of
-    the points near enough for the stern (``r² <= reach2_m2``); those near points'
-    ``max(r, 1e-9)``; and each column's grid heading (``k mod m``, then half a turn on for
-    the near points), as floats.
+    ``w``, ``front``: (rows, 1); ``back``: (rows, 1) or (1, 1).  The columns are the points,
+    then the points near enough for the stern (``r² <= reach2_m2``, with ``r`` at least
+    1e-9).  Returns ``(sin_beta, cos_gamma, k_all, n_pts)``: per row and column
+    ``min(1, w / r)`` (as ``w * (1 / r)``), and ``min(1, front * (1 / r))`` ahead or
+    ``min(1, back / r)`` behind, whose ``arcsin`` and ``arccos`` give the edge angles; each
+    column's grid heading (``k mod m``, half a turn on behind) as a float; the point count.
     """
     n_pts: cython.Py_ssize_t = ranges_m.shape[0]
+    rows: cython.Py_ssize_t = w.shape[0]
+    one_back: cython.bint = back.shape[0] == 1
     half_turn: cython.longlong = m // 2
+    work_arr = np.empty(2 * n_pts)  # max(r, 1e-9), then 1 / that
+    work: cython.double[:] = work_arr
     near_arr = np.empty(n_pts, dtype=np.int64)
     near: cython.longlong[:] = near_arr
     n_near: cython.Py_ssize_t = 0
     c: cython.Py_ssize_t
+    i: cython.Py_ssize_t
     r: cython.double
+    x: cython.double
     kc: cython.longlong
     for c in range(n_pts):
         r = ranges_m[c]
         if not r >= 1e-9:  # np.maximum: NaN stays NaN
             r = r if r != r else 1e-9
+        work[c] = r
+        work[n_pts + c] = 1.0 / r
         if r * r <= reach2_m2:
             near[n_near] = c
             n_near += 1
-    inv_arr = np.empty(n_pts + n_near)
-    inv_r: cython.double[:] = inv_arr
-    r_near_arr = np.empty(n_near)
-    r_near: cython.double[:] = r_near_arr
-    k_arr = np.empty(n_pts + n_near)
+    cols: cython.Py_ssize_t = n_pts + n_near
+    sb_arr = np.empty((rows, cols))
+    cg_arr = np.empty((rows, cols))
+    sin_beta: cython.double[:, :] = sb_arr
+    cos_gamma: cython.double[:, :] = cg_arr
+    k_arr = np.empty(cols)
     k_all: cython.double[:] = k_arr
     for c in range(n_pts):
-        r = ranges_m[c]
-        if not r >= 1e-9:
-            r = r if r != r else 1e-9
-        inv_r[c] = 1.0 / r
         kc = k[c] % m
         if kc < 0:
             kc += m
         k_all[c] = kc
     for c in range(n_near):
-        r = ranges_m[near[c]]
-        if not r >= 1e-9:
-            r = r if r != r else 1e-9
-        r_near[c] = r
-        inv_r[n_pts + c] = inv_r[near[c]]
         kc = cython.cast(cython.longlong, k_all[near[c]]) + half_turn
         k_all[n_pts + c] = kc - m if kc >= m else kc
-    return inv_arr, r_near_arr, k_arr
+    for i in range(rows):
+        for c in range(n_pts):
+            x = w[i, 0] * work[n_pts + c]
+            sin_beta[i, c] = x if x <= 1.0 else 1.0
+            x = front[i, 0] * work[n_pts + c]
+            cos_gamma[i, c] = x if x <= 1.0 else 1.0
+        for c in range(n_near):
+            x = w[i, 0] * work[n_pts + near[c]]
+            sin_beta[i, n_pts + c] = x if x <= 1.0 else 1.0
+            x = (back[0, 0] if one_back else back[i, 0]) / work[near[c]]
+            cos_gamma[i, n_pts + c] = x if x <= 1.0 else 1.0
+    return sb_arr, cg_arr, k_arr, n_pts
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def edges_from_arcs(beta: cython.double[:, :], gamma: cython.double[:, :], n_pts: cython.Py_ssize_t,
+                    spread_deg: cython.double) -> cython.void:
+    """Turn, in place, ``arcsin``/``arccos`` of :func:`grid_columns` into the edge angles β and
+    γ in degrees, as :func:`companion.planning.safety_zone._edge_angles_deg` and the stern
+    columns of ``_free_on_grid`` do: β = asin·(180/π) + spread; γ = acos·(180/π), less the
+    spread and at least 0 (ahead only when the spread is not 0)."""
+    rows: cython.Py_ssize_t = beta.shape[0]
+    cols: cython.Py_ssize_t = beta.shape[1]
+    i: cython.Py_ssize_t
+    c: cython.Py_ssize_t
+    g: cython.double
+    deg: cython.double = 180.0 / 3.141592653589793  # as math.degrees and np.degrees
+    for i in range(rows):
+        for c in range(cols):
+            beta[i, c] = beta[i, c] * deg + spread_deg
+            g = gamma[i, c] * deg
+            if c >= n_pts or spread_deg != 0.0:
+                g -= spread_deg
+                if not g >= 0.0:  # np.maximum(g, 0): NaN stays NaN
+                    g = g if g != g else 0.0
+            gamma[i, c] = g

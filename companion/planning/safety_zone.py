@@ -552,15 +552,12 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
     three turns (``k - B + m`` and ``k + G`` are both within ``[0, 2m)``) and folded.
     """
     inv = 1.0 / step_deg
-    if _kernels.COMPILED:  # the same columns and intervals, point by point; the angles from NumPy
-        inv_r, r_near, k_all = _kernels.grid_columns(k.astype(np.int64, copy=False), ranges_m, reach2_m2, m)
-        n_pts = ranges_m.size
-        _, beta, gamma = _edge_angles_deg(w, front, inv_r, spread_deg)
-        if r_near.size:
-            lower = np.degrees(np.arccos(np.minimum(1.0, back / r_near)))
-            lower -= spread_deg
-            np.maximum(lower, 0.0, out=lower)
-            gamma[:, n_pts:] = lower
+    if _kernels.COMPILED:  # the same columns and intervals, point by point; arcsin and arccos from NumPy
+        beta, gamma, k_all, n_pts = _kernels.grid_columns(k.astype(np.int64, copy=False), ranges_m, w, front, back,
+                                                          reach2_m2, m)
+        np.arcsin(beta, out=beta)
+        np.arccos(gamma, out=gamma)
+        _kernels.edges_from_arcs(beta, gamma, n_pts, spread_deg)
         return _kernels.free_from_edges(k_all, beta, gamma, inv, m)
     r = np.maximum(ranges_m, 1e-9)
     inv_r = 1.0 / r
