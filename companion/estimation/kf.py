@@ -49,6 +49,10 @@ Time comes only from the arguments (message time stamps, seconds, one clock for 
 sensors).  A message older than the filter time is dropped and counted, since links
 reorder; :meth:`NavFilter.predict_to` with an earlier time raises.
 
+Where :mod:`companion._kf_kernels` is compiled, the Jacobian, process noise, state
+transition, updates and gating run there, with the same floating-point operations in
+the same order (the same bits); filterpy's predict still propagates the covariance.
+
 The paper's own estimator is the low-pass filter of eq. 6-7 in
 :mod:`companion.estimation.lpf`; ``docs/estimation.md`` compares the two.
 """
@@ -60,6 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from companion import _kf_kernels
 from companion.frames import wrap_pi
 
 __all__ = [
@@ -396,6 +401,12 @@ class _BoatEkf(ExtendedKalmanFilter):
 
     def predict_x(self, u: object = 0) -> None:
         # filterpy's predict() calls this, then P = F·P·Fᵀ + Q with the F set beforehand.
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            accel = self.accel_frd_m_s2
+            a_fwd, a_stbd = (0.0, 0.0) if accel is None else accel
+            self.x = _kf_kernels.transition(self.x, a_fwd, a_stbd, accel is not None, self.dt_s,
+                                            self.params.accel_bias_tau_s)
+            return
         self.x = transition(self.x, self.accel_frd_m_s2, self.dt_s, self.params)
 
     def update_pair(self, i: int, z_i: float, z_j: float, var: float, gate_chi2: float) -> bool:
@@ -407,6 +418,12 @@ class _BoatEkf(ExtendedKalmanFilter):
         deep-copies z, inverts S with scipy and uses the Joseph form): here S is 2 x 2 and
         inverted in closed form, and ``P - K·S·Kᵀ`` is written ``P - K·(H·P)``.
         """
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            x, P = self.x.copy(), self.P.copy()
+            if not _kf_kernels.pair_update(x, P, i, z_i, z_j, var, gate_chi2, False):
+                return False
+            self.x, self.P = x, P
+            return True
         x, P = self.x, self.P
         j = i + 1
         y_i = z_i - float(x[i, 0])
@@ -439,6 +456,11 @@ class _BoatEkf(ExtendedKalmanFilter):
         the same posterior as filterpy's :meth:`update` with the stacked readings, or as
         one scalar update per reading in turn, without an n x n inverse.
         """
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            x, P = self.x.copy(), self.P.copy()
+            _kf_kernels.heading_yaw_rate_update(x, P, *info, *eta, False)
+            self.x, self.P = x, P
+            return
         l00, l01, l11 = info
         P = self.P
         p00, p01, p11 = float(P[_PSI, _PSI]), float(P[_PSI, _R]), float(P[_R, _R])
@@ -450,6 +472,31 @@ class _BoatEkf(ExtendedKalmanFilter):
         G = cols @ np.array([[m11 / det, -m01 / det], [-m10 / det, m00 / det]])
         self.x = self.x + G @ np.array([[eta[0]], [eta[1]]])
         self.P = P - G @ (np.array([[l00, l01], [l01, l11]]) @ cols.T)
+
+
+def _kernels_agree_with_numpy() -> bool:
+    """Whether the compiled updates give NumPy's bits on this machine.
+
+    NumPy's small matrix products go to its BLAS; the kernels follow the order in which
+    it accumulates (fused multiply-adds from zero), which one pair of updates checks.
+    """
+    if not _kf_kernels.COMPILED:
+        return False
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(_DIM_X, _DIM_X))
+    x, P = rng.normal(size=(_DIM_X, 1)), a @ a.T
+    ekf = _BoatEkf(KfParams())
+    ekf.x, ekf.P = x, P
+    ekf.update_pair(_N, 0.5, -0.5, 1.0, math.inf)  # NumPy while _KERNELS_AGREE is False
+    ekf.update_heading_yaw_rate((2.0, -0.5, 3.0), (0.3, -0.2))
+    _kf_kernels.pair_update(x, P, _N, 0.5, -0.5, 1.0, math.inf, False)
+    _kf_kernels.heading_yaw_rate_update(x, P, 2.0, -0.5, 3.0, 0.3, -0.2, False)
+    return x.tobytes() == ekf.x.tobytes() and P.tobytes() == ekf.P.tobytes()
+
+
+_KERNELS_AGREE = False  # the check runs the NumPy code
+#: Whether the filter uses :mod:`companion._kf_kernels` (when also ``COMPILED``).
+_KERNELS_AGREE = _kernels_agree_with_numpy()
 
 
 def _heading_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
@@ -537,6 +584,9 @@ class NavFilter:
         self._q_yaw = q
         self._heading_var = params.heading_sigma_rad**2
         self._yaw_rate_var = params.yaw_rate_sigma_rad_s**2
+        # τ_b and the squared noise levels, for the compiled jacobian and process noise
+        self._model_consts = (params.accel_bias_tau_s, params.accel_noise_m_s2**2, q, params.accel_bias_sigma_m_s2**2)
+        self._F_Q = (np.empty((_DIM_X, _DIM_X)), np.empty((_DIM_X, _DIM_X)))  # filled at each compiled prediction
 
     # -- time -------------------------------------------------------------
 
@@ -587,23 +637,26 @@ class NavFilter:
         """Move the filter time to ``t_s``: add the step to the interval to predict over,
         or, when it does not fit (the window is full, or the held acceleration starts or
         stops), bring the state up to date first."""
-        if self._t_s is None or not self.initialised:
+        now_s = self._t_s
+        if now_s is None or not self.initialised:
             self._t_s = t_s
             return
-        gap_s = t_s - self._t_s
+        gap_s = t_s - now_s
         if gap_s <= 0.0:
             return
         accel = self._accel
-        if accel is not None and t_s - self._accel_t_s > self.params.max_predict_dt_s:  # type: ignore[operator]
+        p = self.params
+        if accel is not None and t_s - self._accel_t_s > p.max_predict_dt_s:  # type: ignore[operator]
             accel = None
-        window_s = self.params.imu_window_s
+        window_s = p.imu_window_s
         with_accel = accel is not None
-        if not (t_s - self._x_t_s <= window_s and (self._win_accel is None or self._win_accel == with_accel)):  # type: ignore[operator]
+        win_accel = self._win_accel
+        if not (t_s - self._x_t_s <= window_s and (win_accel is None or win_accel == with_accel)):  # type: ignore[operator]
             self.fuse_pending()
             if gap_s > window_s:  # a long step: predicted now, split as needed
                 self._predict_steps(t_s)
                 return
-        if accel is not None:
+        if with_accel:
             self._win_dv_fwd += accel[0] * gap_s
             self._win_dv_stbd += accel[1] * gap_s
         self._win_accel = with_accel
@@ -631,6 +684,14 @@ class NavFilter:
         ekf = self._ekf
         ekf.dt_s = dt_s
         ekf.accel_frd_m_s2 = accel
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            a_fwd, a_stbd = (0.0, 0.0) if accel is None else accel
+            F, Q = self._F_Q
+            _kf_kernels.jacobian_and_noise(F, Q, ekf.x, a_fwd, a_stbd, accel is not None, dt_s, *self._model_consts)
+            ekf.F, ekf.Q = F, Q
+            ekf.predict()
+            _kf_kernels.symmetrize(ekf.P)  # filterpy's new P
+            return
         ekf.F = transition_jacobian(ekf.x, accel, dt_s, self.params)
         ekf.Q = process_noise(dt_s, self.params)
         ekf.predict()
@@ -658,6 +719,14 @@ class NavFilter:
     def _fuse_heading_yaw_rate(self) -> None:
         """The joint update of the collected headings and yaw rates at the state time."""
         t_end = self._x_t_s
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            ekf = self._ekf
+            _kf_kernels.fuse_heading_yaw_rate(ekf.x, ekf.P, self._headings, self._yaw_rates, t_end, self._q_yaw,
+                                              self._heading_var, self._yaw_rate_var)
+            self._headings.clear()
+            self._yaw_rates.clear()
+            self._keep_posterior()
+            return
         x = self._ekf.x
         psi, rate = float(x[_PSI, 0]), float(x[_R, 0])
         q = self._q_yaw
@@ -803,6 +872,12 @@ class NavFilter:
 
     def _gated_update(self, i: int, z_i: float, z_j: float, sigma: float) -> bool:
         """A linear update of states i, i + 1, unless its squared Mahalanobis distance exceeds the gate."""
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            ekf = self._ekf
+            if not _kf_kernels.pair_update(ekf.x, ekf.P, i, z_i, z_j, sigma * sigma, self.params.gate_chi2, True):
+                return False
+            self._keep_posterior()
+            return True
         if not self._ekf.update_pair(i, z_i, z_j, sigma * sigma, self.params.gate_chi2):
             return False
         self._after_update()
@@ -825,6 +900,10 @@ class NavFilter:
         ekf = self._ekf
         ekf.x[_PSI, 0] = wrap_pi(float(ekf.x[_PSI, 0]))
         ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        self._keep_posterior()
+
+    def _keep_posterior(self) -> None:
+        ekf = self._ekf
         ekf.x_post = ekf.x.copy()
         ekf.P_post = ekf.P.copy()
         self._estimate = None
@@ -896,18 +975,6 @@ class NavFilter:
         pos_sigma_m = math.sqrt(max(0.0, larger))
         gps_age_s = None if self._last_gps_t_s is None else self._t_s - self._last_gps_t_s
         stale = gps_age_s is None or gps_age_s > self.params.stale_gps_s
-        north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s = x[:6, 0].tolist()
-        self._estimate = NavEstimate(
-            t_s=self._t_s,
-            north_m=north_m,
-            east_m=east_m,
-            vel_north_m_s=vel_north_m_s,
-            vel_east_m_s=vel_east_m_s,
-            heading_rad=heading_rad,
-            yaw_rate_rad_s=yaw_rate_rad_s,
-            pos_sigma_m=pos_sigma_m,
-            gps_age_s=gps_age_s,
-            gps_rejected=self._gps_rejected,
-            gps_stale=stale,
-        )
+        # north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s (positional: faster)
+        self._estimate = NavEstimate(self._t_s, *x.ravel().tolist()[:6], pos_sigma_m, gps_age_s, self._gps_rejected, stale)
         return self._estimate

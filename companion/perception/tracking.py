@@ -31,6 +31,10 @@ with no clock and no I/O like the other cores:
    its own path).  Any planner downstream then
    avoids the obstacle's path as it avoids a wall: it passes behind a crossing buoy, not in
    front of it, and slows down when the path lies across its way.
+
+Where :mod:`companion._tracking_kernels` is compiled, the loops of steps 1-4 run there, with
+the same arithmetic in the same order (the same results, bit for bit); the NumPy and Python
+code here runs otherwise.
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion import _tracking_kernels
 from companion.frames import ned_to_scan, scan_to_ned
 
 
@@ -159,6 +164,10 @@ def scan_clusters(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, north_m: flo
     """
     a = np.asarray(angles_ccw_deg, dtype=float)
     r = np.asarray(ranges_m, dtype=float)
+    if _tracking_kernels.COMPILED and a.ndim == 1 and r.shape == a.shape:  # the same clusters, beam by beam
+        found = _tracking_kernels.scan_clusters(a, r, north_m, east_m, heading_deg, range_min_m, range_max_m,
+                                                params.cluster_gap_m, params.bridge_beams, params.max_extent_m)
+        return NO_CLUSTERS if found is None else Clusters(*found)
     valid = r >= range_min_m  # NaN compares False
     valid &= r <= range_max_m  # so does +inf
     if not math.isfinite(range_max_m):
@@ -258,6 +267,11 @@ def track_step(tracks: TrackSet, clusters: Clusters, t_s: float, params: Trackin
         return tracks
     q = params.accel_sigma_m_s2 ** 2
     r = params.meas_sigma_m ** 2
+    cn_, ce_, cr_ = clusters
+    if _tracking_kernels.COMPILED and _vector(cn_) and _vector(ce_) and _vector(cr_):  # the same steps, compiled
+        stepped = _tracking_kernels.track_step(tuple(tracks.tracks), cn_, ce_, cr_, t_s, q, r, params.gate_m,
+                                               params.max_age_s, tracks.next_id, Track)
+        return TrackSet((), tracks.next_id) if stepped is None else TrackSet(*stepped)
     # The prediction of :func:`_predict_axis` for both axes, its terms shared by all
     # tracks last updated at the same time (the same arithmetic, term by term).
     predicted = []
@@ -321,6 +335,14 @@ def track_step(tracks: TrackSet, clusters: Clusters, t_s: float, params: Trackin
     return TrackSet(tuple(out), next_id)
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _vector(x: object) -> bool:
+    """Whether ``x`` is a 1-D array of native float64 (what the compiled tracker takes)."""
+    return type(x) is np.ndarray and x.dtype == _FLOAT64 and x.ndim == 1
+
+
 def common_velocity_ned_m_s(tracks: TrackSet, params: TrackingParams = TrackingParams()) -> tuple[float, float]:
     """The velocity that the confirmed tracks share: the error of the boat's own motion.
 
@@ -356,6 +378,9 @@ def moving_tracks(tracks: TrackSet, params: TrackingParams = TrackingParams()) -
     carry that corrected velocity.
     """
     min_hits = params.min_hits
+    if _tracking_kernels.COMPILED:  # the same selection, compiled
+        return _tracking_kernels.moving_tracks(tuple(tracks.tracks), min_hits, params.max_speed_sigma_m_s ** 2,
+                                               params.min_travel_m, params.min_speed_m_s, MIN_TRACKS_FOR_COMMON)
     if not any(tr.hits >= min_hits for tr in tracks.tracks):
         return ()
     cn, ce = common_velocity_ned_m_s(tracks, params)
@@ -405,6 +430,8 @@ def inject_remembered(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, remember
     """The scan's ranges with the obstacles out of view put back, each as it was last seen
     (its radius, where it has got to at ``t_s``): :func:`inject_predicted` with no sweep and
     no margin.  Without any, the input array itself."""
+    if not remembered:
+        return ranges_m
     return inject_predicted(angles_ccw_deg, ranges_m, remembered, t_s, north_m, east_m, heading_deg, None,
                             range_max_m, _remembered_params(params))
 
@@ -426,6 +453,11 @@ def inject_predicted(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, moving: t
     a = np.asarray(angles_ccw_deg, dtype=float)
     r = np.array(ranges_m, dtype=float)
     v_boat = max(0.5, boat_speed_m_s or 0.0)
+    if _tracking_kernels.COMPILED and a.ndim == 1 and r.shape == a.shape:  # the same sweep, sample by sample
+        _tracking_kernels.inject_predicted(a, r, tuple(moving), t_s, north_m, east_m, heading_deg, v_boat, range_max_m,
+                                           params.horizon_s, params.horizon_factor, params.sample_s, params.margin_m,
+                                           params.clear_of_boat_m)
+        return r
     pts_n: list[np.ndarray] = []
     pts_e: list[np.ndarray] = []
     rad: list[np.ndarray] = []

@@ -1,0 +1,268 @@
+# distutils: extra_compile_args = -ffp-contract=off
+"""Compiled pieces of the navigation filter (Cython, pure-Python mode).
+
+``pip install`` compiles this file into an extension module of the same name (see
+``setup.py``).  Each function does the same floating-point operations in the same order
+as the code in :mod:`companion.estimation.kf` it stands in for, so the two give the same
+bits: Python's float arithmetic, ``%`` and ``math`` functions operation by operation
+(compiled without contraction into fused multiply-adds), and for NumPy's small matrix
+products the order of the BLAS it calls, which accumulates each element with fused
+multiply-adds (``fma``) from zero, the terms in order for a matrix times a matrix and in
+reverse order for a matrix times a vector.
+:func:`companion.estimation.kf._kernels_agree_with_numpy` checks that last point at
+import; the filter uses this module only when
+:data:`COMPILED` is true and it agrees.  ``tests/unit/test_kf_speed_paths.py`` holds
+both paths to the same results.
+
+The state is ``[north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad,
+yaw_rate_rad_s, accel_bias_fwd_m_s2, accel_bias_stbd_m_s2]`` as an (8, 1) array and its
+covariance an (8, 8) array.
+"""
+from __future__ import annotations
+
+import cython
+import numpy as np
+
+if cython.compiled:
+    from cython.cimports.libc.math import copysign, cos, exp, expm1, fma, fmod, sin
+else:  # pragma: no cover - the interpreted module is never called (the filter runs its NumPy code)
+    from math import copysign, cos, exp, expm1, fmod, sin
+
+#: True in the compiled module, False when this file runs as plain Python.
+COMPILED = cython.compiled
+
+_PI = cython.declare(cython.double, 3.141592653589793)  # math.pi
+_TWO_PI = cython.declare(cython.double, 2.0 * 3.141592653589793)
+
+
+@cython.cfunc
+@cython.inline
+def _wrap_pi(angle_rad: cython.double) -> cython.double:
+    """``(angle_rad + π) % 2π - π`` with Python's float ``%``."""
+    v: cython.double = angle_rad + _PI
+    mod: cython.double = fmod(v, _TWO_PI)
+    if mod != 0.0:
+        if mod < 0.0:
+            mod += _TWO_PI
+    else:
+        mod = copysign(0.0, _TWO_PI)
+    return mod - _PI
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def transition(x: cython.double[:, :], a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double,
+               with_accel: cython.bint, dt_s: cython.double, tau_s: cython.double) -> np.ndarray:
+    """:func:`companion.estimation.kf.transition`: the (8, 1) predicted state."""
+    out_arr = np.empty((8, 1))
+    out: cython.double[:, :] = out_arr
+    a_n: cython.double = 0.0
+    a_e: cython.double = 0.0
+    psi_mid: cython.double
+    c: cython.double
+    s: cython.double
+    if with_accel:
+        psi_mid = x[4, 0] + 0.5 * x[5, 0] * dt_s
+        c, s = cos(psi_mid), sin(psi_mid)
+        a_n = c * (a_fwd_m_s2 - x[6, 0]) - s * (a_stbd_m_s2 - x[7, 0])
+        a_e = s * (a_fwd_m_s2 - x[6, 0]) + c * (a_stbd_m_s2 - x[7, 0])
+    phi: cython.double = exp(-dt_s / tau_s)
+    out[0, 0] = x[0, 0] + (x[2, 0] * dt_s + 0.5 * a_n * dt_s * dt_s)
+    out[1, 0] = x[1, 0] + (x[3, 0] * dt_s + 0.5 * a_e * dt_s * dt_s)
+    out[2, 0] = x[2, 0] + a_n * dt_s
+    out[3, 0] = x[3, 0] + a_e * dt_s
+    out[4, 0] = _wrap_pi(x[4, 0] + x[5, 0] * dt_s)
+    out[5, 0] = x[5, 0]
+    out[6, 0] = x[6, 0] * phi
+    out[7, 0] = x[7, 0] * phi
+    return out_arr
+
+
+@cython.cfunc
+@cython.inline
+def _noise_pair(Q: cython.double[:, :], i: cython.Py_ssize_t, j: cython.Py_ssize_t, q: cython.double,
+                q_pos: cython.double, q_cross: cython.double, q_rate: cython.double) -> cython.void:
+    """The block ``q·[[q_pos, q_cross], [q_cross, q_rate]]`` of Q at rows and columns i, j."""
+    Q[i, i], Q[i, j], Q[j, i], Q[j, j] = q * q_pos, q * q_cross, q * q_cross, q * q_rate
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def jacobian_and_noise(F: cython.double[:, :], Q: cython.double[:, :], x: cython.double[:, :],
+                       a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double, with_accel: cython.bint,
+                       dt_s: cython.double, tau_s: cython.double, q_accel: cython.double, q_yaw: cython.double,
+                       bias_var: cython.double) -> None:
+    """:func:`~companion.estimation.kf.transition_jacobian` and
+    :func:`~companion.estimation.kf.process_noise`, written into the (8, 8) arrays F and Q.
+
+    ``q_accel``, ``q_yaw`` and ``bias_var`` are the squares of ``accel_noise_m_s2``,
+    ``yaw_accel_noise_rad_s2`` and ``accel_bias_sigma_m_s2``.
+    """
+    i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    for i in range(8):
+        for j in range(8):
+            F[i, j] = 1.0 if i == j else 0.0
+            Q[i, j] = 0.0
+    F[0, 2] = F[1, 3] = F[4, 5] = dt_s
+    F[6, 6] = F[7, 7] = exp(-dt_s / tau_s)
+    dt2: cython.double = dt_s * dt_s
+    psi_mid: cython.double
+    c: cython.double
+    s: cython.double
+    da_n: cython.double
+    da_e: cython.double
+    scale: cython.double
+    if with_accel:
+        psi_mid = x[4, 0] + 0.5 * x[5, 0] * dt_s
+        c, s = cos(psi_mid), sin(psi_mid)
+        da_e = c * (a_fwd_m_s2 - x[6, 0]) - s * (a_stbd_m_s2 - x[7, 0])  # a_n
+        da_n = -(s * (a_fwd_m_s2 - x[6, 0]) + c * (a_stbd_m_s2 - x[7, 0]))  # -a_e
+        F[0, 4], F[1, 4] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        F[0, 5], F[1, 5] = 0.25 * da_n * dt2 * dt_s, 0.25 * da_e * dt2 * dt_s
+        F[2, 4], F[3, 4] = da_n * dt_s, da_e * dt_s
+        F[2, 5], F[3, 5] = 0.5 * da_n * dt2, 0.5 * da_e * dt2
+        for i in (0, 2):
+            scale = 0.5 * dt2 if i == 0 else dt_s
+            F[i, 6], F[i, 7] = -c * scale, s * scale
+            F[i + 1, 6], F[i + 1, 7] = -s * scale, -c * scale
+    q_pos: cython.double = dt2 * dt_s / 3.0
+    q_cross: cython.double = dt2 / 2.0
+    _noise_pair(Q, 0, 2, q_accel, q_pos, q_cross, dt_s)  # north, vel_north
+    _noise_pair(Q, 1, 3, q_accel, q_pos, q_cross, dt_s)  # east, vel_east
+    _noise_pair(Q, 4, 5, q_yaw, q_pos, q_cross, dt_s)  # heading, yaw rate
+    Q[6, 6] = Q[7, 7] = bias_var * -expm1(-2.0 * dt_s / tau_s)
+
+
+@cython.cfunc
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def _symmetrize(P: cython.double[:, :]) -> cython.void:
+    i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    for i in range(8):
+        for j in range(i, 8):
+            P[i, j] = P[j, i] = 0.5 * (P[i, j] + P[j, i])
+
+
+def symmetrize(P: cython.double[:, :]) -> None:
+    """``P = 0.5 * (P + P.T)`` of an (8, 8) array, in place."""
+    _symmetrize(P)
+
+
+@cython.cfunc
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def _gain_update(x: cython.double[:, :], P: cython.double[:, :], i: cython.Py_ssize_t,
+                 w00: cython.double, w01: cython.double, w10: cython.double, w11: cython.double,
+                 u0: cython.double, u1: cython.double, l00: cython.double, l01: cython.double,
+                 l11: cython.double, with_info: cython.bint, finish: cython.bint) -> cython.void:
+    """In place, in NumPy's (BLAS) order: ``G = C·W``, ``x += G·u``, ``P -= G·B`` with
+    ``C = P[:, i:i + 2]`` and ``B = Cᵀ`` (``with_info`` false) or ``B = Λ·Cᵀ``; with
+    ``finish``, the heading of x wrapped and P symmetrized."""
+    G0: cython.double[8]
+    G1: cython.double[8]
+    B0: cython.double[8]
+    B1: cython.double[8]
+    r: cython.Py_ssize_t
+    k: cython.Py_ssize_t
+    j: cython.Py_ssize_t = i + 1
+    for r in range(8):
+        G0[r] = fma(P[r, j], w10, fma(P[r, i], w00, 0.0))
+        G1[r] = fma(P[r, j], w11, fma(P[r, i], w01, 0.0))
+        x[r, 0] = x[r, 0] + fma(G0[r], u0, fma(G1[r], u1, 0.0))
+        if with_info:
+            B0[r] = fma(l01, P[r, j], fma(l00, P[r, i], 0.0))
+            B1[r] = fma(l11, P[r, j], fma(l01, P[r, i], 0.0))
+        else:
+            B0[r] = P[r, i]
+            B1[r] = P[r, j]
+    for r in range(8):
+        for k in range(8):
+            P[r, k] = P[r, k] - fma(G1[r], B1[k], fma(G0[r], B0[k], 0.0))
+    if finish:
+        x[4, 0] = _wrap_pi(x[4, 0])
+        _symmetrize(P)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def pair_update(x: cython.double[:, :], P: cython.double[:, :], i: cython.Py_ssize_t, z_i: cython.double,
+                z_j: cython.double, var: cython.double, gate_chi2: cython.double, finish: cython.bint) -> bool:
+    """:meth:`companion.estimation.kf._BoatEkf.update_pair` in place: whether states i,
+    i + 1 were updated (not gated out); with ``finish`` also the filter's after-update
+    step (heading wrapped, P symmetrized)."""
+    j: cython.Py_ssize_t = i + 1
+    y_i: cython.double = z_i - x[i, 0]
+    y_j: cython.double = z_j - x[j, 0]
+    s_ii: cython.double = P[i, i] + var
+    s_ij: cython.double = P[i, j]
+    s_jj: cython.double = P[j, j] + var
+    det: cython.double = s_ii * s_jj - s_ij * s_ij
+    d2: cython.double = (s_jj * y_i * y_i - 2.0 * s_ij * y_i * y_j + s_ii * y_j * y_j) / det
+    if not d2 <= gate_chi2:
+        return False
+    _gain_update(x, P, i, s_jj / det, -s_ij / det, -s_ij / det, s_ii / det, y_i, y_j, 0.0, 0.0, 0.0, False, finish)
+    return True
+
+
+@cython.cfunc
+def _heading_yaw_rate_update(x: cython.double[:, :], P: cython.double[:, :], l00: cython.double,
+                             l01: cython.double, l11: cython.double, e0: cython.double, e1: cython.double,
+                             finish: cython.bint) -> cython.void:
+    p00: cython.double = P[4, 4]
+    p01: cython.double = P[4, 5]
+    p11: cython.double = P[5, 5]
+    m00: cython.double = 1.0 + l00 * p00 + l01 * p01
+    m01: cython.double = l00 * p01 + l01 * p11
+    m10: cython.double = l01 * p00 + l11 * p01
+    m11: cython.double = 1.0 + l01 * p01 + l11 * p11
+    det: cython.double = m00 * m11 - m01 * m10
+    _gain_update(x, P, 4, m11 / det, -m01 / det, -m10 / det, m00 / det, e0, e1, l00, l01, l11, True, finish)
+
+
+def heading_yaw_rate_update(x: cython.double[:, :], P: cython.double[:, :], l00: cython.double,
+                            l01: cython.double, l11: cython.double, e0: cython.double, e1: cython.double,
+                            finish: cython.bint) -> None:
+    """:meth:`companion.estimation.kf._BoatEkf.update_heading_yaw_rate` in place; with
+    ``finish`` also the after-update step."""
+    _heading_yaw_rate_update(x, P, l00, l01, l11, e0, e1, finish)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def fuse_heading_yaw_rate(x: cython.double[:, :], P: cython.double[:, :], headings: list, yaw_rates: list,
+                          t_end_s: cython.double, q_yaw: cython.double, heading_var: cython.double,
+                          yaw_rate_var: cython.double) -> None:
+    """:meth:`companion.estimation.kf.NavFilter._fuse_heading_yaw_rate` without its
+    bookkeeping, in place: the joint update with the ``(t_s, reading)`` pairs and the
+    after-update step."""
+    psi: cython.double = x[4, 0]
+    rate: cython.double = x[5, 0]
+    l00: cython.double = 0.0
+    l01: cython.double = 0.0
+    l11: cython.double = 0.0
+    e0: cython.double = 0.0
+    e1: cython.double = 0.0
+    d: cython.double
+    t_i: cython.double
+    w: cython.double
+    y: cython.double
+    z: cython.double
+    item: tuple
+    for item in headings:
+        t_i, z = item[0], item[1]
+        d = t_end_s - t_i
+        w = 1.0 / (heading_var + q_yaw * d * d * d / 3.0)
+        y = w * _wrap_pi(z - psi + rate * d)
+        l00 += w
+        l01 -= d * w
+        l11 += d * d * w
+        e0 += y
+        e1 -= d * y
+    for item in yaw_rates:
+        t_i, z = item[0], item[1]
+        w = 1.0 / (yaw_rate_var + q_yaw * (t_end_s - t_i))
+        l11 += w
+        e1 += w * (z - rate)
+    _heading_yaw_rate_update(x, P, l00, l01, l11, e0, e1, True)

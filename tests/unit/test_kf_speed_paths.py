@@ -1,0 +1,172 @@
+"""The compiled navigation-filter kernels (companion._kf_kernels) give exactly the NumPy code's answers.
+
+Every comparison runs the same inputs twice, once with the compiled module and once with
+``COMPILED`` switched off (the code a machine without a C compiler runs, which is the
+filter's NumPy code), and asks for the same floats to the last bit: states, covariances,
+posteriors, estimates, counters and errors.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion import _kf_kernels
+from companion.estimation import kf as kf_module
+from companion.estimation.kf import KfParams, NavFilter, process_noise, transition, transition_jacobian
+
+pytestmark = pytest.mark.skipif(not _kf_kernels.COMPILED, reason="the compiled kernels are not built")
+
+
+def _both(monkeypatch, fn):
+    monkeypatch.setattr(_kf_kernels, "COMPILED", False)
+    numpy_result = fn()
+    monkeypatch.setattr(_kf_kernels, "COMPILED", True)
+    return numpy_result, fn()
+
+
+def _bits(*arrays: np.ndarray) -> tuple:
+    return tuple((a.shape, a.tobytes()) for a in arrays)
+
+
+def test_the_build_compiled_the_kernels_and_they_agree_with_numpy_here():
+    # Otherwise the filter would quietly run its NumPy code and the tests below compare it with itself.
+    assert _kf_kernels.__file__.endswith((".so", ".pyd"))
+    assert kf_module._KERNELS_AGREE
+
+
+def _random_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A state and covariance over many scales, with exact zeros of both signs (as after initialisation)."""
+    x = rng.normal(size=(8, 1)) * rng.choice([0.01, 1.0, 100.0])
+    x[4, 0] = rng.uniform(-3.5, 3.5)
+    a = rng.normal(size=(8, 8)) * rng.choice([1e-3, 1.0, 30.0])
+    P = a @ a.T + np.eye(8) * 0.01
+    if rng.random() < 0.4:
+        zero = rng.random((8, 8)) < 0.3
+        zero = (zero | zero.T) & ~np.eye(8, dtype=bool)
+        P[zero] = rng.choice([0.0, -0.0])
+        x[rng.random((8, 1)) < 0.3] = rng.choice([0.0, -0.0])
+    return x, P
+
+
+def test_model_and_updates_match_numpy_on_random_states(monkeypatch):
+    rng = np.random.default_rng(2024)
+    params = KfParams()
+    for _ in range(3000):
+        x, P = _random_state(rng)
+        dt_s = float(rng.choice([0.1, 0.02, rng.uniform(0.0, 1.0), 0.30000000000000004 - 0.2]))
+        accel = None if rng.random() < 0.2 else (float(rng.normal()), float(rng.normal()))
+        ekf = kf_module._BoatEkf(params)
+        ekf.dt_s, ekf.accel_frd_m_s2 = dt_s, accel
+        F, Q = np.empty((8, 8)), np.empty((8, 8))
+        a_fwd, a_stbd = accel or (0.0, 0.0)
+        _kf_kernels.jacobian_and_noise(F, Q, x, a_fwd, a_stbd, accel is not None, dt_s, params.accel_bias_tau_s,
+                                       params.accel_noise_m_s2**2, params.yaw_accel_noise_rad_s2**2,
+                                       params.accel_bias_sigma_m_s2**2)
+        assert _bits(F, Q) == _bits(transition_jacobian(x, accel, dt_s, params), process_noise(dt_s, params))
+
+        def predicted():
+            ekf.x = x
+            ekf.predict_x()
+            return _bits(ekf.x)
+
+        assert _both(monkeypatch, predicted)[1] == _bits(transition(x, accel, dt_s, params))
+        i = int(rng.choice([0, 2]))
+        z = (float(x[i, 0] + rng.normal() * rng.choice([0.1, 1.0, 10.0])), float(x[i + 1, 0] + rng.normal()))
+        var = float(rng.choice([1.0, 0.09, rng.uniform(0.01, 4.0)]))
+        info = (float(rng.uniform(0, 1e4)), float(rng.normal() * 100), float(rng.uniform(0, 1e4)))
+        eta = (float(rng.normal() * 10), float(rng.normal() * 10))
+
+        def updated():
+            ekf.x, ekf.P = x.copy(), P.copy()
+            accepted = ekf.update_pair(i, z[0], z[1], var, 13.8)
+            after_pair = _bits(ekf.x, ekf.P)
+            ekf.update_heading_yaw_rate(info, eta)
+            return accepted, after_pair, _bits(ekf.x, ekf.P)
+
+        a, b = _both(monkeypatch, updated)
+        assert a == b
+
+
+def _events(rng: np.random.Generator) -> tuple[dict, list]:
+    """Random filter parameters and a random message sequence: IMU samples at 50 Hz with
+    jumps, repeats and long gaps, dropped accelerations, GPS with outliers (gated out, then
+    resets), GPS velocities, late messages, the initialisation in any order."""
+    overrides = {}
+    if rng.random() < 0.3:
+        overrides["imu_window_s"] = float(rng.choice([0.0, 0.05, 0.5]))
+    if rng.random() < 0.3:
+        overrides["max_predict_dt_s"] = float(rng.choice([0.1, 0.35]))
+    if rng.random() < 0.3:
+        overrides["gps_reset_s"] = float(rng.choice([0.5, 2.0]))
+    events = []
+    t_s, north_m, east_m = float(rng.uniform(0, 5)), 0.0, 0.0
+    psi_rad, rate_rad_s = float(rng.uniform(-3.1, 3.1)), float(rng.normal(0, 0.3))
+    for k in range(int(rng.integers(50, 300))):
+        u = rng.random()
+        if u < 0.03:
+            t_s += float(rng.choice([0.26, 0.3, 1.5, 3.7]))
+        elif u > 0.05:
+            t_s = round(t_s + 0.02, 10) if rng.random() < 0.5 else t_s + 0.02
+        psi_rad = (psi_rad + rate_rad_s * 0.02 + math.pi) % (2 * math.pi) - math.pi
+        north_m, east_m = north_m + 0.02 * math.cos(psi_rad), east_m + 0.02 * math.sin(psi_rad)
+        accel = None if rng.random() < 0.1 else (float(rng.normal(0, 0.3)), float(rng.normal(0, 0.3)))
+        events.append(("predict_to", (t_s, accel)))
+        if rng.random() < 0.9:
+            events.append(("update_heading", (t_s, psi_rad + float(rng.normal(0, 0.05)))))
+        if rng.random() < 0.9:
+            events.append(("update_yaw_rate", (t_s, rate_rad_s + float(rng.normal(0, 0.02)))))
+        if k % 5 == 0 or rng.random() < 0.05:
+            fix_t_s = t_s - 0.05 if rng.random() < 0.03 else t_s
+            outlier_m = float(rng.choice([0.0, 0.0, 0.0, 0.0, 8.0, 50.0]))
+            sigma_m = None if rng.random() < 0.7 else float(rng.uniform(0.3, 3.0))
+            events.append(("update_gps", (fix_t_s, north_m + outlier_m + float(rng.normal(0, 0.7)),
+                                          east_m + float(rng.normal(0, 0.7)), sigma_m)))
+            if rng.random() < 0.2:
+                events.append(("update_gps_velocity", (fix_t_s, float(rng.normal(0, 1)),
+                                                       float(rng.normal(0, 1) + rng.choice([0.0, 20.0])))))
+            if rng.random() < 0.05:
+                events.append(("update_heading", (t_s - 0.01, psi_rad)))
+            events.append(("estimate", ()))
+        if rng.random() < 0.02:
+            events.append(("accel_bias_frd_m_s2", None))
+    return overrides, events
+
+
+def _replay(overrides: dict, events: list) -> list:
+    kf = NavFilter(KfParams(**overrides))
+    out = []
+    for name, args in events:
+        try:
+            result = getattr(kf, name) if args is None else getattr(kf, name)(*args)
+        except (ValueError, RuntimeError) as exc:
+            result = type(exc).__name__
+        if dataclasses.is_dataclass(result):
+            result = dataclasses.astuple(result)
+        e = kf._ekf
+        out.append((name, result, _bits(e.x, e.P, e.x_post, e.P_post), kf.gps_rejected, kf.gps_resets,
+                    kf.gps_velocity_rejected, kf.out_of_order_dropped, kf.initialised))
+    return out
+
+
+def test_random_message_sequences_give_the_same_filter(monkeypatch):
+    rng = np.random.default_rng(99)
+    seen = np.zeros(4, dtype=int)
+    for i in range(120):
+        overrides, events = _events(rng)
+        a, b = _both(monkeypatch, lambda: _replay(overrides, events))
+        assert a == b, i
+        seen += [a[-1][3] > 0, a[-1][4] > 0, a[-1][5] > 0, a[-1][6] > 0]
+    assert seen.min() > 0  # fixes and velocities gated out, position resets, late messages all occurred
+
+
+def test_a_harness_run_gives_the_same_estimates(monkeypatch):
+    # towing-tank-1: IMU at 50 Hz, GPS and LiDAR at 10 Hz, the planner driving on the EKF's position.
+    from experiments.harness import run_scenario
+
+    a, b = _both(monkeypatch, lambda: run_scenario("towing-tank-1", seed=0, record=True))
+    for name in ("t_s", "north_m", "east_m", "est_north_m", "est_east_m"):
+        assert _bits(getattr(a, name)) == _bits(getattr(b, name)), name
+    assert a.time_s == b.time_s == 34.2 and a.est_north_m.size == 342

@@ -1,0 +1,288 @@
+"""The compiled tracking loops (companion._tracking_kernels) give exactly the NumPy code's answers.
+
+Every comparison runs the same input twice, once with the compiled module and once with
+``COMPILED`` switched off (the code a machine without a C compiler runs), and asks for
+identical results: the same clusters, tracks and ranges, the same floats to the last bit,
+the same types, the same run.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from companion import _tracking_kernels
+from companion.io.params import load_params
+from companion.perception.tracking import (
+    NO_CLUSTERS,
+    Clusters,
+    Track,
+    TrackingParams,
+    TrackSet,
+    _remembered_params,
+    inject_predicted,
+    inject_remembered,
+    moving_tracks,
+    remembered_tracks,
+    scan_clusters,
+    track_step,
+)
+from tests.unit.test_scan_cost_paths import _random_scan
+from tests.unit.test_tracking import circle_scan
+
+pytestmark = pytest.mark.skipif(not _tracking_kernels.COMPILED, reason="the compiled kernels are not built")
+
+
+def _both(monkeypatch, fn):
+    monkeypatch.setattr(_tracking_kernels, "COMPILED", False)
+    numpy_result = fn()
+    monkeypatch.setattr(_tracking_kernels, "COMPILED", True)
+    return numpy_result, fn()
+
+
+def _assert_same_clusters(a, b, what):
+    assert type(a) is type(b) is Clusters and (a is NO_CLUSTERS) == (b is NO_CLUSTERS), what
+    for x, y in zip(a, b):
+        assert type(x) is type(y) is np.ndarray and x.dtype == y.dtype and x.shape == y.shape, what
+        assert np.array_equal(x, y, equal_nan=True), what
+
+
+def _assert_same_tracks(a, b, what):
+    assert a == b, what
+    for ta, tb in zip(a, b):
+        assert type(ta) is type(tb) and [type(x) for x in ta] == [type(x) for x in tb], what
+        assert [type(x) for x in ta.p_north + ta.p_east] == [type(x) for x in tb.p_north + tb.p_east], what
+
+
+def _assert_same_ranges(a, b, what):
+    assert type(a) is type(b) and a.dtype == b.dtype and a.shape == b.shape, what
+    assert np.array_equal(a, b, equal_nan=True), what
+
+
+def test_the_build_compiled_the_tracking_kernels():
+    # In this environment the build made the extension: the tests below run both paths.
+    assert _tracking_kernels.COMPILED and _tracking_kernels.__file__.endswith((".so", ".pyd"))
+
+
+def test_libm_cos_and_sin_are_numpys_where_the_kernel_takes_them():
+    # The clusters' edge points use libm's cos and sin for np.cos and np.sin only when the two
+    # agree (checked on import); here they must, on bearings of every size a scan gives.
+    rng = np.random.default_rng(17)
+    x = np.concatenate((rng.uniform(-2.0 * math.pi, 2.0 * math.pi, 100_000), rng.uniform(-1e4, 1e4, 10_000)))
+    same = all(math.cos(v) == c and math.sin(v) == s for v, c, s in zip(x.tolist(), np.cos(x).tolist(),
+                                                                          np.sin(x).tolist()))
+    assert same == _tracking_kernels.LIBM_TRIG
+
+
+def _buoy_scan(rng, angles):
+    """Ranges of a few round buoys (some across the array's ends), a wall piece and dropouts."""
+    r = np.full(angles.size, np.inf)
+    for _ in range(int(rng.integers(0, 6))):
+        bearing, dist = rng.uniform(0.0, 2.0 * math.pi), rng.uniform(1.0, 11.0)
+        r = np.fmin(r, circle_scan(dist * math.cos(bearing), dist * math.sin(bearing), rng.uniform(0.1, 1.2),
+                                   angles=angles))
+    if rng.random() < 0.3:
+        c = int(rng.integers(0, angles.size))
+        seg = np.arange(c, c + int(rng.integers(5, 60))) % angles.size
+        r[seg] = np.fmin(r[seg], rng.uniform(2.0, 8.0) + 0.05 * np.arange(seg.size))
+    r[rng.random(angles.size) < 0.03] = np.nan
+    return r
+
+
+def test_random_scans_cluster_identically(monkeypatch):
+    # Full circles and partial fields of view, buoys, walls, dropouts, NaN, inf and the boat
+    # itself, clusters through the array's ends, infinite range limits, every bridge width.
+    rng = np.random.default_rng(2024)
+    found = 0
+    for i in range(1500):
+        n = int(rng.choice([90, 360, 720, 1000]))
+        if i % 2:
+            a, r = _random_scan(rng, n, bool(rng.random() < 0.6))
+        else:
+            a = np.arange(n) * (360.0 / n) - (180.0 if rng.random() < 0.3 else 0.0)
+            r = _buoy_scan(rng, a)
+        params = TrackingParams(cluster_gap_m=float(rng.uniform(0.1, 1.0)), bridge_beams=int(rng.integers(0, 5)),
+                                max_extent_m=float(rng.uniform(0.3, 3.0)))
+        pose = (float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50)), float(rng.uniform(-360, 360)))
+        r_min, r_max = float(rng.choice([0.0, 0.15])), float(rng.choice([12.0, 8.0, math.inf]))
+        ca, cb = _both(monkeypatch, lambda: scan_clusters(a, r, *pose, r_min, r_max, params))
+        _assert_same_clusters(ca, cb, i)
+        found += len(cb)
+    assert found > 1000
+
+
+def test_small_and_odd_scans_cluster_identically(monkeypatch):
+    scans = [(np.empty(0), np.empty(0)), (np.array([0.0]), np.array([3.0])),
+             (np.array([0.0, 1.0]), np.array([3.0, 3.0])), (np.array([0.0, 1.0, 2.0]), np.array([np.inf, 3.0, np.inf])),
+             (np.arange(360.0), np.full(360, 5.0)), (np.arange(360.0), np.full(360, np.nan)),
+             (np.arange(360.0), circle_scan(4.0, 0.0, 0.5)), ([0.0, 1.0, 2.0, 3.0], [9.0, 3.0, 3.1, 9.0])]
+    for i, (a, r) in enumerate(scans):
+        ca, cb = _both(monkeypatch, lambda: scan_clusters(a, r, 1.5, -2.0, 33.0, 0.15, 12.0))
+        _assert_same_clusters(ca, cb, i)
+
+
+def _clusters(rng, objects):
+    """A scan's clusters: the objects seen (with noise), some missed, some spurious."""
+    seen = objects[rng.random(len(objects)) < 0.8]
+    extra = rng.uniform(-12.0, 12.0, (int(rng.integers(0, 3)), 2))
+    pos = np.concatenate((seen + rng.normal(0.0, 0.05, seen.shape), extra))
+    return Clusters(pos[:, 0].copy(), pos[:, 1].copy(), rng.uniform(0.1, 1.0, pos.shape[0]))
+
+
+def test_random_track_sequences_step_identically(monkeypatch):
+    # Buoy fields drifting and crossing, scans missed, late or repeated, time going back,
+    # clusters within the gate of several tracks, tracks dropped and started.
+    rng = np.random.default_rng(99)
+    for run in range(30):
+        params = TrackingParams(gate_m=float(rng.uniform(0.5, 3.0)), max_age_s=float(rng.uniform(0.2, 2.0)))
+        k = int(rng.integers(1, 25))
+        start = rng.uniform(-10.0, 10.0, (k, 2))
+        vel = rng.uniform(-1.0, 1.0, (k, 2)) * (rng.random((k, 1)) < 0.5)
+        ts, t = TrackSet(), 0.0
+        for step in range(120):
+            t += float(rng.choice([0.1, 0.1, 0.1, 0.0, 0.35, -0.5]))
+            cl = _clusters(rng, start + vel * t)
+            a, b = _both(monkeypatch, lambda: track_step(ts, cl, t, params))
+            assert a.next_id == b.next_id, (run, step)
+            _assert_same_tracks(a.tracks, b.tracks, (run, step))
+            ts = a
+        assert ts.next_id > 1
+
+
+def test_equal_distances_are_resolved_alike(monkeypatch):
+    # Two clusters exactly as far from one track (and two tracks from one cluster): the
+    # closest pairs first, then the earlier track, then the earlier cluster.
+    tracks = TrackSet((Track(1, 0.0, 0.0, 0.0, 0.0, 0.0, (0.04, 0.0, 1.0), (0.04, 0.0, 1.0), 0.3, 1, 0.0, 0.0),
+                       Track(2, 0.0, 2.0, 0.0, 0.0, 0.0, (0.04, 0.0, 1.0), (0.04, 0.0, 1.0), 0.3, 1, 2.0, 0.0)), 3)
+    for cn, ce in (([0.5, -0.5], [0.0, 0.0]), ([1.0], [0.0]), ([1.0, 1.0, 0.0], [0.0, 0.0, 0.5]), ([], [])):
+        cl = Clusters(np.array(cn, dtype=float), np.array(ce, dtype=float), np.full(len(cn), 0.4))
+        a, b = _both(monkeypatch, lambda: track_step(tracks, cl, 0.1, TrackingParams()))
+        assert a.next_id == b.next_id
+        _assert_same_tracks(a.tracks, b.tracks, cn)
+
+
+def test_clusters_of_other_types_step_alike(monkeypatch):
+    # Float32 or big-endian clusters are left to the NumPy code on both paths.
+    tracks = track_step(TrackSet(), Clusters(np.array([1.0]), np.array([2.0]), np.array([0.3])), 0.0)
+    for dtype in (np.float32, ">f8"):
+        cl = Clusters(np.array([1.1, 5.0], dtype=dtype), np.array([2.0, 1.0], dtype=dtype), np.array([0.3, 0.2]))
+        a, b = _both(monkeypatch, lambda: track_step(tracks, cl, 0.1, TrackingParams()))
+        assert a.next_id == b.next_id
+        _assert_same_tracks(a.tracks, b.tracks, cl)
+
+
+def _random_tracks(rng, count):
+    out = []
+    for i in range(count):
+        vn, ve = (float(rng.choice([0.0, -0.0, rng.uniform(-1.5, 1.5)])) for _ in range(2))
+        var_n, var_e = (float(rng.uniform(0.0, 0.06)) for _ in range(2))
+        n, e = float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20))
+        first = (n + float(rng.uniform(-3, 3)), e + float(rng.uniform(-3, 3))) if rng.random() < 0.8 else (None, None)
+        out.append(Track(i + 1, float(rng.uniform(0.0, 2.0)), n, e, vn, ve, (0.04, 0.0, var_n), (0.04, 0.0, var_e),
+                         float(rng.uniform(0.1, 1.5)), int(rng.integers(1, 30)), *first))
+    return tuple(out)
+
+
+def test_random_track_sets_move_identically(monkeypatch):
+    # Confirmed or not, sure or not, gone far enough or not, with and without the shared
+    # apparent motion (odd and even counts, ties and signed zeros among the velocities).
+    rng = np.random.default_rng(5)
+    moved = 0
+    for i in range(3000):
+        ts = TrackSet(_random_tracks(rng, int(rng.integers(0, 12))), 50)
+        params = TrackingParams(min_hits=int(rng.integers(1, 20)), min_speed_m_s=float(rng.uniform(0.0, 0.8)))
+        a, b = _both(monkeypatch, lambda: moving_tracks(ts, params))
+        assert type(a) is type(b) is tuple
+        _assert_same_tracks(a, b, i)
+        moved += len(b)
+        ra, rb = _both(monkeypatch, lambda: remembered_tracks(ts, 1.0, b, params))
+        _assert_same_tracks(ra, rb, i)
+    assert moved > 1000
+
+
+def _random_angles(rng):
+    kind = int(rng.integers(0, 5))
+    n = int(rng.choice([1, 2, 90, 360, 720]))
+    if kind == 0:
+        return np.arange(n) * (360.0 / n)  # a full circle
+    if kind == 1:
+        return np.arange(n) * (360.0 / n) - 180.0
+    if kind == 2:
+        return np.sort(rng.uniform(-120.0, 120.0, n))  # a partial field of view
+    if kind == 3:
+        return rng.permutation(np.arange(n) * (360.0 / n))  # not in order: every beam against every sample
+    return np.arange(n) * (360.0 / n) + float(rng.uniform(-720.0, 720.0))
+
+
+def test_random_sweeps_inject_identically(monkeypatch):
+    # Moving tracks near and far, coasting or not, ahead, abeam and astern, the boat still or
+    # under way; full circles, partial and unordered scans; returns nearer and farther than
+    # the sweep, NaN, inf, 0 and negative ranges; the sweeps and the remembered obstacles.
+    rng = np.random.default_rng(8)
+    changed = 0
+    for i in range(1500):
+        a = _random_angles(rng)
+        r = rng.uniform(0.5, 12.0, a.size)
+        r[rng.random(a.size) < 0.5] = np.inf
+        r[rng.random(a.size) < 0.05] = np.nan
+        r[rng.random(a.size) < 0.02] = 0.0
+        r[rng.random(a.size) < 0.02] = -1.0
+        tracks = _random_tracks(rng, int(rng.integers(0, 5)))
+        pose = (float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)), float(rng.uniform(-400, 400)))
+        t_s = float(rng.uniform(0.0, 3.0))
+        speed = rng.choice([None, 0.0, 0.3, 1.5, 3.0])
+        params = TrackingParams(horizon_s=float(rng.choice([0.0, 5.0, 30.0])),
+                                horizon_factor=float(rng.uniform(0.5, 10.0)),
+                                sample_s=float(rng.choice([0.1, 0.25, 0.7])), margin_m=float(rng.uniform(0.0, 0.5)),
+                                clear_of_boat_m=float(rng.choice([0.0, 1.5])))
+        r_max = float(rng.choice([12.0, 30.0, math.inf]))
+        pa, pb = _both(monkeypatch, lambda: inject_predicted(a, r, tracks, t_s, *pose, speed, r_max, params))
+        _assert_same_ranges(pa, pb, i)
+        changed += not np.array_equal(pb, r, equal_nan=True)
+        qa, qb = _both(monkeypatch, lambda: inject_remembered(a, r, tracks, t_s, *pose, r_max, params))
+        _assert_same_ranges(qa, qb, i)
+    assert changed > 500
+    r = np.full(360, np.inf)
+    assert inject_predicted(np.arange(360.0), r, (), 0.0, 0.0, 0.0, 0.0, 1.0, 12.0) is r
+    assert inject_remembered(np.arange(360.0), r, (), 0.0, 0.0, 0.0, 0.0, 12.0) is r
+    assert _remembered_params(TrackingParams()).horizon_s == 0.0
+
+
+def _assert_same_run(a, b):
+    assert a.reached == b.reached and a.collisions == b.collisions
+    assert a.time_s == b.time_s and a.min_clearance_m == b.min_clearance_m
+    assert np.array_equal(a.north_m, b.north_m) and np.array_equal(a.heading_deg, b.heading_deg)
+    assert not math.isnan(b.min_clearance_m)
+
+
+def test_a_harness_run_is_the_same_run(monkeypatch):
+    # The companion's code on the SITL's towing tank, step by step: the same trajectory.
+    from experiments.harness import run_scenario
+
+    a, b = _both(monkeypatch, lambda: run_scenario("towing-tank-1", seed=0, record=True))
+    assert a.reached and b.reached and a.collisions == b.collisions == 0
+    _assert_same_run(a, b)
+
+
+def test_a_moving_obstacle_encounter_is_the_same_run(monkeypatch):
+    # An encounter of the moving-obstacles experiment with tracking on: the buoy is tracked
+    # as moving and its path is swept into the scans, the same way by both.
+    from experiments.harness import run_scenario
+    from experiments.moving import config_params, encounter
+
+    params = config_params(load_params(), "ours")
+    moving = []
+
+    def observer(t, state, inputs, out):
+        moving.append(out.moving_obstacles)
+
+    a, b = _both(monkeypatch, lambda: run_scenario(encounter(0, 3), params, 3, 90.0, record=True, observer=observer))
+    _assert_same_run(a, b)
+    assert sum(moving) > 100
+
+
+def test_a_buoy_field_run_is_the_same_run(monkeypatch):
+    # The KABOAT course: a score of buoys tracked at once, scan after scan.
+    from experiments.harness import run_scenario
+
+    a, b = _both(monkeypatch, lambda: run_scenario("kaboat", seed=0, record=True))
+    _assert_same_run(a, b)
