@@ -16,9 +16,10 @@ import cython
 import numpy as np
 
 if cython.compiled:
-    from cython.cimports.libc.math import INFINITY, NAN, ceil, floor, fmod, hypot
+    from cython.cimports.libc.math import INFINITY, NAN, ceil, floor, fmod, hypot, rint
 else:  # pragma: no cover - the interpreted module is never used for speed
     from math import ceil, floor, fmod, hypot
+    rint = round
     from math import inf as INFINITY
     from math import nan as NAN
 
@@ -419,41 +420,62 @@ def _angle_apart(a: cython.double, b: cython.double) -> cython.double:
     return mod if mod >= 0.0 else -mod
 
 
+@cython.cfunc
+@cython.inline
+def _grid_index(angle_deg: cython.double, step_deg: cython.double, m: cython.Py_ssize_t) -> cython.Py_ssize_t:
+    """``int(round(angle / step)) % m`` (Python's round: half to even, as ``rint``)."""
+    k: cython.longlong = cython.cast(cython.longlong, rint(angle_deg / step_deg)) % m
+    return k + m if k < 0 else k
+
+
 @cython.boundscheck(False)
 @cython.wraparound(False)
-def cheapest_heading(cand: cython.const[cython.double][:], target: cython.double,
+def cheapest_heading(grid: cython.const[cython.double][:], step_deg: cython.double, target: cython.double,
                      level_of: cython.const[cython.longlong][:], level_cost: cython.const[cython.double][:],
-                     turn_cost: cython.const[cython.double][:], add_turn: cython.bint, prefer: cython.double,
-                     add_switch: cython.bint, hysteresis_deg: cython.double) -> cython.Py_ssize_t:
-    """The grid heading of least cost in :func:`companion.planning.safety_zone._plan_ours`.
+                     turn_cost: cython.const[cython.double][:], turn_weight: cython.double, prefer: cython.double,
+                     add_switch: cython.bint, hysteresis_deg: cython.double) -> tuple:
+    """The candidate heading of least cost in :func:`companion.planning.safety_zone._plan_ours`.
 
-    Cost of heading k: its angle from ``target``, plus ``level_cost[level_of[k]]`` (the
-    last entry for level -1), plus ``turn_cost[k]`` when ``add_turn``, plus half its angle
-    from ``prefer``, at most ``hysteresis_deg``, when ``add_switch``; added in that order.
-    Returns the first k of least cost (as ``np.argmin``).
+    The candidates are the grid headings, with the one nearest ``target`` replaced by
+    ``target`` itself and then, when ``add_switch``, the one nearest ``prefer`` by
+    ``prefer`` (their turn costs recomputed: ``turn_weight`` times the angle from the
+    bow).  Cost of candidate k: its angle from ``target``, plus ``level_cost[level_of[k]]``
+    (the last entry for level -1), plus its turn cost when ``turn_weight`` is not 0, plus
+    half its angle from ``prefer``, at most ``hysteresis_deg``, when ``add_switch``; added in
+    that order.  Returns ``(k, candidate k)`` for the first k of least cost (as
+    ``np.argmin``).
     """
-    m: cython.Py_ssize_t = cand.shape[0]
+    m: cython.Py_ssize_t = grid.shape[0]
     n_cost: cython.Py_ssize_t = level_cost.shape[0]
+    k_target: cython.Py_ssize_t = _grid_index(target, step_deg, m)
+    k_prefer: cython.Py_ssize_t = _grid_index(prefer, step_deg, m) if add_switch else -1
     best: cython.Py_ssize_t = 0
     best_cost: cython.double = 0.0
+    best_cand: cython.double = 0.0
     k: cython.Py_ssize_t
     lv: cython.longlong
+    cand: cython.double
     cost: cython.double
     switch: cython.double
     for k in range(m):
-        cost = _angle_apart(cand[k], target)
+        cand = grid[k]
+        if k == k_prefer:
+            cand = prefer
+        elif k == k_target:
+            cand = target
+        cost = _angle_apart(cand, target)
         lv = level_of[k]
         cost += level_cost[lv if lv >= 0 else n_cost + lv]
-        if add_turn:
-            cost += turn_cost[k]
+        if turn_weight != 0.0:
+            cost += turn_weight * _angle_apart(cand, 0.0) if k == k_target or k == k_prefer else turn_cost[k]
         if add_switch:
-            switch = _angle_apart(cand[k], prefer) * 0.5
+            switch = _angle_apart(cand, prefer) * 0.5
             if not switch <= hysteresis_deg:
                 switch = hysteresis_deg
             cost += switch
         if k == 0 or cost < best_cost:
-            best, best_cost = k, cost
-    return best
+            best, best_cost, best_cand = k, cost, cand
+    return best, best_cand
 
 
 @cython.boundscheck(False)

@@ -792,27 +792,28 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
         pa, pr = pa[:n_real], pr[:n_real]  # the hull distances use real returns only
     ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m, None if trig is None else trig[:2])
     limit = _speed_limit_m_s(ahead, clear_now, zp)
-    if level_of.max() < 0:
-        return ScanPlan(rec, in_range, zones, None, None, None, nearest, -1, None, ahead, clear_now, limit)
-
     # Each grid heading stands for its sector (a free grid heading means its whole sector
     # is free); the goal's and the previous choice's sectors stand for those exact headings.
-    cand = tab.grid
-    turn_cost = tab.turn_cost
-    if target is not None or prefer_ccw_deg is not None:
-        cand, turn_cost = cand.copy(), turn_cost.copy()
-        for exact in (target, prefer_ccw_deg):
-            if exact is not None:
-                cand[int(round(exact / step)) % m] = exact
-        for exact in (target, prefer_ccw_deg):
-            if exact is not None:
-                k = int(round(exact / step)) % m
-                turn_cost[k] = zp.turn_weight * _angle_apart_one_deg(float(cand[k]), 0.0)
-    if _kernels.COMPILED:  # the same costs, heading by heading
-        k = _kernels.cheapest_heading(cand, target, level_of, tab.level_cost, turn_cost, bool(zp.turn_weight),
-                                      0.0 if prefer_ccw_deg is None else prefer_ccw_deg, prefer_ccw_deg is not None,
-                                      zp.hysteresis_deg)
+    if _kernels.COMPILED:  # the same candidates and costs, heading by heading
+        k, best = _kernels.cheapest_heading(tab.grid, step, target, level_of, tab.level_cost, tab.turn_cost,
+                                            float(zp.turn_weight), 0.0 if prefer_ccw_deg is None else prefer_ccw_deg,
+                                            prefer_ccw_deg is not None, zp.hysteresis_deg)
+        if level_of[k] < 0:  # the cheapest is out, so every heading is
+            return ScanPlan(rec, in_range, zones, None, None, None, nearest, -1, None, ahead, clear_now, limit)
     else:
+        if level_of.max() < 0:
+            return ScanPlan(rec, in_range, zones, None, None, None, nearest, -1, None, ahead, clear_now, limit)
+        cand = tab.grid
+        turn_cost = tab.turn_cost
+        if target is not None or prefer_ccw_deg is not None:
+            cand, turn_cost = cand.copy(), turn_cost.copy()
+            for exact in (target, prefer_ccw_deg):
+                if exact is not None:
+                    cand[int(round(exact / step)) % m] = exact
+            for exact in (target, prefer_ccw_deg):
+                if exact is not None:
+                    k = int(round(exact / step)) % m
+                    turn_cost[k] = zp.turn_weight * _angle_apart_one_deg(float(cand[k]), 0.0)
         cost = _angle_apart_deg(cand, target)
         cost += tab.level_cost[level_of]  # the penalty per level short of the strongest; inf at level -1
         if zp.turn_weight:
@@ -823,7 +824,8 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
             np.minimum(switch, zp.hysteresis_deg, out=switch)
             cost += switch
         k = int(np.argmin(cost))
-    heading = signed_bearing_ccw(float(cand[k]))
+        best = float(cand[k])
+    heading = signed_bearing_ccw(best)
     chosen = None
     for j, z in enumerate(zones):  # a loop over zones, not beams
         if (heading - z.start_ccw_deg) % 360.0 <= z.width_deg:
