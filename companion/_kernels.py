@@ -616,13 +616,15 @@ def corridor_nearest(idx: cython.const[cython.longlong][:], kept: cython.const[c
 @cython.boundscheck(False)
 @cython.wraparound(False)
 def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cython.const[cython.longlong][:],
-                      range_m: cython.const[cython.double][:], angles_deg: cython.const[cython.double][:],
-                      ranges_m: cython.const[cython.double][:], detection_range_m: cython.double) -> tuple:
+                      range_m: cython.const[cython.double][:], min_range_m: cython.const[cython.double][:],
+                      angles_deg: cython.const[cython.double][:], ranges_m: cython.const[cython.double][:],
+                      detection_range_m: cython.double) -> tuple:
     """The safety zones of a full-circle scan, as :func:`companion.planning.safety_zone.safety_zones`.
 
-    Returns ``(in_range, fields)``: the indices of the obstacles within the detection range
-    (int64) and, when there are any, the six lists of the zones' fields (start and end
-    angle, bounding obstacles' mean ranges, edge beams' ranges), else None.
+    Returns ``(in_range, fields, nearest_m)``: the indices of the obstacles within the
+    detection range (int64); when there are any, the six lists of the zones' fields (start
+    and end angle, bounding obstacles' mean ranges, edge beams' ranges), else None; and
+    the smallest ``min_range_m`` of those obstacles (None when there are none).
     """
     n_obst: cython.Py_ssize_t = range_m.shape[0]
     n: cython.Py_ssize_t = angles_deg.shape[0]
@@ -635,7 +637,13 @@ def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cyt
             sel[m] = j
             m += 1
     if m == 0:
-        return sel_arr[:0], None
+        return sel_arr[:0], None, None
+    nearest: cython.double = min_range_m[sel[0]]
+    for j in range(1, m):
+        if min_range_m[sel[j]] < nearest or min_range_m[sel[j]] != min_range_m[sel[j]]:  # NaN wins, as in np.min
+            nearest = min_range_m[sel[j]]
+            if nearest != nearest:
+                break
     starts = []
     ends = []
     d_st = []
@@ -662,7 +670,7 @@ def full_circle_zones(first_pos: cython.const[cython.longlong][:], last_pos: cyt
             d_en.append(range_m[sel[j + 1]] if j + 1 < m else range_m[sel[0]])
             e_st.append(ranges_m[last])
             e_en.append(ranges_m[nxt])
-    return sel_arr[:m], (starts, ends, d_st, d_en, e_st, e_en)
+    return sel_arr[:m], (starts, ends, d_st, d_en, e_st, e_en), nearest
 
 
 

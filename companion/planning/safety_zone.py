@@ -232,14 +232,27 @@ def safety_zones(recognition: Recognition, detection_range_m: float) -> tuple[tu
         The zones in counter-clockwise order, and the indices of the obstacles inside
         the detection range.
     """
-    rec = recognition
-    ang = rec.angles_deg
+    zones, in_range, _ = _zones_and_nearest(recognition, detection_range_m)
+    return zones, in_range
+
+
+def _zones_and_nearest(rec: Recognition, detection_range_m: float
+                       ) -> tuple[tuple[SafetyZone, ...], np.ndarray, float | None]:
+    """:func:`safety_zones`, and the nearest return of an obstacle in range (None: none)."""
     if rec.full_circle and _kernels.COMPILED:  # the same zones, obstacle by obstacle
-        in_range, fields = _kernels.full_circle_zones(rec.first_pos, rec.last_pos, rec.range_m, ang, rec.ranges_m,
-                                                      detection_range_m)
+        in_range, fields, nearest = _kernels.full_circle_zones(rec.first_pos, rec.last_pos, rec.range_m,
+                                                               rec.min_range_m, rec.angles_deg, rec.ranges_m,
+                                                               detection_range_m)
         if fields is None:  # the whole circle is free: one zone centred on the bow
-            return (SafetyZone(-180.0, 180.0, None, None),), in_range
-        return tuple(map(SafetyZone, *fields)), in_range
+            return (SafetyZone(-180.0, 180.0, None, None),), in_range, None
+        return tuple(map(SafetyZone, *fields)), in_range, nearest
+    zones, in_range = _safety_zones(rec, detection_range_m)
+    return zones, in_range, float(rec.min_range_m[in_range].min()) if in_range.size else None
+
+
+def _safety_zones(rec: Recognition, detection_range_m: float) -> tuple[tuple[SafetyZone, ...], np.ndarray]:
+    """:func:`safety_zones` in NumPy and Python (a partial scan always comes here)."""
+    ang = rec.angles_deg
     n = rec.n_beams
     sel = (rec.range_m <= detection_range_m).nonzero()[0]
     in_range = sel
@@ -340,8 +353,7 @@ def plan_scan(
     detect = zone_params.detection_range_m
     if zone_params.planner == "ours" and goal_distance_m is not None:
         detect = min(detect, goal_distance_m + zone_params.clearance_m)
-    zones, in_range = safety_zones(rec, detect)
-    nearest = float(rec.min_range_m[in_range].min()) if in_range.size else None
+    zones, in_range, nearest = _zones_and_nearest(rec, detect)
     if not zones:
         return ScanPlan(rec, in_range, zones, None, None, None, nearest)
     if zone_params.planner == "paper":
