@@ -31,6 +31,7 @@ from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
 from companion.planning.guidance import Mission, Waypoint
 from companion.types import FailsafeParams
+from sitl import _sensor_kernels
 from sitl.boat_model import BoatParams, BoatState, WaveParams, boat_steps, wave_attitude
 from sitl.sensors import (
     GPS_NORMALS_PER_FIX,
@@ -155,6 +156,8 @@ def run_scenario(
     rec: dict[str, list] = {k: [] for k in ("t", "n", "e", "h", "d", "err", "u", "p", "s", "en", "ee", "c", "n0", "near")}
     modes: list[str] = []
     steps = int(round(max_time_s / PHYSICS_DT_S))
+    src = params.estimation.position_source
+    imu_times = slice(IMU_EVERY - 1, None, IMU_EVERY)  # the block's steps that end with an IMU sample
     t = 0.0
     k0 = 0  # physics steps done
     while k0 < steps:
@@ -165,10 +168,14 @@ def run_scenario(
             roll, pitch = wave_attitude((k0 + n_block) * PHYSICS_DT_S, waves)
         prev_n, prev_e = state.north_m, state.east_m
         state, track = boat_steps(state, cmd_port, cmd_stbd, boat, PHYSICS_DT_S, n_block, sample_every=IMU_EVERY)
-        ts = [(k0 + i) * PHYSICS_DT_S for i in range(1, n_block + 1)]
-        for n_m, e_m in zip(track.north_m, track.east_m):
-            path += math.hypot(n_m - prev_n, e_m - prev_e)
-            prev_n, prev_e = n_m, e_m
+        if _sensor_kernels.COMPILED:
+            ts, path = _sensor_kernels.block_track(k0, n_block, PHYSICS_DT_S, prev_n, prev_e, track.north_m,
+                                                   track.east_m, path)
+        else:
+            ts = [(k0 + i) * PHYSICS_DT_S for i in range(1, n_block + 1)]
+            for n_m, e_m in zip(track.north_m, track.east_m):
+                path += math.hypot(n_m - prev_n, e_m - prev_e)
+                prev_n, prev_e = n_m, e_m
         clearance.update(ts, track.north_m, track.east_m, track.heading_rad)
         k0 += n_block
         t = k0 * PHYSICS_DT_S
@@ -178,18 +185,21 @@ def run_scenario(
         n_imu = len(track.yaw_rate_rad_s)
         n_norm = IMU_NORMALS_PER_SAMPLE * n_imu + ((GPS_NORMALS_PER_FIX + n_beams) if full else 0)
         normals = rng.standard_normal(n_norm)
-        imu_w = normals[: IMU_NORMALS_PER_SAMPLE * n_imu].tolist()
+        imu_w = normals[: IMU_NORMALS_PER_SAMPLE * n_imu]  # the kernel reads the array itself
+        if not _sensor_kernels.COMPILED:
+            imu_w = imu_w.tolist()  # plain floats: the same IEEE arithmetic, faster
         imu_state, imu = imu_measure_series(imu_state, imu_params, imu_dt_s, imu_w, roll, pitch,
-                                            track.heading_rad[IMU_EVERY - 1 :: IMU_EVERY], track.yaw_rate_rad_s,
+                                            track.heading_rad[imu_times], track.yaw_rate_rad_s,
                                             track.surge_accel_m_s2, track.sway_accel_m_s2)
-        for i in range(n_imu):
-            t_imu = ts[(i + 1) * IMU_EVERY - 1]
-            heading_meas = imu.compass_heading_rad[i]
-            yaw_rate_meas = imu.gyro_frd_rad_s[i][2]
-            if kf is not None and kf.initialised:
-                kf.predict_to(t_imu, imu.accel_frd_m_s2[i][:2])
-                kf.update_heading(t_imu, heading_meas)
-                kf.update_yaw_rate(t_imu, yaw_rate_meas)
+        if n_imu:
+            heading_meas = imu.compass_heading_rad[-1]
+            yaw_rate_meas = imu.gyro_frd_rad_s[-1][2]
+            if kf is not None and kf.initialised:  # the IMU samples do not change it
+                for t_imu, compass_rad, gyro, accel in zip(ts[imu_times], imu.compass_heading_rad, imu.gyro_frd_rad_s,
+                                                           imu.accel_frd_m_s2):
+                    kf.predict_to(t_imu, accel[:2])
+                    kf.update_heading(t_imu, compass_rad)
+                    kf.update_yaw_rate(t_imu, gyro[2])
         if not full:
             break
         o = IMU_NORMALS_PER_SAMPLE * n_imu
@@ -211,7 +221,6 @@ def run_scenario(
         scan_t = t
         if heading_meas is None or pos_raw is None:
             continue
-        src = params.estimation.position_source
         est = kf.estimate() if kf is not None and kf.initialised else None
         if src == "kf" and est is not None:
             pos = (est.north_m, est.east_m)

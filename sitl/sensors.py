@@ -4,7 +4,9 @@ Each model is a pure step ``(state, params, dt_s, rng, truth...) -> (new state, 
 nothing is stored between calls, nothing reads a clock, and all randomness comes from the
 ``numpy.random.Generator`` passed in.  Each call draws a fixed number of variates whatever
 the inputs, so a seeded run is reproducible exactly and one sensor's geometry cannot shift
-another sensor's random stream.
+another sensor's random stream.  When :mod:`sitl._sensor_kernels` is compiled, the IMU's
+sample loop, the GPS arithmetic and the LiDAR's noise and dropouts run there, with the
+same operations in the same order (the same numbers to the last bit).
 
 GPS (paper section 3.3, Fig. 6)
     A fix's horizontal error is a slowly wandering bias plus white noise, per axis (north
@@ -44,6 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sitl import _sensor_kernels
 from sitl.world import World, raycast_scan
 
 __all__ = [
@@ -224,6 +227,10 @@ def gps_error_from_normals(
     """
     _check_dt(dt_s)
     phi, q = _gauss_markov_coeffs(dt_s, params.bias_tau_s, params.bias_sigma_m)
+    if _sensor_kernels.COMPILED:
+        out = _sensor_kernels.gps_error(GpsErrorState, state, phi, q, params.white_sigma_m, w)
+        if out is not None:
+            return out
     bias_n = phi * state.bias_north_m + q * float(w[0])
     bias_e = phi * state.bias_east_m + q * float(w[1])
     err_n = bias_n + params.white_sigma_m * float(w[2])
@@ -506,6 +513,11 @@ def imu_measure_series(
         The ``n`` readings.
     """
     _check_dt(dt_s)
+    if _sensor_kernels.COMPILED:
+        out = _sensor_kernels.imu_series(ImuState, ImuSeries, state, _imu_coeffs(params, dt_s), normals, roll_rad,
+                                         pitch_rad, heading_rad, yaw_rate_rad_s, surge_accel_m_s2, sway_accel_m_s2)
+        if out is not None:
+            return out
     n = len(heading_rad)
     if not len(yaw_rate_rad_s) == len(surge_accel_m_s2) == len(sway_accel_m_s2) == n:
         raise SensorError(
@@ -572,6 +584,28 @@ def imu_measure_series(
         out_compass.append(-pi if h >= pi else h)
     new_state = ImuState(gyro_bias_frd_rad_s=(gb0, gb1, gb2), accel_bias_frd_m_s2=(ab0, ab1, ab2), compass_bias_rad=cb)
     return new_state, ImuSeries(out_roll, out_pitch, out_heading, out_gyro, out_accel, out_compass)
+
+
+_last_imu_coeffs: list = [None, None, ()]  # params, dt_s, coefficients of the last call
+
+
+def _imu_coeffs(params: ImuNoiseParams, dt_s: float) -> tuple[float, ...]:
+    """The constants of :func:`imu_measure_series` for one ``(params, dt_s)``, as the kernel takes them.
+
+    The last ``(params, dt_s)`` is remembered by identity (the parameters are frozen).
+    """
+    last = _last_imu_coeffs
+    if last[0] is params and last[1] == dt_s:
+        return last[2]
+    coeffs = (
+        *_gauss_markov_coeffs(dt_s, params.gyro_bias_tau_s, params.gyro_bias_sigma_rad_s),
+        *_gauss_markov_coeffs(dt_s, params.accel_bias_tau_s, params.accel_bias_sigma_m_s2),
+        *_gauss_markov_coeffs(dt_s, params.compass_bias_tau_s, params.compass_bias_sigma_rad),
+        params.gyro_noise_sigma_rad_s, params.accel_noise_sigma_m_s2, params.attitude_noise_sigma_rad,
+        params.compass_noise_sigma_rad, params.gravity_m_s2,
+    )
+    last[0], last[1], last[2] = params, dt_s, coeffs
+    return coeffs
 
 
 # --------------------------------------------------------------------------------------
@@ -713,12 +747,12 @@ def lidar_scan_from_variates(
     scan is the same.
     """
     n = params.n_beams
-    if not (np.shape(noise) == np.shape(u_drop) == np.shape(u_water) == (n,)):
+    if not (type(noise) is type(u_drop) is type(u_water) is np.ndarray and noise.shape == u_drop.shape == u_water.shape
+            == (n,)) and not (np.shape(noise) == np.shape(u_drop) == np.shape(u_water) == (n,)):
         raise SensorError(
             f"noise, u_drop and u_water must have shape ({n},), got {np.shape(noise)}, "
             f"{np.shape(u_drop)}, {np.shape(u_water)}"
         )
-    angles_deg = lidar_beam_angles_ccw_deg(n)
     true_m, water = raycast_scan(
         world,
         t_s,
@@ -730,6 +764,14 @@ def lidar_scan_from_variates(
         pitch_rad=pitch_rad,
         mount_height_m=params.mount_height_m,
     )
+    if _sensor_kernels.COMPILED:
+        try:
+            return _sensor_kernels.lidar_returns(true_m, water, noise, u_drop, u_water, params.range_sigma_m,
+                                                 params.dropout_prob, params.water_return_prob, params.range_min_m,
+                                                 params.range_max_m)
+        except (TypeError, ValueError):  # variates that are not float64 arrays: the NumPy code below
+            pass
+    angles_deg = lidar_beam_angles_ccw_deg(n)
     ranges = true_m + params.range_sigma_m * noise
     lost = ~np.isfinite(true_m)
     lost |= u_drop < params.dropout_prob
