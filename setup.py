@@ -11,10 +11,9 @@ from setuptools import Extension, setup
 #: Every module named ``_*kernels.py`` in a package is compiled.
 KERNELS = sorted(glob("*/_*kernels.py"))
 
-setup(
-    ext_modules=cythonize(
-        [Extension(path[:-3].replace("/", "."), [path], optional=True) for path in KERNELS],
-        language_level=3,
-        build_dir="build",
-    )
-)
+extensions = cythonize([Extension(path[:-3].replace("/", "."), [path]) for path in KERNELS], language_level=3,
+                       build_dir="build")
+for ext in extensions:
+    ext.optional = True  # a failed compile is a warning (cythonize does not keep this flag)
+
+setup(ext_modules=extensions)
