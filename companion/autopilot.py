@@ -31,8 +31,8 @@ holds its heading until it is slow, since a sharp turn at speed swings the hull 
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from math import isfinite, radians, sin
 from typing import Any
 
 import numpy as np
@@ -44,11 +44,10 @@ from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
-from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_step, los_bearing_deg
-from companion.planning.mode import select_heading
-from companion.frames import wrap_180_deg
+from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_values, los_bearing_deg
+from companion.planning.mode import heading_choice
 from companion.planning.safety_zone import CRUISE_SPEED_M_S, ScanPlan, plan_scan
-from companion.types import FailsafeParams
+from companion.types import FailsafeParams, frozen_constructor
 
 
 class AutopilotInputError(ValueError):
@@ -111,6 +110,7 @@ class AutopilotOutput:
 
 
 STOP = ThrustCommand(0.0, 0.0)
+PID_START = PidState()  # the heading PID's state before its first step
 BRAKE_UNTIL_M_S = 0.15  # once the mission is done, brake astern until this slow
 BRAKE_PCT_PER_M_S = 30.0
 BRAKE_MAX_PCT = 40.0
@@ -155,119 +155,128 @@ def autopilot_step(
     failsafe: FailsafeParams = FailsafeParams(),
 ) -> tuple[AutopilotState, AutopilotOutput]:
     """One control step (Fig. 10); see the module docstring for the failsafes."""
-    if not (math.isfinite(inputs.t_s) and math.isfinite(inputs.heading_deg)):
+    t_s, heading_deg = inputs.t_s, inputs.heading_deg
+    if not (isfinite(t_s) and isfinite(heading_deg)):
         raise AutopilotInputError(f"t_s and heading_deg must be finite, got {inputs.t_s}, {inputs.heading_deg}")
-    have_fix = (
-        inputs.north_m is not None
-        and inputs.east_m is not None
-        and inputs.gps_age_s is not None
-        and inputs.gps_age_s <= failsafe.gps_timeout_s
-    )
-    if not have_fix:
-        out = AutopilotOutput("no-gps", STOP, None, None, 0.0, 0.0, None, None, None,
-                              state.progress.index, None, None)
-        return replace(state, pid=PidState()), out
+    north_m, east_m, gps_age_s = inputs.north_m, inputs.east_m, inputs.gps_age_s
+    if north_m is None or east_m is None or gps_age_s is None or not gps_age_s <= failsafe.gps_timeout_s:
+        out = _new_output("no-gps", STOP, None, None, 0.0, 0.0, None, None, None, state.progress.index, None, None,
+                          None, 0, 0)
+        return _new_state(state.progress, PID_START, state.last_desired_deg, state.leg_start_ned_m, state.done_t_s,
+                          state.tracks, state.stuck_since_s, state.backing_until_s), out
 
-    here = (float(inputs.north_m), float(inputs.east_m))  # type: ignore[arg-type]
-    guide = guidance_step(state.progress, mission, here[0], here[1], params.guidance.arrival_radius_m)
-    progress = guide.progress
-    leg_start = state.leg_start_ned_m if state.leg_start_ned_m is not None else here
-    if guide.arrived_at is not None:  # a new leg starts at the waypoint just reached
-        reached = mission.waypoints[guide.arrived_at]
+    north_m, east_m = float(north_m), float(east_m)
+    waypoints = mission.waypoints
+    progress, goal_heading, distance_to_wp_m, arrived_at = guidance_values(
+        state.progress, mission, north_m, east_m, params.guidance.arrival_radius_m)
+    leg_start = state.leg_start_ned_m if state.leg_start_ned_m is not None else (north_m, east_m)
+    if arrived_at is not None:  # a new leg starts at the waypoint just reached
+        reached = waypoints[arrived_at]
         leg_start = (reached.north_m, reached.east_m)
-    goal_heading = guide.desired_heading_deg
     zp = params.safety_zone
-    if goal_heading is not None and zp.planner == "ours" and zp.los_lookahead_m > 0.0:
-        wp = mission.waypoints[progress.index]
-        goal_heading = los_bearing_deg(leg_start[0], leg_start[1], here[0], here[1], wp.north_m, wp.east_m,
+    ours = zp.planner == "ours"
+    if goal_heading is not None and ours and zp.los_lookahead_m > 0.0:
+        wp = waypoints[progress.index]
+        goal_heading = los_bearing_deg(leg_start[0], leg_start[1], north_m, east_m, wp.north_m, wp.east_m,
                                        zp.los_lookahead_m)
     lidar_stale = failsafe.use_lidar and (inputs.lidar_age_s is None or inputs.lidar_age_s > failsafe.lidar_timeout_s)
     plan = None
     tracks = state.tracks
     n_moving = n_water = 0
-    if failsafe.use_lidar and not lidar_stale and inputs.scan is not None:
+    scan = inputs.scan
+    if failsafe.use_lidar and not lidar_stale and scan is not None:
         goal = None
-        if goal_heading is not None:
-            goal = -float(wrap_180_deg(goal_heading - inputs.heading_deg))  # CCW from the bow
+        if goal_heading is not None:  # wrap_180_deg, then CCW from the bow
+            goal = -float((goal_heading - heading_deg + 180.0) % 360.0 - 180.0)
         prefer = None
         if state.last_desired_deg is not None:
-            prefer = -float(wrap_180_deg(state.last_desired_deg - inputs.heading_deg))
+            prefer = -float((state.last_desired_deg - heading_deg + 180.0) % 360.0 - 180.0)
         fence = None
-        if mission.keep_in_ned_m and zp.planner == "ours":
-            fence = fence_points_ccw(mission.keep_in_ned_m, here[0], here[1], inputs.heading_deg, FENCE_REACH_M)
-        ranges = inputs.scan[1]
-        tilted = None
-        if params.lidar_tilt.enabled and inputs.roll_deg is not None and inputs.pitch_deg is not None:
+        if mission.keep_in_ned_m and ours:
+            fence = fence_points_ccw(mission.keep_in_ned_m, north_m, east_m, heading_deg, FENCE_REACH_M)
+        angles_deg, ranges = scan[0], scan[1]
+        tilt, obstacles = params.lidar_tilt, params.obstacles
+        tilted = False
+        if tilt.enabled and inputs.roll_deg is not None and inputs.pitch_deg is not None:
             # a tilted scan plane: returns where a dipping beam meets the water are no obstacles
-            tilted = (math.radians(inputs.roll_deg), math.radians(inputs.pitch_deg))
-            ranges, n_water = drop_water_returns(inputs.scan[0], ranges, tilted[0], tilted[1], params.lidar_tilt)
-            if abs(math.sin(tilted[0])) + abs(math.sin(tilted[1])) < math.sin(math.radians(params.lidar_tilt.min_dip_deg)):
-                tilted = None  # level enough on every beam: nothing is hidden by the tilt
+            roll_rad, pitch_rad = radians(inputs.roll_deg), radians(inputs.pitch_deg)
+            ranges, n_water = drop_water_returns(angles_deg, ranges, roll_rad, pitch_rad, tilt)
+            # unless level enough on every beam: then nothing is hidden by the tilt
+            tilted = not abs(sin(roll_rad)) + abs(sin(pitch_rad)) < sin(radians(tilt.min_dip_deg))
         tp = params.tracking
         if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
-            clusters = scan_clusters(inputs.scan[0], ranges, here[0], here[1], inputs.heading_deg,
-                                     params.obstacles.range_min_m, params.obstacles.range_max_m, tp)
-            tracks = track_step(tracks, clusters, inputs.t_s, tp)
+            clusters = scan_clusters(angles_deg, ranges, north_m, east_m, heading_deg,
+                                     obstacles.range_min_m, obstacles.range_max_m, tp)
+            tracks = track_step(tracks, clusters, t_s, tp)
             moving = moving_tracks(tracks, tp)
             n_moving = len(moving)
-            unseen = remembered_tracks(tracks, inputs.t_s, moving, tp) if tilted is not None else ()
+            unseen = remembered_tracks(tracks, t_s, moving, tp) if tilted else ()
             if unseen:  # out of view where the tilt may hide it: perhaps passed over or taken as water, not gone
                 over = tilt_may_hide(np.array([tr.north_m for tr in unseen]), np.array([tr.east_m for tr in unseen]),
-                                     np.array([tr.radius_m for tr in unseen]), here[0], here[1], inputs.heading_deg,
-                                     tilted[0], tilted[1], params.lidar_tilt)
+                                     np.array([tr.radius_m for tr in unseen]), north_m, east_m, heading_deg,
+                                     roll_rad, pitch_rad, tilt)
                 unseen = tuple(tr for tr, o in zip(unseen, over) if o)
-            ranges = inject_predicted(inputs.scan[0], ranges, moving, inputs.t_s, here[0], here[1],
-                                      inputs.heading_deg, inputs.speed_m_s, params.obstacles.range_max_m, tp)
-            ranges = inject_remembered(inputs.scan[0], ranges, unseen, inputs.t_s, here[0], here[1],
-                                       inputs.heading_deg, params.obstacles.range_max_m, tp)
-        plan = plan_scan(inputs.scan[0], ranges, params.obstacles, zp, goal, prefer,
-                         guide.distance_to_waypoint_m, params.boat.length_m, params.boat.width_m, fence)
-    zone_bearing = plan.desired_bearing_deg if plan is not None else None
-    nearest = plan.nearest_obstacle_m if plan is not None else None
-    decision = select_heading(plan, inputs.heading_deg, goal_heading)
+            ranges = inject_predicted(angles_deg, ranges, moving, t_s, north_m, east_m,
+                                      heading_deg, inputs.speed_m_s, obstacles.range_max_m, tp)
+            ranges = inject_remembered(angles_deg, ranges, unseen, t_s, north_m, east_m,
+                                       heading_deg, obstacles.range_max_m, tp)
+        plan = plan_scan(angles_deg, ranges, obstacles, zp, goal, prefer,
+                         distance_to_wp_m, params.boat.length_m, params.boat.width_m, fence)
+    if plan is not None:
+        zone_bearing, nearest = plan.desired_bearing_deg, plan.nearest_obstacle_m
+    else:
+        zone_bearing = nearest = None
+    mode, desired_deg, _ = heading_choice(plan, heading_deg, goal_heading)  # the third is ``nearest``
+    thrust_params = params.thrust
 
-    if decision.mode == "done" or decision.desired_heading_deg is None:
+    if mode == "done" or desired_deg is None:
         thrust, n0 = STOP, 0.0
-        done_t = state.done_t_s if state.done_t_s is not None else inputs.t_s
+        done_t = state.done_t_s if state.done_t_s is not None else t_s
         ahead = ahead_speed_m_s(inputs)
-        if ahead is not None and ahead > BRAKE_UNTIL_M_S and inputs.t_s - done_t <= BRAKE_MAX_S:
+        if ahead is not None and ahead > BRAKE_UNTIL_M_S and t_s - done_t <= BRAKE_MAX_S:
             n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
-            thrust = mix_thrust(n0, 0.0, params.thrust.limits)
-        out = AutopilotOutput("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
-                              progress.index, None, guide.arrived_at, plan, n_moving, n_water)
-        return AutopilotState(progress, PidState(), None, leg_start, done_t, tracks), out
+            thrust = mix_thrust(n0, 0.0, thrust_params.limits)
+        out = _new_output("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
+                          progress.index, None, arrived_at, plan, n_moving, n_water)
+        return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None), out
 
-    pid_state, pid_out = heading_pid_step(
-        state.pid, decision.desired_heading_deg, inputs.heading_deg, inputs.t_s, params.heading_pid, inputs.yaw_rate_deg_s
-    )
+    pid_state, pid_out = heading_pid_step(state.pid, desired_deg, heading_deg, t_s, params.heading_pid,
+                                          inputs.yaw_rate_deg_s)
+    error_deg = pid_out.error_deg
     hold_heading = False
     if lidar_stale:
         mode, n0 = "lidar-stale", 0.0
-    elif decision.mode == "blocked":
-        mode, n0 = "blocked", _brake_pct(ahead_speed_m_s(inputs), 0.0) or 0.0
+    elif mode == "blocked":
+        n0 = _brake_pct(ahead_speed_m_s(inputs), 0.0) or 0.0
     else:
-        distance = decision.nearest_obstacle_m
-        if plan is not None and params.thrust.n0_distance == "ahead":
-            distance = corridor_clearance_m(plan.recognition, 0.5 * params.boat.width_m + params.thrust.corridor_margin_m)
-        mode, n0 = decision.mode, base_thrust_pct(distance, params.thrust.schedule)
-        slow = params.thrust.turn_slowdown_deg
-        turn_fraction = max(0.0, 1.0 - abs(pid_out.error_deg) / slow) if slow > 0.0 else 1.0
+        distance = nearest
+        if plan is not None and thrust_params.n0_distance == "ahead":
+            distance = corridor_clearance_m(plan.recognition, 0.5 * params.boat.width_m + thrust_params.corridor_margin_m)
+        n0 = base_thrust_pct(distance, thrust_params.schedule)
+        slow = thrust_params.turn_slowdown_deg
+        turn_fraction = 1.0
+        if slow > 0.0:
+            turn_fraction = 1.0 - abs(error_deg) / slow
+            turn_fraction = turn_fraction if turn_fraction > 0.0 else 0.0  # max(0.0, turn_fraction)
         n0 *= turn_fraction
-        if progress.index == len(mission) - 1 and guide.distance_to_waypoint_m is not None:
+        if progress.index == len(waypoints) - 1 and distance_to_wp_m is not None:
             # Approach the last waypoint slowly enough to stop inside its circle.
-            radius = mission.waypoints[-1].radius_m or params.guidance.arrival_radius_m
-            n0 *= min(1.0, max(APPROACH_MIN_FRACTION, (guide.distance_to_waypoint_m - radius) / APPROACH_RAMP_M + APPROACH_MIN_FRACTION))
+            radius = waypoints[-1].radius_m or params.guidance.arrival_radius_m
+            n0 *= min(1.0, max(APPROACH_MIN_FRACTION, (distance_to_wp_m - radius) / APPROACH_RAMP_M + APPROACH_MIN_FRACTION))
         if plan is not None and plan.level is not None:  # planner "ours": speed limit, turn first
             limit = CRUISE_SPEED_M_S * turn_fraction
-            if plan.speed_limit_m_s is not None:
-                limit = min(limit, plan.speed_limit_m_s)
-            n0 = min(n0, thrust_for_speed_from_rest_pct(limit, params.speed_table))
-            brake = _brake_pct(ahead_speed_m_s(inputs), limit)
+            if plan.speed_limit_m_s is not None and plan.speed_limit_m_s < limit:  # min(limit, ...)
+                limit = plan.speed_limit_m_s
+            n0_limit = thrust_for_speed_from_rest_pct(limit, params.speed_table)
+            if n0_limit < n0:  # min(n0, n0_limit)
+                n0 = n0_limit
+            ahead = ahead_speed_m_s(inputs)
+            brake = _brake_pct(ahead, limit)
             if brake is not None:
                 n0 = brake
-                speed = float(ahead_speed_m_s(inputs))  # type: ignore[arg-type]
+                speed = float(ahead)  # type: ignore[arg-type]
                 stopping_m = speed * speed / (2.0 * BRAKE_DECEL_M_S2)
-                if (abs(pid_out.error_deg) > TURN_AFTER_STOP_DEG and speed > TURN_SPEED_M_S
+                if (abs(error_deg) > TURN_AFTER_STOP_DEG and speed > TURN_SPEED_M_S
                         and (plan.ahead_free_m is None or plan.ahead_free_m > stopping_m)):
                     hold_heading = True  # a sharp turn at speed swings wide: stop straight, then turn
     n = pid_out.output_pct
@@ -277,26 +286,28 @@ def autopilot_step(
     # the boat is aligned with it and has not moved for STUCK_S.  Waiting will not open it:
     # back out astern for BACK_OUT_S, heading held, if the way astern is free; then plan again.
     stuck_since, backing_until = state.stuck_since_s, state.backing_until_s
-    t = inputs.t_s
-    if backing_until is not None and t < backing_until and _astern_free(inputs, params.obstacles.range_min_m):
+    if backing_until is not None and t_s < backing_until and _astern_free(inputs, params.obstacles.range_min_m):
         mode, n0 = "back-out", BACK_OUT_PCT
         stuck_since = None
     else:
         backing_until = None
         speed = inputs.speed_m_s
         if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed is not None and speed < STUCK_SPEED_M_S
-                and abs(pid_out.error_deg) < STUCK_ERROR_DEG):
-            stuck_since = t if stuck_since is None else stuck_since
-            if t - stuck_since >= STUCK_S and _astern_free(inputs, params.obstacles.range_min_m):
-                backing_until, stuck_since = t + BACK_OUT_S, None
+                and abs(error_deg) < STUCK_ERROR_DEG):
+            stuck_since = t_s if stuck_since is None else stuck_since
+            if t_s - stuck_since >= STUCK_S and _astern_free(inputs, params.obstacles.range_min_m):
+                backing_until, stuck_since = t_s + BACK_OUT_S, None
                 mode, n0 = "back-out", BACK_OUT_PCT
         else:
             stuck_since = None
-    thrust = mix_thrust(n0, n, params.thrust.limits)
-    out = AutopilotOutput(mode, thrust, decision.desired_heading_deg, pid_out.error_deg, n0, n, pid_out, nearest,
-                          zone_bearing, progress.index, guide.distance_to_waypoint_m, guide.arrived_at, plan, n_moving, n_water)
-    return AutopilotState(progress, pid_state, decision.desired_heading_deg, leg_start, None, tracks, stuck_since,
-                          backing_until), out
+    thrust = mix_thrust(n0, n, thrust_params.limits)
+    out = _new_output(mode, thrust, desired_deg, error_deg, n0, n, pid_out, nearest, zone_bearing, progress.index,
+                      distance_to_wp_m, arrived_at, plan, n_moving, n_water)
+    return _new_state(progress, pid_state, desired_deg, leg_start, None, tracks, stuck_since, backing_until), out
+
+
+_new_state = frozen_constructor(AutopilotState)
+_new_output = frozen_constructor(AutopilotOutput)
 
 
 def _astern_free(inputs: AutopilotInputs, range_min_m: float) -> bool:

@@ -17,11 +17,13 @@ thrust when nothing is near, a linear ramp down, and zero inside the stop distan
 """
 from __future__ import annotations
 
-import bisect
-import math
+from bisect import bisect_right
 from dataclasses import dataclass
+from math import isfinite, isinf, isnan
 
 import numpy as np
+
+from companion.types import clamp, frozen_constructor
 
 
 class MixerInputError(ValueError):
@@ -46,14 +48,19 @@ class ThrustCommand:
 
 def mix_thrust(n0_pct: float, n_pct: float, limits: ThrustLimits = ThrustLimits()) -> ThrustCommand:
     """Port and starboard thrust from the base thrust n0 and the PID output n (eq. 3-4)."""
-    if not (math.isfinite(n0_pct) and math.isfinite(n_pct)):
+    if not (isfinite(n0_pct) and isfinite(n_pct)):
         raise MixerInputError(f"n0 and n must be finite, got n0 = {n0_pct}, n = {n_pct}")
-    half_span = 0.5 * (limits.max_pct - limits.min_pct)
-    n = min(max(n_pct, -half_span), half_span)
-    n0 = min(max(n0_pct, limits.min_pct + abs(n)), limits.max_pct - abs(n))
+    min_pct, max_pct = limits.min_pct, limits.max_pct
+    half_span = 0.5 * (max_pct - min_pct)
+    n = clamp(n_pct, -half_span, half_span)
+    turn_pct = abs(n)
+    n0 = clamp(n0_pct, min_pct + turn_pct, max_pct - turn_pct)
     port = n0 + n  # eq. 4
     stbd = n0 - n  # eq. 3
-    return ThrustCommand(min(max(port, limits.min_pct), limits.max_pct), min(max(stbd, limits.min_pct), limits.max_pct))
+    return _new_thrust_command(clamp(port, min_pct, max_pct), clamp(stbd, min_pct, max_pct))
+
+
+_new_thrust_command = frozen_constructor(ThrustCommand)
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,25 +104,25 @@ def interp_one(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
         return float(fp[0])
     if x >= xp[-1]:
         return float(fp[-1])
-    j = bisect.bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
+    j = bisect_right(xp, x) - 1  # xp[j] <= x < xp[j + 1]
     x0, f0 = float(xp[j]), float(fp[j])
     if x0 == x:
         return f0
     x1, f1 = float(xp[j + 1]), float(fp[j + 1])
     slope = (f1 - f0) / (x1 - x0)
     out = slope * (x - x0) + f0
-    if math.isnan(out):  # as numpy: try from the other end
+    if isnan(out):  # as numpy: try from the other end
         out = slope * (x - x1) + f1
-        if math.isnan(out) and f0 == f1:
+        if isnan(out) and f0 == f1:
             out = f0
     return out
 
 
 def base_thrust_pct(nearest_obstacle_m: float | None, schedule: BaseThrustSchedule = BaseThrustSchedule()) -> float:
     """n0 for the distance to the nearest obstacle (``None``: nothing seen, cruise)."""
-    if nearest_obstacle_m is None or math.isinf(nearest_obstacle_m):
+    if nearest_obstacle_m is None or isinf(nearest_obstacle_m):
         return schedule.cruise_pct
-    if math.isnan(nearest_obstacle_m) or nearest_obstacle_m < 0.0:
+    if isnan(nearest_obstacle_m) or nearest_obstacle_m < 0.0:
         raise MixerInputError(f"obstacle distance must be >= 0 m or None, got {nearest_obstacle_m}")
     return interp_one(float(nearest_obstacle_m), schedule.distances_m, schedule.n0_pct)
 
@@ -138,14 +145,14 @@ class SpeedTable:
 
 def speed_for_thrust_m_s(thrust_pct: float, table: SpeedTable = SpeedTable()) -> float:
     """Steady speed for a thrust, interpolated in Table 5 (clamped at its ends)."""
-    if not math.isfinite(thrust_pct):
+    if not isfinite(thrust_pct):
         return float(np.interp(thrust_pct, table.thrust_pct, table.speed_m_s))
     return interp_one(float(thrust_pct), table.thrust_pct, table.speed_m_s)
 
 
 def thrust_for_speed_pct(speed_m_s: float, table: SpeedTable = SpeedTable()) -> float:
     """Thrust for a steady speed, interpolated in Table 5 (clamped at its ends)."""
-    if not math.isfinite(speed_m_s):
+    if not isfinite(speed_m_s):
         return float(np.interp(speed_m_s, table.speed_m_s, table.thrust_pct))
     return interp_one(float(speed_m_s), table.speed_m_s, table.thrust_pct)
 
@@ -157,12 +164,13 @@ def thrust_for_speed_from_rest_pct(speed_m_s: float, table: SpeedTable = SpeedTa
     the speed, to 0 % at rest (at low speed the drag is nearly linear); above the fastest
     row it is clamped.  Negative speeds give 0 %.
     """
-    if not math.isfinite(speed_m_s):
+    if not isfinite(speed_m_s):
         raise MixerInputError(f"speed must be finite, got {speed_m_s}")
-    v_min, n_min = table.speed_m_s[0], table.thrust_pct[0]
+    speeds_m_s = table.speed_m_s
+    v_min = speeds_m_s[0]
     if speed_m_s <= 0.0:
         return 0.0
     if speed_m_s < v_min:
-        return n_min * speed_m_s / v_min
-    return thrust_for_speed_pct(speed_m_s, table)
+        return table.thrust_pct[0] * speed_m_s / v_min
+    return interp_one(float(speed_m_s), speeds_m_s, table.thrust_pct)  # thrust_for_speed_pct, finite
 

@@ -32,10 +32,11 @@ Time comes in as an argument (``t_s``, from message time stamps); the first step
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import isfinite
 
 from companion.frames import wrap_180_deg
+from companion.types import clamp, frozen_constructor
 
 
 class PidInputError(ValueError):
@@ -56,7 +57,7 @@ class HeadingGains:
     def __post_init__(self) -> None:
         for name in ("kp_pct_per_deg", "ki_pct_per_deg_s", "kd_pct_s_per_deg", "output_limit_pct", "integral_limit_pct"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
+            if not (isfinite(value) and value >= 0.0):
                 raise PidInputError(f"{name} must be finite and >= 0, got {value}")
 
 
@@ -131,13 +132,15 @@ def heading_pid_step(
     (PidState, PidOutput)
         ``output_pct`` > 0 asks for a clockwise turn (more port thrust, see the mixer).
     """
-    for name, value in (("target_deg", target_deg), ("heading_deg", heading_deg), ("t_s", t_s)):
-        if not math.isfinite(value):
-            raise PidInputError(f"{name} must be finite, got {value}")
-    error_deg = float(wrap_180_deg(target_deg - heading_deg))  # eq. 1
+    if not (isfinite(target_deg) and isfinite(heading_deg) and isfinite(t_s)):
+        for name, value in (("target_deg", target_deg), ("heading_deg", heading_deg), ("t_s", t_s)):
+            if not isfinite(value):
+                raise PidInputError(f"{name} must be finite, got {value}")
+    error_deg = float((target_deg - heading_deg + 180.0) % 360.0 - 180.0)  # eq. 1, wrap_180_deg
     dt_s = None
-    if state.prev_t_s is not None:
-        dt_s = t_s - state.prev_t_s
+    prev_t_s = state.prev_t_s
+    if prev_t_s is not None:
+        dt_s = t_s - prev_t_s
         if dt_s < 0.0:
             raise PidInputError(f"time went backwards: dt = {dt_s} s")
         if dt_s == 0.0:
@@ -155,18 +158,23 @@ def heading_pid_step(
         d_pct = gains.kd_pct_s_per_deg * float(wrap_180_deg(error_deg - state.prev_error_deg)) / dt_s
 
     integral = state.integral_deg_s
-    if dt_s is not None and gains.ki_pct_per_deg_s > 0.0:
+    ki = gains.ki_pct_per_deg_s
+    limit_pct = gains.output_limit_pct
+    if dt_s is not None and ki > 0.0:
         candidate = integral + error_deg * dt_s
-        limit = gains.integral_limit_pct / gains.ki_pct_per_deg_s
-        candidate = min(max(candidate, -limit), limit)
-        unsat = p_pct + gains.ki_pct_per_deg_s * candidate + d_pct
-        pushing_out = abs(unsat) > gains.output_limit_pct and unsat * error_deg > 0.0
+        limit = gains.integral_limit_pct / ki
+        candidate = clamp(candidate, -limit, limit)
+        unsat = p_pct + ki * candidate + d_pct
+        pushing_out = abs(unsat) > limit_pct and unsat * error_deg > 0.0
         if not pushing_out:
             integral = candidate
-    i_pct = gains.ki_pct_per_deg_s * integral
+    i_pct = ki * integral
 
     total = p_pct + i_pct + d_pct  # eq. 2
-    limit_pct = gains.output_limit_pct
-    output = min(max(total, -limit_pct), limit_pct)
-    new_state = PidState(integral, t_s, error_deg, heading_deg)
-    return new_state, PidOutput(output, error_deg, p_pct, i_pct, d_pct, output != total)
+    output = clamp(total, -limit_pct, limit_pct)
+    return (_new_pid_state(integral, t_s, error_deg, heading_deg),
+            _new_pid_output(output, error_deg, p_pct, i_pct, d_pct, output != total))
+
+
+_new_pid_state = frozen_constructor(PidState)
+_new_pid_output = frozen_constructor(PidOutput)

@@ -13,8 +13,11 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, replace
+from math import atan2, degrees, hypot
 
 import numpy as np
+
+from companion.types import frozen_constructor
 
 
 class MissionError(ValueError):
@@ -52,8 +55,7 @@ class Waypoint:
 
 def bearing_to_deg(north_m: float, east_m: float, target_north_m: float, target_east_m: float) -> float:
     """Bearing from a position to a target, clockwise from north, in [0, 360) (eq. 5)."""
-    bearing = math.degrees(math.atan2(target_east_m - east_m, target_north_m - north_m))  # eq. 5
-    return bearing % 360.0
+    return degrees(atan2(target_east_m - east_m, target_north_m - north_m)) % 360.0  # eq. 5
 
 
 def los_bearing_deg(start_north_m: float, start_east_m: float, north_m: float, east_m: float,
@@ -73,15 +75,13 @@ def los_bearing_deg(start_north_m: float, start_east_m: float, north_m: float, e
         Bearing clockwise from north in [0, 360).
     """
     dn, de = target_north_m - start_north_m, target_east_m - start_east_m
-    leg = math.hypot(dn, de)
-    if leg <= 0.0 or lookahead_m <= 0.0:
-        return bearing_to_deg(north_m, east_m, target_north_m, target_east_m)
-    un, ue = dn / leg, de / leg
-    along = (north_m - start_north_m) * un + (east_m - start_east_m) * ue
-    ahead = along + lookahead_m
-    if ahead >= leg:
-        return bearing_to_deg(north_m, east_m, target_north_m, target_east_m)
-    return bearing_to_deg(north_m, east_m, start_north_m + ahead * un, start_east_m + ahead * ue)
+    leg = hypot(dn, de)
+    if not (leg <= 0.0 or lookahead_m <= 0.0):
+        un, ue = dn / leg, de / leg
+        ahead = (north_m - start_north_m) * un + (east_m - start_east_m) * ue + lookahead_m  # along the leg
+        if not ahead >= leg:
+            target_north_m, target_east_m = start_north_m + ahead * un, start_east_m + ahead * ue
+    return degrees(atan2(target_east_m - east_m, target_north_m - north_m)) % 360.0  # bearing_to_deg
 
 
 def fence_points_ccw(polygon_ned_m: tuple[tuple[float, float], ...], north_m: float, east_m: float,
@@ -217,21 +217,39 @@ def guidance_step(
 
     At most one waypoint is passed per step, so each arrival is reported.
     """
+    return _new_guidance_output(*guidance_values(progress, mission, north_m, east_m, arrival_radius_m))
+
+
+def guidance_values(
+    progress: MissionProgress, mission: Mission, north_m: float, east_m: float, arrival_radius_m: float = 2.5
+) -> tuple[MissionProgress, float | None, float | None, int | None]:
+    """:func:`guidance_step`'s output as a tuple, for the control step.
+
+    Returns
+    -------
+    (progress, desired_heading_deg, distance_to_waypoint_m, arrived_at)
+        The fields of :class:`GuidanceOutput`, in order.
+    """
     if progress.complete:
-        return GuidanceOutput(progress, None, None, None)
-    if not 0 <= progress.index < len(mission):
-        raise MissionError(f"waypoint index {progress.index} outside a mission of {len(mission)}")
+        return progress, None, None, None
+    index = progress.index
+    waypoints = mission.waypoints
+    if not 0 <= index < len(waypoints):
+        raise MissionError(f"waypoint index {index} outside a mission of {len(mission)}")
     arrived_at = None
-    wp = mission.waypoints[progress.index]
-    if has_arrived(north_m, east_m, wp, arrival_radius_m):
-        arrived_at = progress.index
-        if progress.index + 1 >= len(mission):
-            return GuidanceOutput(replace(progress, complete=True), None, None, arrived_at)
-        progress = replace(progress, index=progress.index + 1)
-        wp = mission.waypoints[progress.index]
-    return GuidanceOutput(
-        progress,
-        bearing_to_deg(north_m, east_m, wp.north_m, wp.east_m),
-        distance_m(north_m, east_m, wp.north_m, wp.east_m),
-        arrived_at,
-    )
+    wp = waypoints[index]
+    radius_m = wp.radius_m if wp.radius_m is not None else arrival_radius_m
+    if not radius_m > 0.0:  # as has_arrived
+        raise MissionError(f"arrival radius must be > 0 m, got {radius_m}")
+    to_wp_m = hypot(wp.north_m - north_m, wp.east_m - east_m)  # distance_m
+    if to_wp_m < radius_m:
+        arrived_at = index
+        if index + 1 >= len(waypoints):
+            return replace(progress, complete=True), None, None, arrived_at
+        progress = replace(progress, index=index + 1)
+        wp = waypoints[progress.index]
+        to_wp_m = hypot(wp.north_m - north_m, wp.east_m - east_m)
+    return progress, degrees(atan2(wp.east_m - east_m, wp.north_m - north_m)) % 360.0, to_wp_m, arrived_at
+
+
+_new_guidance_output = frozen_constructor(GuidanceOutput)

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from companion.frames import wrap_360_deg
 from companion.planning.safety_zone import ScanPlan
+from companion.types import frozen_constructor
 
 Mode = Literal["waypoint", "avoid", "blocked", "done"]
 
@@ -36,13 +36,27 @@ def select_heading(plan: ScanPlan | None, heading_deg: float, waypoint_heading_d
     waypoint_heading_deg : float or None
         Heading to the current waypoint (eq. 5); None when the mission is complete.
     """
-    if waypoint_heading_deg is None:  # the mission is complete: stop, whatever is around
-        return HeadingDecision("done", None, plan.nearest_obstacle_m if plan is not None else None)
-    if plan is not None and plan.obstacle_in_range:
-        if plan.desired_bearing_deg is None:
-            return HeadingDecision("blocked", float(wrap_360_deg(heading_deg)), plan.nearest_obstacle_m)
-        return HeadingDecision(
-            "avoid", float(wrap_360_deg(heading_deg + plan.desired_bearing_deg)), plan.nearest_obstacle_m
-        )
+    return _new_heading_decision(*heading_choice(plan, heading_deg, waypoint_heading_deg))
+
+
+def heading_choice(plan: ScanPlan | None, heading_deg: float,
+                   waypoint_heading_deg: float | None) -> tuple[Mode, float | None, float | None]:
+    """:func:`select_heading`'s decision as a tuple, for the control step.
+
+    Returns
+    -------
+    (mode, desired_heading_deg, nearest_obstacle_m)
+        The fields of :class:`HeadingDecision`, in order.
+    """
     nearest = plan.nearest_obstacle_m if plan is not None else None
-    return HeadingDecision("waypoint", float(wrap_360_deg(waypoint_heading_deg)), nearest)
+    if waypoint_heading_deg is None:  # the mission is complete: stop, whatever is around
+        return "done", None, nearest
+    if plan is not None and plan.obstacle_in_range:
+        bearing = plan.desired_bearing_deg
+        if bearing is None:
+            return "blocked", float(heading_deg % 360.0), nearest  # wrap_360_deg
+        return "avoid", float((heading_deg + bearing) % 360.0), nearest
+    return "waypoint", float(waypoint_heading_deg % 360.0), nearest
+
+
+_new_heading_decision = frozen_constructor(HeadingDecision)
