@@ -8,7 +8,8 @@ bits: Python's float arithmetic, ``%`` and ``math`` functions operation by opera
 (compiled without contraction into fused multiply-adds), and for NumPy's small matrix
 products the order of the BLAS it calls, which accumulates each element with fused
 multiply-adds (``fma``) from zero, the terms in order for a matrix times a matrix and in
-reverse order for a matrix times a vector.
+reverse order for a matrix times a vector.  The prediction of the covariance itself is
+left to filterpy.
 :func:`companion.estimation.kf._kernels_agree_with_numpy` checks that last point at
 import; the filter uses this module only when
 :data:`COMPILED` is true and it agrees.  ``tests/unit/test_kf_speed_paths.py`` holds
@@ -24,9 +25,9 @@ import cython
 import numpy as np
 
 if cython.compiled:
-    from cython.cimports.libc.math import copysign, cos, exp, expm1, fma, fmod, sin
+    from cython.cimports.libc.math import copysign, cos, exp, expm1, fma, fmod, isfinite, sin
 else:  # pragma: no cover - the interpreted module is never called (the filter runs its NumPy code)
-    from math import copysign, cos, exp, expm1, fmod, sin
+    from math import copysign, cos, exp, expm1, fmod, isfinite, sin
 
 #: True in the compiled module, False when this file runs as plain Python.
 COMPILED = cython.compiled
@@ -49,13 +50,14 @@ def _wrap_pi(angle_rad: cython.double) -> cython.double:
     return mod - _PI
 
 
+@cython.cfunc
 @cython.boundscheck(False)
 @cython.wraparound(False)
-def transition(x: cython.double[:, :], a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double,
-               with_accel: cython.bint, dt_s: cython.double, tau_s: cython.double) -> np.ndarray:
-    """:func:`companion.estimation.kf.transition`: the (8, 1) predicted state."""
-    out_arr = np.empty((8, 1))
-    out: cython.double[:, :] = out_arr
+def _transition(x: cython.double[:, :], out: cython.double[:, :], a_fwd_m_s2: cython.double,
+                a_stbd_m_s2: cython.double, with_accel: cython.bint, dt_s: cython.double,
+                tau_s: cython.double) -> cython.void:
+    """The predicted state written into ``out`` (which may be ``x``: each element is
+    written after its last read)."""
     a_n: cython.double = 0.0
     a_e: cython.double = 0.0
     psi_mid: cython.double
@@ -75,6 +77,13 @@ def transition(x: cython.double[:, :], a_fwd_m_s2: cython.double, a_stbd_m_s2: c
     out[5, 0] = x[5, 0]
     out[6, 0] = x[6, 0] * phi
     out[7, 0] = x[7, 0] * phi
+
+
+def transition(x: cython.double[:, :], a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double,
+               with_accel: cython.bint, dt_s: cython.double, tau_s: cython.double) -> np.ndarray:
+    """:func:`companion.estimation.kf.transition`: the (8, 1) predicted state."""
+    out_arr = np.empty((8, 1))
+    _transition(x, out_arr, a_fwd_m_s2, a_stbd_m_s2, with_accel, dt_s, tau_s)
     return out_arr
 
 
@@ -86,8 +95,6 @@ def _noise_pair(Q: cython.double[:, :], i: cython.Py_ssize_t, j: cython.Py_ssize
     Q[i, i], Q[i, j], Q[j, i], Q[j, j] = q * q_pos, q * q_cross, q * q_cross, q * q_rate
 
 
-@cython.boundscheck(False)
-@cython.wraparound(False)
 def jacobian_and_noise(F: cython.double[:, :], Q: cython.double[:, :], x: cython.double[:, :],
                        a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double, with_accel: cython.bint,
                        dt_s: cython.double, tau_s: cython.double, q_accel: cython.double, q_yaw: cython.double,
@@ -98,6 +105,16 @@ def jacobian_and_noise(F: cython.double[:, :], Q: cython.double[:, :], x: cython
     ``q_accel``, ``q_yaw`` and ``bias_var`` are the squares of ``accel_noise_m_s2``,
     ``yaw_accel_noise_rad_s2`` and ``accel_bias_sigma_m_s2``.
     """
+    _jacobian_and_noise(F, Q, x, a_fwd_m_s2, a_stbd_m_s2, with_accel, dt_s, tau_s, q_accel, q_yaw, bias_var)
+
+
+@cython.cfunc
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def _jacobian_and_noise(F: cython.double[:, :], Q: cython.double[:, :], x: cython.double[:, :],
+                        a_fwd_m_s2: cython.double, a_stbd_m_s2: cython.double, with_accel: cython.bint,
+                        dt_s: cython.double, tau_s: cython.double, q_accel: cython.double, q_yaw: cython.double,
+                        bias_var: cython.double) -> cython.void:
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
     for i in range(8):
@@ -266,3 +283,60 @@ def fuse_heading_yaw_rate(x: cython.double[:, :], P: cython.double[:, :], headin
         l11 += w
         e1 += w * (z - rate)
     _heading_yaw_rate_update(x, P, l00, l01, l11, e0, e1, True)
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def extend_imu_window(headings: list, yaw_rates: list, times_s: object, accels_frd_m_s2: object, headings_rad: object,
+                      yaw_rates_rad_s: object, start: cython.Py_ssize_t, now_s: cython.double, x_t_s: cython.double,
+                      window_s: cython.double, extendable: cython.bint, dv_fwd_m_s: cython.double,
+                      dv_stbd_m_s: cython.double) -> tuple:
+    """The bookkeeping of :meth:`companion.estimation.kf.NavFilter.feed_imu` for the
+    samples from ``start`` on that only extend the interval to predict over.
+
+    Sample ``i`` is taken when its time, heading and yaw rate are finite floats, its
+    acceleration a tuple or list of at least two finite floats, its time not before
+    ``now_s``, and, when after it, within ``window_s`` of the state time ``x_t_s`` with
+    the interval ``extendable`` (collected with acceleration, or empty): its velocity
+    increments are added (``dv += a·(t - now_s)``), ``now_s`` moves to its time and
+    ``(t, heading)`` and ``(t, yaw rate)`` are appended to ``headings`` and ``yaw_rates``.
+    The first sample not taken ends the pass.
+
+    Returns
+    -------
+    tuple
+        ``(stop, now_s, dv_fwd_m_s, dv_stbd_m_s, extended)``: the index of the first
+        sample not taken (``len(times_s)`` for none), the new values, and whether any
+        sample moved ``now_s``.
+    """
+    n: cython.Py_ssize_t = len(times_s)
+    i: cython.Py_ssize_t = start
+    extended: cython.bint = False
+    t: cython.double
+    a_fwd: cython.double
+    a_stbd: cython.double
+    h: cython.double
+    r: cython.double
+    while i < n:
+        t_o, accel, h_o, r_o = times_s[i], accels_frd_m_s2[i], headings_rad[i], yaw_rates_rad_s[i]
+        if not (isinstance(t_o, float) and isinstance(h_o, float) and isinstance(r_o, float)):
+            break
+        if not ((type(accel) is tuple or type(accel) is list) and len(accel) >= 2):
+            break
+        a_fwd_o, a_stbd_o = accel[0], accel[1]
+        if not (isinstance(a_fwd_o, float) and isinstance(a_stbd_o, float)):
+            break
+        t, a_fwd, a_stbd, h, r = t_o, a_fwd_o, a_stbd_o, h_o, r_o
+        if not (isfinite(t) and isfinite(a_fwd) and isfinite(a_stbd) and isfinite(h) and isfinite(r) and t >= now_s):
+            break
+        if t > now_s:
+            if not (extendable and t - x_t_s <= window_s):
+                break
+            dv_fwd_m_s += a_fwd * (t - now_s)
+            dv_stbd_m_s += a_stbd * (t - now_s)
+            now_s = t
+            extended = True
+        headings.append((t, h))
+        yaw_rates.append((t, r))
+        i += 1
+    return i, now_s, dv_fwd_m_s, dv_stbd_m_s, extended

@@ -195,11 +195,8 @@ def run_scenario(
             heading_meas = imu.compass_heading_rad[-1]
             yaw_rate_meas = imu.gyro_frd_rad_s[-1][2]
             if kf is not None and kf.initialised:  # the IMU samples do not change it
-                for t_imu, compass_rad, gyro, accel in zip(ts[imu_times], imu.compass_heading_rad, imu.gyro_frd_rad_s,
-                                                           imu.accel_frd_m_s2):
-                    kf.predict_to(t_imu, accel[:2])
-                    kf.update_heading(t_imu, compass_rad)
-                    kf.update_yaw_rate(t_imu, gyro[2])
+                kf.feed_imu(ts[imu_times], imu.accel_frd_m_s2, imu.compass_heading_rad,
+                            [gyro[2] for gyro in imu.gyro_frd_rad_s])
         if not full:
             break
         o = IMU_NORMALS_PER_SAMPLE * n_imu

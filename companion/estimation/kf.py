@@ -49,9 +49,10 @@ Time comes only from the arguments (message time stamps, seconds, one clock for 
 sensors).  A message older than the filter time is dropped and counted, since links
 reorder; :meth:`NavFilter.predict_to` with an earlier time raises.
 
-Where :mod:`companion._kf_kernels` is compiled, the Jacobian, process noise, state
-transition, updates and gating run there, with the same floating-point operations in
-the same order (the same bits); filterpy's predict still propagates the covariance.
+Where :mod:`companion._kf_kernels` is compiled, the whole prediction (Jacobian, process
+noise, state transition and filterpy's covariance propagation), the updates, the gating
+and the collection of IMU samples (:meth:`NavFilter.feed_imu`) run there, with the same
+floating-point operations in the same order (the same bits).
 
 The paper's own estimator is the low-pass filter of eq. 6-7 in
 :mod:`companion.estimation.lpf`; ``docs/estimation.md`` compares the two.
@@ -59,6 +60,7 @@ The paper's own estimator is the low-pass filter of eq. 6-7 in
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -689,7 +691,7 @@ class NavFilter:
             F, Q = self._F_Q
             _kf_kernels.jacobian_and_noise(F, Q, ekf.x, a_fwd, a_stbd, accel is not None, dt_s, *self._model_consts)
             ekf.F, ekf.Q = F, Q
-            ekf.predict()
+            ekf.predict()  # filterpy's
             _kf_kernels.symmetrize(ekf.P)  # filterpy's new P
             return
         ekf.F = transition_jacobian(ekf.x, accel, dt_s, self.params)
@@ -782,9 +784,13 @@ class NavFilter:
             ``False`` when the fix was rejected by the gate or dropped as out of order;
             ``True`` when it was fused or, before initialisation, held.
         """
-        _check_finite("GPS position", north_m, east_m)
-        sigma = self.params.gps_sigma_m if sigma_m is None else float(sigma_m)
-        _check_sigma("sigma_m", sigma)
+        if not (math.isfinite(north_m) and math.isfinite(east_m)):
+            _check_finite("GPS position", north_m, east_m)
+        if sigma_m is None:
+            sigma = self.params.gps_sigma_m  # checked by KfParams
+        else:
+            sigma = float(sigma_m)
+            _check_sigma("sigma_m", sigma)
         if not self._accept_time(t_s):
             return False
         if not self.initialised:
@@ -869,6 +875,71 @@ class NavFilter:
             return
         self._yaw_rates.append((t_s, yaw_rate_rad_s))
         self._estimate = None
+
+    def feed_imu(self, times_s: Sequence[float], accels_frd_m_s2: Sequence[Sequence[float]],
+                 headings_rad: Sequence[float], yaw_rates_rad_s: Sequence[float]) -> None:
+        """Feed IMU samples in one call: for each sample ``i`` in order, exactly::
+
+            predict_to(times_s[i], accels_frd_m_s2[i][:2])
+            update_heading(times_s[i], headings_rad[i])
+            update_yaw_rate(times_s[i], yaw_rates_rad_s[i])
+
+        with the same state, covariance, counters, held and collected readings, and the
+        same error at the same sample (the samples before it fed, as by those calls).
+
+        Where :mod:`companion._kf_kernels` is compiled, the samples of an initialised
+        filter that only extend the interval to predict over (the common case: finite
+        floats, in time order, within ``imu_window_s``) are checked and collected in one
+        pass; every other sample goes through the three calls.
+
+        Parameters
+        ----------
+        times_s : sequence of float
+            Sample times, s.
+        accels_frd_m_s2 : sequence of sequences of float
+            Body-frame specific force per sample, forward and starboard first (m/s²); a
+            third (down) component is ignored.
+        headings_rad : sequence of float
+            Compass/AHRS headings, clockwise from north, rad.
+        yaw_rates_rad_s : sequence of float
+            Gyro yaw rates, clockwise positive, rad/s.
+
+        Raises
+        ------
+        KfInputError
+            If the four sequences differ in length (before any sample is fed), or as the
+            calls above raise.
+        KfTimeError
+            As :meth:`predict_to` raises.
+        """
+        n = len(times_s)
+        if not len(accels_frd_m_s2) == len(headings_rad) == len(yaw_rates_rad_s) == n:
+            raise KfInputError(f"times, accelerations, headings and yaw rates need one value per sample, got lengths "
+                               f"{n}, {len(accels_frd_m_s2)}, {len(headings_rad)}, {len(yaw_rates_rad_s)}")
+        fast = _kf_kernels.COMPILED and _KERNELS_AGREE
+        i = 0
+        while i < n:
+            if fast and self.initialised:
+                win_accel = self._win_accel
+                stop, now_s, self._win_dv_fwd, self._win_dv_stbd, extended = _kf_kernels.extend_imu_window(
+                    self._headings, self._yaw_rates, times_s, accels_frd_m_s2, headings_rad, yaw_rates_rad_s, i,
+                    self._t_s, self._x_t_s, self.params.imu_window_s, win_accel is None or win_accel,
+                    self._win_dv_fwd, self._win_dv_stbd)
+                if stop > i:
+                    accel = accels_frd_m_s2[stop - 1]
+                    self._accel, self._accel_t_s = (float(accel[0]), float(accel[1])), float(times_s[stop - 1])
+                    self._t_s = now_s
+                    if extended:
+                        self._win_accel = True
+                    self._estimate = None
+                    i = stop
+                    if i == n:
+                        return
+            t_s = times_s[i]
+            self.predict_to(t_s, accels_frd_m_s2[i][:2])
+            self.update_heading(t_s, headings_rad[i])
+            self.update_yaw_rate(t_s, yaw_rates_rad_s[i])
+            i += 1
 
     def _gated_update(self, i: int, z_i: float, z_j: float, sigma: float) -> bool:
         """A linear update of states i, i + 1, unless its squared Mahalanobis distance exceeds the gate."""

@@ -3,7 +3,8 @@
 Every comparison runs the same inputs twice, once with the compiled module and once with
 ``COMPILED`` switched off (the code a machine without a C compiler runs, which is the
 filter's NumPy code), and asks for the same floats to the last bit: states, covariances,
-posteriors, estimates, counters and errors.
+posteriors, estimates, counters and errors.  ``NavFilter.feed_imu`` is held, both ways,
+to the per-sample calls it stands for, and two harness runs to their recorded results.
 """
 from __future__ import annotations
 
@@ -170,3 +171,191 @@ def test_a_harness_run_gives_the_same_estimates(monkeypatch):
     for name in ("t_s", "north_m", "east_m", "est_north_m", "est_east_m"):
         assert _bits(getattr(a, name)) == _bits(getattr(b, name)), name
     assert a.time_s == b.time_s == 34.2 and a.est_north_m.size == 342
+
+
+def _exact(value):
+    """A value comparable to the last bit: floats by their hex form, arrays by their bytes."""
+    if isinstance(value, float):
+        return float.hex(value)
+    if isinstance(value, np.ndarray):
+        return _bits(value)
+    if isinstance(value, (tuple, list)):
+        return type(value).__name__, tuple(_exact(v) for v in value)
+    if dataclasses.is_dataclass(value):
+        return _exact(dataclasses.astuple(value))
+    return value
+
+
+def _filter_state(kf: NavFilter) -> tuple:
+    """Everything the filter holds, its filterpy EKF's arrays included."""
+    e = kf._ekf
+    arrays = (e.x, e.P, e.x_post, e.P_post, e.x_prior, e.P_prior)
+    return _exact((arrays, sorted((k, v) for k, v in vars(kf).items() if k not in ("_ekf", "_F_Q", "params"))))
+
+
+def _feed_by_calls(kf: NavFilter, times_s, accels, headings_rad, yaw_rates_rad_s) -> None:
+    """What NavFilter.feed_imu is documented to be."""
+    if not len(accels) == len(headings_rad) == len(yaw_rates_rad_s) == len(times_s):
+        raise kf_module.KfInputError("lengths")
+    for t_s, accel, heading_rad, yaw_rate_rad_s in zip(times_s, accels, headings_rad, yaw_rates_rad_s):
+        kf.predict_to(t_s, accel[:2])
+        kf.update_heading(t_s, heading_rad)
+        kf.update_yaw_rate(t_s, yaw_rate_rad_s)
+
+
+def _imu_batches(rng: np.random.Generator) -> tuple[dict, list]:
+    """Random parameters and messages with the IMU samples in batches of 0-12: in time
+    order at 50 Hz with repeats and gaps of every length, between GPS fixes, estimates and
+    predictions without acceleration; sometimes with a non-finite, late or malformed value, other element types (NumPy
+    scalars and arrays, ints, lists, rows of three), or sequences of different lengths."""
+    overrides = {}
+    if rng.random() < 0.3:
+        overrides["imu_window_s"] = float(rng.choice([0.0, 0.05, 0.5]))
+    if rng.random() < 0.3:
+        overrides["max_predict_dt_s"] = float(rng.choice([0.1, 0.35]))
+    if rng.random() < 0.3:
+        overrides["gps_reset_s"] = float(rng.choice([0.5, 2.0]))
+    events = []
+    t_s, north_m, east_m = float(rng.uniform(0, 5)), 0.0, 0.0
+    psi_rad, rate_rad_s = float(rng.uniform(-3.1, 3.1)), float(rng.normal(0, 0.3))
+    for _ in range(int(rng.integers(10, 60))):
+        n = int(rng.choice([0, 1, 5, 5, 5, rng.integers(2, 13)]))
+        times, accels, headings, yaw_rates = [], [], [], []
+        for _ in range(n):
+            u = rng.random()
+            if u < 0.04:
+                t_s += float(rng.choice([0.07, 0.26, 0.3, 1.5, 3.7]))
+            elif u > 0.08:
+                t_s = round(t_s + 0.02, 10) if rng.random() < 0.5 else t_s + 0.02
+            psi_rad = (psi_rad + rate_rad_s * 0.02 + math.pi) % (2 * math.pi) - math.pi
+            north_m, east_m = north_m + 0.02 * math.cos(psi_rad), east_m + 0.02 * math.sin(psi_rad)
+            times.append(t_s)
+            accels.append((float(rng.normal(0, 0.3)), float(rng.normal(0, 0.3)), -9.81))
+            headings.append(psi_rad + float(rng.normal(0, 0.05)))
+            yaw_rates.append(rate_rad_s + float(rng.normal(0, 0.02)))
+        if n and rng.random() < 0.25:  # one bad or unusual value
+            i, kind = int(rng.integers(n)), int(rng.integers(11))
+            bad = float(rng.choice([math.nan, math.inf, -math.inf]))
+            if kind == 0:
+                times[i] = bad
+            elif kind == 1:
+                accels[i] = (accels[i][0], bad)
+            elif kind == 2:
+                headings[i] = bad
+            elif kind == 3:
+                yaw_rates[i] = bad
+            elif kind == 4:
+                times[i] -= float(rng.choice([0.01, 1.0]))  # late: predict_to raises
+            elif kind == 5:
+                accels[i] = [(0.1,), (0.1,), None, "ab", (0.1, "x")][int(rng.integers(5))]
+            elif kind == 6:
+                times = np.array(times)
+                headings = [np.float64(h) for h in headings]
+            elif kind == 7:
+                accels = np.array(accels)
+            elif kind == 8:
+                accels = [list(a[:2]) for a in accels]
+                times[i] = int(math.ceil(times[i])) if i == n - 1 else times[i]
+            elif kind == 9:
+                yaw_rates = yaw_rates[:-1]
+            else:
+                headings[i] = True  # a bool is an int: the calls take it as 1.0
+        events.append(("feed", (times, accels, headings, yaw_rates)))
+        if rng.random() < 0.8:
+            outlier_m = float(rng.choice([0.0, 0.0, 0.0, 0.0, 8.0, 50.0]))
+            events.append(("update_gps", (t_s, north_m + outlier_m + float(rng.normal(0, 0.7)),
+                                          east_m + float(rng.normal(0, 0.7)))))
+            if rng.random() < 0.1:
+                events.append(("update_heading", (t_s, psi_rad)))
+            if rng.random() < 0.7:
+                events.append(("estimate", ()))
+        if rng.random() < 0.15:  # an interval without acceleration
+            t_s += 0.01
+            events.append(("predict_to", (t_s,)))
+    return overrides, events
+
+
+def _replay_batches(overrides: dict, events: list, batched: bool) -> list:
+    kf = NavFilter(KfParams(**overrides))
+    out = []
+    for name, args in events:
+        try:
+            if name == "feed":
+                result = kf.feed_imu(*args) if batched else _feed_by_calls(kf, *args)
+            else:
+                result = getattr(kf, name)(*args)
+        except (ValueError, RuntimeError, TypeError) as exc:
+            result = type(exc).__name__, str(exc) if name != "feed" or not str(exc).startswith(
+                ("times, accelerations", "lengths")) else "lengths"
+        out.append((name, _exact(result), _filter_state(kf)))
+    return out
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_feed_imu_is_the_per_sample_calls(monkeypatch, compiled):
+    # Same state, covariance, priors and posteriors, counters, held and collected readings
+    # and errors after every message, the filter left by a failing batch included.
+    monkeypatch.setattr(_kf_kernels, "COMPILED", compiled)
+    kernel, taken = _kf_kernels.extend_imu_window, []
+
+    def counted(*args):
+        out = kernel(*args)
+        taken.append(out[0] - args[6])  # samples collected in one pass
+        return out
+
+    monkeypatch.setattr(_kf_kernels, "extend_imu_window", counted)
+    rng = np.random.default_rng(31)
+    seen = set()
+    for i in range(150):
+        overrides, events = _imu_batches(rng)
+        a = _replay_batches(overrides, events, batched=False)
+        assert _replay_batches(overrides, events, batched=True) == a, i
+        seen.update(r[1][1][0] for r in a if r[0] == "feed" and r[1] is not None)  # ("tuple", (name, message))
+        seen.update(("gated out",) for r in a if r[0] == "update_gps" and r[1] is False)
+    assert {"KfInputError", "KfTimeError", "ValueError", "TypeError", ("gated out",)} <= seen
+    assert (sum(taken) > 10000) if compiled else not taken
+
+
+def test_feed_imu_before_initialisation_and_empty():
+    kf, ref = NavFilter(), NavFilter()
+    early = [0.02, 0.04], [(0.3, 0.0)] * 2, [0.4, 0.45], [0.02] * 2  # held: no GPS yet, then too old for the fix
+    times, accels, headings, yaw_rates = [1.5, 1.52, 1.54], [(0.1, 0.0)] * 3, [0.5, 0.51, 0.52], [0.01] * 3
+    kf.feed_imu(*early)
+    _feed_by_calls(ref, *early)
+    for f in (kf, ref):
+        f.update_gps(1.5, 1.0, 2.0)
+        f.feed_imu([], [], [], [])
+    assert not kf.initialised and _filter_state(kf) == _filter_state(ref)
+    kf.feed_imu(times, accels, headings, yaw_rates)  # initialised by the first heading, the rest collected
+    _feed_by_calls(ref, times, accels, headings, yaw_rates)
+    assert kf.initialised and len(kf._headings) == 2 and _filter_state(kf) == _filter_state(ref)
+    with pytest.raises(kf_module.KfInputError):
+        kf.feed_imu([0.2], [], [0.5], [0.0])
+    assert _filter_state(kf) == _filter_state(ref)
+
+
+# SHA-256 of t_s, north_m and est_north_m of run_scenario(name, seed=0), with time_s and min_clearance_m.
+_HARNESS_RUNS = {
+    "towing-tank-1": (34.2, 0.39633046078736317,
+                      "c41f3c7593cb9bc71a588e2289341235d65c730b356b88be218718a986b36139",
+                      "3d5e4db06c96cc6bc93efae180db19d5f7a6d42a266fb07b1ef5bfe665461a5b",
+                      "ee14d97eafeec4086d16ab2efe741a9eb2a87d64368663ddc386dc2342996e60"),
+    "kaboat": (34.800000000000004, 0.35370716274034697,
+               "201f37256517c7cab459fb803ed16aede37b4a723247673d7ef117b169544005",
+               "3430cff34cd001313fb171fe73f30f74b06bb8ccd3b2603b137259774613df90",
+               "4d3caadd8841cd4531a2972b940a65202ff0673a8ddcc6c79b72d1e0502d50c2"),
+}
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("scenario", sorted(_HARNESS_RUNS))
+def test_harness_runs_are_unchanged(monkeypatch, scenario, compiled):
+    import hashlib
+
+    from experiments.harness import run_scenario
+
+    monkeypatch.setattr(_kf_kernels, "COMPILED", compiled)
+    r = run_scenario(scenario, seed=0, record=True)
+    digests = tuple(hashlib.sha256(np.ascontiguousarray(getattr(r, name)).tobytes()).hexdigest()
+                    for name in ("t_s", "north_m", "est_north_m"))
+    assert (r.time_s, r.min_clearance_m, *digests) == _HARNESS_RUNS[scenario]
