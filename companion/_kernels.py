@@ -764,3 +764,27 @@ def edges_from_arcs(beta: cython.double[:, :], gamma: cython.double[:, :], n_pts
                 if not g >= 0.0:  # np.maximum(g, 0): NaN stays NaN
                     g = g if g != g else 0.0
             gamma[i, c] = g
+
+
+@cython.boundscheck(False)
+@cython.wraparound(False)
+def points_grid(idx: cython.const[cython.longlong][:], kept: cython.const[cython.uchar][:],
+                counts: cython.const[cython.longlong][:], ranges_m: cython.const[cython.double][:],
+                max_range_m: cython.double, table: cython.const[cython.longlong][:], shift: cython.Py_ssize_t,
+                cos_t: cython.const[cython.double][:], sin_t: cython.const[cython.double][:], bin_deg: cython.double,
+                w: cython.const[cython.double][:, :], front: cython.const[cython.double][:, :],
+                back: cython.const[cython.double][:, :], reach2_m2: cython.double, m: cython.Py_ssize_t,
+                half_l: cython.double, half_w: cython.double, corridor_half_width_m: cython.double):
+    """:func:`thinned_points`, then :func:`hull_distances` and :func:`grid_columns` on its
+    points, in one call.
+
+    Returns None when fewer than two points remain (the caller's general path handles
+    that), else ``(sin_beta, cos_gamma, k_all, n_pts, ahead_m, clear_m)``.
+    """
+    pts = thinned_points(idx, kept, counts, ranges_m, max_range_m, table, shift, cos_t, sin_t, bin_deg)
+    if pts[0].shape[0] < 2:
+        return None
+    near_r = pts[3]
+    ahead_m, clear_m = hull_distances(near_r, pts[4], pts[5], half_l, half_w, corridor_half_width_m)
+    sin_beta, cos_gamma, k_all, n_pts = grid_columns(pts[6], near_r, w, front, back, reach2_m2, m)
+    return sin_beta, cos_gamma, k_all, n_pts, ahead_m, clear_m

@@ -757,52 +757,70 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
     # Farther returns can neither touch a swept hull nor matter to the speed limit.
     reach = max(float(looks[-1]) + half_l + half_w + zp.margin_m, tab.reach_const_m)
     step = zp.heading_step_deg
-    pa, pr, trig = obstacle_points_with_trig(rec, reach, step)
-    spread = 0.5 * step if rec.spacing_deg < step else 0.0
-    if fence_points is not None and len(fence_points[0]):
-        fa, fr = np.asarray(fence_points[0], dtype=float), np.asarray(fence_points[1], dtype=float)
-        keep = fr <= reach
-        pa, pr = np.concatenate((pa, fa[keep])), np.concatenate((pr, fr[keep]))
-        trig = None
-    m = tab.m
-    seen_lo = seen_width = None
-    n_real = pa.size
-    if not rec.full_circle:
-        # The unseen sector is unknown: no heading into it, and its arc counts as an
-        # obstacle at the detection range (as an unseen zone edge does in eq. 11).
-        seen_lo = float(rec.angles_deg[0])
-        seen_width = float(rec.angles_deg[-1]) - seen_lo
-        arc = np.arange(seen_lo + seen_width, seen_lo + 360.0 + 0.5 * step, step)
-        pa = np.concatenate((pa, arc))
-        pr = np.concatenate((pr, np.full(arc.size, zp.detection_range_m)))
-
     # Where to go without obstacles: the goal, or eq. 11 in the widest zone.
     target = goal_ccw_deg
     if target is None:
         widest = max(range(len(zones)), key=lambda j: zones[j].width_deg)
         target = zone_heading_ccw_deg(zones[widest], zp.heading_weighting)
-
-    if pa.size:
-        # Rows: the levels, then the hull turned where it stands (no look-ahead).
-        # The level's margin abeam and ahead of the swept hull; astern, where the boat
-        # already is, the thinnest margin.
-        if trig is not None and tab.binary_step and pa.size == n_real:
-            free = _free_on_grid(trig[2], pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread, step, m, tab.offsets3)
-        else:
-            lo, hi, valid = _swept_intervals(pa, pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread)
-            free = _rasterise(lo, hi, valid, 1.0 / step, m, tab.offsets)
-        if _kernels.COMPILED:
-            level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
-        else:
-            level_of = np.add.reduce(free[:n_levels], axis=0)
-            level_of -= 1
-            level_of[~turn_reachable(free[n_levels], zp.turn_overshoot)] = -1
+    m = tab.m
+    spread = 0.5 * step if rec.spacing_deg < step else 0.0
+    geo = rec._geometry
+    fused = None
+    if (_kernels.COMPILED and rec.full_circle and tab.binary_step and geo is not None and rec._runs is not None
+            and rec.spacing_deg < step and not (fence_points is not None and len(fence_points[0]))):
+        # The common case in one call: the thinned points, the hull distances, the grid columns.
+        idx, kept, counts = rec._runs
+        table, cos_t, sin_t, _ = geo.bins2(step)
+        fused = _kernels.points_grid(idx, kept.view(np.uint8), counts, rec.ranges_m, reach, table, rec.shift, cos_t,
+                                     sin_t, step, tab.widths, fronts, tab.back, tab.reach2_m2, m, half_l, half_w,
+                                     zp.clearance_m)
+    if fused is not None:
+        beta, gamma, k_all, n_pts, ahead_m, clear_now = fused
+        np.arcsin(beta, out=beta)
+        np.arccos(gamma, out=gamma)
+        _kernels.edges_from_arcs(beta, gamma, n_pts, spread)
+        free = _kernels.free_from_edges(k_all, beta, gamma, 1.0 / step, m)
+        level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
+        ahead = None if ahead_m == math.inf else ahead_m
     else:
-        level_of = np.full(m, n_levels - 1)
-    if seen_lo is not None:
-        level_of[(np.arange(m) * step - seen_lo) % 360.0 > seen_width] = -1
-        pa, pr = pa[:n_real], pr[:n_real]  # the hull distances use real returns only
-    ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m, None if trig is None else trig[:2])
+        pa, pr, trig = obstacle_points_with_trig(rec, reach, step)
+        if fence_points is not None and len(fence_points[0]):
+            fa, fr = np.asarray(fence_points[0], dtype=float), np.asarray(fence_points[1], dtype=float)
+            keep = fr <= reach
+            pa, pr = np.concatenate((pa, fa[keep])), np.concatenate((pr, fr[keep]))
+            trig = None
+        seen_lo = seen_width = None
+        n_real = pa.size
+        if not rec.full_circle:
+            # The unseen sector is unknown: no heading into it, and its arc counts as an
+            # obstacle at the detection range (as an unseen zone edge does in eq. 11).
+            seen_lo = float(rec.angles_deg[0])
+            seen_width = float(rec.angles_deg[-1]) - seen_lo
+            arc = np.arange(seen_lo + seen_width, seen_lo + 360.0 + 0.5 * step, step)
+            pa = np.concatenate((pa, arc))
+            pr = np.concatenate((pr, np.full(arc.size, zp.detection_range_m)))
+
+        if pa.size:
+            # Rows: the levels, then the hull turned where it stands (no look-ahead).
+            # The level's margin abeam and ahead of the swept hull; astern, where the boat
+            # already is, the thinnest margin.
+            if trig is not None and tab.binary_step and pa.size == n_real:
+                free = _free_on_grid(trig[2], pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread, step, m, tab.offsets3)
+            else:
+                lo, hi, valid = _swept_intervals(pa, pr, tab.widths, fronts, tab.back, tab.reach2_m2, spread)
+                free = _rasterise(lo, hi, valid, 1.0 / step, m, tab.offsets)
+            if _kernels.COMPILED:
+                level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
+            else:
+                level_of = np.add.reduce(free[:n_levels], axis=0)
+                level_of -= 1
+                level_of[~turn_reachable(free[n_levels], zp.turn_overshoot)] = -1
+        else:
+            level_of = np.full(m, n_levels - 1)
+        if seen_lo is not None:
+            level_of[(np.arange(m) * step - seen_lo) % 360.0 > seen_width] = -1
+            pa, pr = pa[:n_real], pr[:n_real]  # the hull distances use real returns only
+        ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m, None if trig is None else trig[:2])
     limit = _speed_limit_m_s(ahead, clear_now, zp)
     # Each grid heading stands for its sector (a free grid heading means its whole sector
     # is free); the goal's and the previous choice's sectors stand for those exact headings.
