@@ -50,6 +50,7 @@ import numpy as np
 
 from companion import _kernels
 from companion.frames import ccw_from_bow_to_cw_bearing_deg
+from companion.types import frozen_constructor
 from companion.perception.obstacles import (Obstacle, ObstacleParams, Recognition, obstacle_points_with_trig,
                                            recognise_obstacles)
 
@@ -171,7 +172,7 @@ class SafetyZone(NamedTuple):
         return self.end_ccw_deg - self.start_ccw_deg
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ScanPlan:
     """Everything the planner concluded from one scan."""
 
@@ -862,8 +863,11 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
             chosen = j
             break
     top = int(level_of[k])
-    return ScanPlan(rec, in_range, zones, chosen, heading, ccw_from_bow_to_cw_bearing_deg(heading), nearest,
-                    top, float(margins[top]), ahead, clear_now, limit)
+    return _new_scan_plan(rec, in_range, zones, chosen, heading, ccw_from_bow_to_cw_bearing_deg(heading), nearest,
+                          top, float(margins[top]), ahead, clear_now, limit)
+
+
+_new_scan_plan = frozen_constructor(ScanPlan)  # every field given: ScanPlan(...) without its per-field setattr
 
 
 def signed_bearing_ccw(angle_ccw_deg: float) -> float:
