@@ -231,19 +231,18 @@ def scan_clusters(a: cython.const[cython.double][:], r: cython.const[cython.doub
     if nk == 0:
         return None
     spacing_rad: cython.double = (span_deg / cython.cast(cython.double, n)) * _RAD_PER_DEG if n > 1 else 0.0
-    out_n_arr = np.empty(nk)
-    out_e_arr = np.empty(nk)
-    rho_arr = np.empty(nk)
-    out_n: cython.double[:] = out_n_arr
-    out_e: cython.double[:] = out_e_arr
-    rho: cython.double[:] = rho_arr
+    out_arr = np.empty((3, nk))  # north, east, radius: one row each
+    out: cython.double[:, ::1] = out_arr
+    out_n: cython.double[:] = out[0]
+    out_e: cython.double[:] = out[1]
+    rho: cython.double[:] = out[2]
     reach: cython.double
     for k in range(nk):
         rho[k] = 0.5 * (work[5 * k] + spacing_rad * work[5 * k + 4])
         reach = (work[5 * k + 4] + rho[k]) / work[5 * k + 3]
         out_n[k] = north_m + work[5 * k + 1] * reach
         out_e[k] = east_m + work[5 * k + 2] * reach
-    return out_n_arr, out_e_arr, rho_arr
+    return out_arr[0], out_arr[1], out_arr[2]
 
 
 @cython.boundscheck(False)
@@ -450,10 +449,10 @@ def track_step(tracks: tuple, cn: cython.const[cython.double][:], ce: cython.con
     n_max: cython.Py_ssize_t = n_tr * n_cl
     reals_arr = np.empty(11 * n_tr + n_max)
     pred: cython.double[:] = reals_arr  # per track: north, vel, p00, p01, p11, east, vel, p00, p01, p11, dt
-    dist: cython.double[:] = reals_arr[11 * n_tr:]
+    dist: cython.double[:] = pred[11 * n_tr:]
     ints_arr = np.empty(3 * n_max + n_tr + n_cl, dtype=np.intp)
     pair: cython.Py_ssize_t[:] = ints_arr  # track * n_cl + cluster | order | merge buffer | used
-    used: cython.Py_ssize_t[:] = ints_arr[3 * n_max:]
+    used: cython.Py_ssize_t[:] = pair[3 * n_max:]
     j: cython.Py_ssize_t
     i: cython.Py_ssize_t
     o: cython.Py_ssize_t

@@ -74,6 +74,11 @@ def beam_dip_sin(angles_ccw_deg: np.ndarray, roll_rad: float, pitch_rad: float) 
     return -math.sin(pitch_rad) * np.cos(a) - math.cos(pitch_rad) * math.sin(roll_rad) * np.sin(a)
 
 
+#: The parameters last given to :func:`drop_water_returns` and the sine of their ``min_dip_deg``
+#: (the parameters are frozen: the same object, the same sine).
+_last_level: tuple[TiltParams | None, float] = (None, 0.0)
+
+
 def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float,
                        params: TiltParams = TiltParams()) -> tuple[np.ndarray, int]:
     """The scan's ranges with water returns taken out (NaN: no return), put on the level.
@@ -81,7 +86,11 @@ def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_ra
     Returns the new ranges and how many returns were taken as water.  With the attitude
     level within ``min_dip_deg`` on every beam, the input array itself and 0.
     """
-    level = math.sin(math.radians(params.min_dip_deg))
+    global _last_level
+    last_params, level = _last_level
+    if params is not last_params:
+        level = math.sin(math.radians(params.min_dip_deg))
+        _last_level = (params, level)
     # |s| <= |sin θ| + |sin φ| on every beam: a level enough attitude needs no arrays
     if abs(math.sin(pitch_rad)) + abs(math.sin(roll_rad)) < level:
         return ranges_m, 0

@@ -170,6 +170,61 @@ def test_clusters_of_other_types_step_alike(monkeypatch):
         _assert_same_tracks(a.tracks, b.tracks, cl)
 
 
+
+def test_a_step_without_clusters_is_the_full_step(monkeypatch):
+    # Without clusters every track coasts: the tracks come back unchanged (the same set)
+    # when none is too old, and otherwise as the full step (a list of tracks takes it) gives them.
+    rng = np.random.default_rng(17)
+    for i in range(400):
+        tracks = TrackSet(_random_tracks(rng, int(rng.integers(1, 8))), 40)
+        t = float(rng.choice([0.0, 1.0, 2.0, 2.5, 3.5, float(rng.uniform(-1.0, 4.0))]))
+        params = TrackingParams(max_age_s=float(rng.choice([0.5, 1.0, 3.0])))
+        for compiled in (False, True):
+            monkeypatch.setattr(_tracking_kernels, "COMPILED", compiled)
+            quick = track_step(tracks, NO_CLUSTERS, t, params)
+            full = track_step(TrackSet(list(tracks.tracks), tracks.next_id), NO_CLUSTERS, t, params)
+            assert type(quick.tracks) is type(full.tracks) is tuple and quick.next_id == full.next_id, i
+            _assert_same_tracks(quick.tracks, full.tracks, i)
+            if quick.tracks == tracks.tracks:
+                assert quick is tracks, i
+
+
+def test_clusters_come_as_separate_float_arrays(monkeypatch):
+    # The compiled clusters are three 1-D float64 arrays, each written without touching the others.
+    rng = np.random.default_rng(3)
+    angles = np.linspace(0.0, 359.0, 360)
+    for i in range(50):
+        ranges = _buoy_scan(rng, angles)
+        cl = scan_clusters(angles, ranges, 1.0, -2.0, 30.0, 0.15, 12.0)
+        if len(cl) == 0:
+            continue
+        before = [x.copy() for x in cl]
+        for k, x in enumerate(cl):
+            assert x.ndim == 1 and x.dtype == np.float64 and x.flags.c_contiguous, i
+            x[:] = -1.0
+            for j, y in enumerate(cl):
+                if j > k:
+                    assert np.array_equal(y, before[j]), i
+
+
+def test_water_returns_follow_each_params_min_dip():
+    # The sine of min_dip_deg is kept for the last parameters given: alternating parameters
+    # must each get their own.
+    from companion.perception.tilt import TiltParams, beam_dip_sin, drop_water_returns
+
+    angles = np.linspace(-180.0, 179.0, 360)
+    ranges = np.full(360, 3.0)
+    wide, narrow = TiltParams(min_dip_deg=8.0), TiltParams(min_dip_deg=0.5)
+    roll, pitch = 0.0, math.radians(-5.0)
+    for _ in range(3):
+        out_wide, n_wide = drop_water_returns(angles, ranges, roll, pitch, wide)
+        assert out_wide is ranges and n_wide == 0
+        out_narrow, n_narrow = drop_water_returns(angles, ranges, roll, pitch, narrow)
+        assert out_narrow is not ranges and n_narrow > 0
+        s = beam_dip_sin(angles, roll, pitch)
+        assert np.array_equal(out_narrow[np.isfinite(out_narrow)],
+                              (ranges * np.sqrt(np.maximum(0.0, 1.0 - s * s)))[np.isfinite(out_narrow)])
+
 def _random_tracks(rng, count):
     out = []
     for i in range(count):
