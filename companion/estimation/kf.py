@@ -246,6 +246,34 @@ class NavEstimate:
         return float(wrap_pi(math.atan2(self.vel_east_m_s, self.vel_north_m_s)))
 
 
+_new_object = object.__new__
+(_set_t_s, _set_north_m, _set_east_m, _set_vel_north_m_s, _set_vel_east_m_s, _set_heading_rad, _set_yaw_rate_rad_s,
+ _set_pos_sigma_m, _set_gps_age_s, _set_gps_rejected, _set_gps_stale) = (
+    getattr(NavEstimate, name).__set__ for name in (
+        "t_s", "north_m", "east_m", "vel_north_m_s", "vel_east_m_s", "heading_rad", "yaw_rate_rad_s", "pos_sigma_m",
+        "gps_age_s", "gps_rejected", "gps_stale"))
+
+
+def _new_estimate(t_s: float, north_m: float, east_m: float, vel_north_m_s: float, vel_east_m_s: float,
+                  heading_rad: float, yaw_rate_rad_s: float, pos_sigma_m: float, gps_age_s: float | None,
+                  gps_rejected: int, gps_stale: bool) -> NavEstimate:
+    """``NavEstimate(...)`` with these fields, set through the slots directly (the same
+    object as the dataclass's ``__init__`` builds, which sets each one by name)."""
+    estimate = _new_object(NavEstimate)
+    _set_t_s(estimate, t_s)
+    _set_north_m(estimate, north_m)
+    _set_east_m(estimate, east_m)
+    _set_vel_north_m_s(estimate, vel_north_m_s)
+    _set_vel_east_m_s(estimate, vel_east_m_s)
+    _set_heading_rad(estimate, heading_rad)
+    _set_yaw_rate_rad_s(estimate, yaw_rate_rad_s)
+    _set_pos_sigma_m(estimate, pos_sigma_m)
+    _set_gps_age_s(estimate, gps_age_s)
+    _set_gps_rejected(estimate, gps_rejected)
+    _set_gps_stale(estimate, gps_stale)
+    return estimate
+
+
 # ---------------------------------------------------------------------------
 # Model: pure functions of the state (textbook symbols, mapped in each docstring)
 # ---------------------------------------------------------------------------
@@ -791,28 +819,87 @@ class NavFilter:
         else:
             sigma = float(sigma_m)
             _check_sigma("sigma_m", sigma)
-        if not self._accept_time(t_s):
+        # _accept_time, written out
+        if not math.isfinite(t_s):
+            raise KfInputError(f"t_s must be finite, got {(t_s,)}")
+        now_s = self._t_s
+        if now_s is not None and t_s < now_s:
+            self.out_of_order_dropped += 1
             return False
+        fix_t_s = float(t_s)
         if not self.initialised:
+            self._advance(fix_t_s)
             self._pending_gps = (float(north_m), float(east_m), sigma)
-            self._last_gps_t_s = float(t_s)
+            self._last_gps_t_s = fix_t_s
             self._try_initialise()
             return True
-        self.fuse_pending()
-        if self._gated_update(_N, float(north_m), float(east_m), sigma):
+        if fix_t_s - now_s > 0.0:  # type: ignore[operator]
+            self._advance(fix_t_s)
+        north_m, east_m = float(north_m), float(east_m)
+        if _kf_kernels.COMPILED and _KERNELS_AGREE:
+            accepted = self._fuse_pending_and_gps(north_m, east_m, sigma)
+        else:
+            self.fuse_pending()
+            accepted = self._gated_update(_N, north_m, east_m, sigma)
+        if accepted:
             self._first_rejected_t_s = None
         elif self._first_rejected_t_s is not None and t_s - self._first_rejected_t_s >= self.params.gps_reset_s:
-            self._reset_position(float(north_m), float(east_m), sigma)
+            self._reset_position(north_m, east_m, sigma)
             self._first_rejected_t_s = None
         else:
             if self._first_rejected_t_s is None:
-                self._first_rejected_t_s = float(t_s)
+                self._first_rejected_t_s = fix_t_s
             self._gps_rejected += 1
             self._estimate = None
             return False
-        self._last_gps_t_s = float(t_s)
+        self._last_gps_t_s = fix_t_s
         self._estimate = None
         return True
+
+    def _fuse_pending_and_gps(self, north_m: float, east_m: float, sigma_m: float) -> bool:
+        """:meth:`fuse_pending` then the gated GPS position update, with the compiled
+        kernels, keeping the posterior once: after the GPS update, or after the heading
+        and yaw-rate update when the fix is gated out.
+
+        Returns
+        -------
+        bool
+            Whether the fix passed the gate and was fused.
+        """
+        ekf = self._ekf
+        span_s = self._t_s - self._x_t_s  # type: ignore[operator]
+        if span_s > 0.0:
+            if self._win_accel:
+                accel: tuple[float, float] | None = (self._win_dv_fwd / span_s, self._win_dv_stbd / span_s)
+                a_fwd, a_stbd = accel  # type: ignore[misc]
+            else:
+                accel = None
+                a_fwd = a_stbd = 0.0
+            # _predict, written out
+            ekf.dt_s = span_s
+            ekf.accel_frd_m_s2 = accel
+            F, Q = self._F_Q
+            _kf_kernels.jacobian_and_noise(F, Q, ekf.x, a_fwd, a_stbd, accel is not None, span_s, *self._model_consts)
+            ekf.F, ekf.Q = F, Q
+            ekf.predict()  # filterpy's
+            _kf_kernels.symmetrize(ekf.P)  # filterpy's new P
+            self._x_t_s = self._t_s
+            self._win_dv_fwd = self._win_dv_stbd = 0.0
+        self._win_accel = None
+        headings, yaw_rates = self._headings, self._yaw_rates
+        fused = bool(headings or yaw_rates)
+        x, P = ekf.x, ekf.P
+        if fused:
+            _kf_kernels.fuse_heading_yaw_rate(x, P, headings, yaw_rates, self._x_t_s, self._q_yaw,
+                                              self._heading_var, self._yaw_rate_var)
+            headings.clear()
+            yaw_rates.clear()
+        accepted = _kf_kernels.pair_update(x, P, _N, north_m, east_m, sigma_m * sigma_m, self.params.gate_chi2, True)
+        if accepted or fused:  # a position reset after a rejection keeps its own
+            ekf.x_post = x.copy()
+            ekf.P_post = P.copy()
+        self._estimate = None
+        return accepted
 
     def update_gps_velocity(self, t_s: float, vel_north_m_s: float, vel_east_m_s: float, sigma_m_s: float = 0.3) -> bool:
         """Fuse a GPS velocity over ground (from speed and course), local NED.
@@ -1035,17 +1122,24 @@ class NavFilter:
         KfNotInitialisedError
             Before the first GPS fix and heading.
         """
-        if not self.initialised or self._t_s is None:
+        now_s = self._t_s
+        if not self.initialised or now_s is None:
             raise KfNotInitialisedError("no estimate before the first GPS fix and heading")
-        self.fuse_pending()
-        if self._estimate is not None:
-            return self._estimate
+        if now_s - self._x_t_s > 0.0 or self._headings or self._yaw_rates:  # type: ignore[operator]
+            self.fuse_pending()
+        else:
+            self._win_accel = None
+        estimate = self._estimate
+        if estimate is not None:
+            return estimate
         x, P = self._ekf.x, self._ekf.P
         a, b, c = float(P[_N, _N]), float(P[_N, _E]), float(P[_E, _E])
         larger = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)  # the larger eigenvalue of [[a, b], [b, c]]
         pos_sigma_m = math.sqrt(max(0.0, larger))
-        gps_age_s = None if self._last_gps_t_s is None else self._t_s - self._last_gps_t_s
+        last_gps_t_s = self._last_gps_t_s
+        gps_age_s = None if last_gps_t_s is None else now_s - last_gps_t_s
         stale = gps_age_s is None or gps_age_s > self.params.stale_gps_s
-        # north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s (positional: faster)
-        self._estimate = NavEstimate(self._t_s, *x.ravel().tolist()[:6], pos_sigma_m, gps_age_s, self._gps_rejected, stale)
-        return self._estimate
+        north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s = x[:6, 0].tolist()
+        estimate = self._estimate = _new_estimate(now_s, north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad,
+                                                  yaw_rate_rad_s, pos_sigma_m, gps_age_s, self._gps_rejected, stale)
+        return estimate

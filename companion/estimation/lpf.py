@@ -40,6 +40,10 @@ class LpfState:
     east_m: float | None = None
 
 
+_new_object = object.__new__
+_set_north_m, _set_east_m = LpfState.north_m.__set__, LpfState.east_m.__set__  # LpfState(...) without its __init__
+
+
 def lpf_step(state: LpfState, north_m: float, east_m: float, alpha: float) -> LpfState:
     """One step of the low-pass filter of eq. 6-7.
 
@@ -74,8 +78,29 @@ class PositionLpf:
         self.state = LpfState()
 
     def update(self, north_m: float, east_m: float) -> tuple[float, float]:
-        self.state = lpf_step(self.state, north_m, east_m, self.alpha)
-        return float(self.state.north_m), float(self.state.east_m)  # type: ignore[arg-type]
+        """Filter one fix: ``state = lpf_step(state, north_m, east_m, alpha)``.
+
+        Returns
+        -------
+        (float, float)
+            The filtered north and east position, m.
+        """
+        # lpf_step, written out
+        alpha = self.alpha
+        if not 0.0 <= alpha < 1.0:
+            raise FilterInputError(f"alpha must be in [0, 1), got {alpha}")
+        if not (math.isfinite(north_m) and math.isfinite(east_m)):
+            raise FilterInputError(f"position must be finite, got ({north_m}, {east_m})")
+        state = self.state
+        prev_north_m, prev_east_m = state.north_m, state.east_m
+        if prev_north_m is not None and prev_east_m is not None:
+            north_m = alpha * prev_north_m + (1.0 - alpha) * north_m  # eq. 6
+            east_m = alpha * prev_east_m + (1.0 - alpha) * east_m  # eq. 7
+        state = _new_object(LpfState)
+        _set_north_m(state, north_m)
+        _set_east_m(state, east_m)
+        self.state = state
+        return float(north_m), float(east_m)
 
     def reset(self) -> None:
         self.state = LpfState()

@@ -359,3 +359,37 @@ def test_harness_runs_are_unchanged(monkeypatch, scenario, compiled):
     digests = tuple(hashlib.sha256(np.ascontiguousarray(getattr(r, name)).tobytes()).hexdigest()
                     for name in ("t_s", "north_m", "est_north_m"))
     assert (r.time_s, r.min_clearance_m, *digests) == _HARNESS_RUNS[scenario]
+
+
+def test_an_estimate_is_the_dataclass_built_by_its_constructor():
+    fields = (1.5, 2.0, -3.0, 0.25, -0.5, 3.0, -0.01, 0.7, None, 4, True)
+    built, constructed = kf_module._new_estimate(*fields), kf_module.NavEstimate(*fields)
+    assert type(built) is type(constructed)
+    assert built == constructed and hash(built) == hash(constructed) and repr(built) == repr(constructed)
+    assert dataclasses.astuple(built) == fields
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        built.t_s = 0.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_gated_out_fix_keeps_the_posterior_of_the_heading_update(monkeypatch, compiled):
+    monkeypatch.setattr(_kf_kernels, "COMPILED", compiled)
+
+    def run(fuse_first: bool) -> tuple:
+        kf = NavFilter()
+        kf.update_gps(0.0, 0.0, 0.0)
+        kf.update_heading(0.0, 0.3)
+        for k in range(1, 6):
+            kf.predict_to(0.02 * k, (0.1, -0.05))
+            kf.update_heading(0.02 * k, 0.3 + 0.01 * k)
+            kf.update_yaw_rate(0.02 * k, 0.05)
+        if fuse_first:
+            kf.fuse_pending()
+        accepted = kf.update_gps(0.1, 500.0, -400.0)  # far outside the gate
+        e = kf._ekf
+        return accepted, kf.gps_rejected, _bits(e.x, e.P, e.x_post, e.P_post), dataclasses.astuple(kf.estimate())
+
+    together, fused_first = run(False), run(True)
+    assert together == fused_first
+    assert together[:2] == (False, 1)
+    assert together[2][0] == together[2][2] and together[2][1] == together[2][3]  # x_post, P_post are x, P
