@@ -11,7 +11,9 @@ Figures, each the median of ``--repeats`` runs:
 - ``startup_s``: ``companion run`` launched to its first command;
 - ``rss_mb``: the companion's largest resident memory during those runs;
 - ``fast_time_factor`` {in_process, mavlink}: simulated seconds per wall second of the
-  in-process harness (:mod:`benchmarks.in_process`) and of the SITL with the companion
+  in-process harness (:mod:`benchmarks.in_process`; median of three times ``--repeats``
+  runs, each beside a run with the compiled kernels switched off, whose factor is the
+  baseline ``in_process.numpy_factor``) and of the SITL with the companion
   attached over MAVLink at the SITL's full speed in lockstep with it (``--fast
   --lockstep``: each LiDAR revolution waits for the companion's command, so the loop
   stays honest however fast it goes), with the outcome of those runs; and the fastest
@@ -96,7 +98,8 @@ def run(repeats: int = 3, quick: bool = False, skip_mavlink: bool = False, log: 
 
     result: dict[str, Any] = {"cpu_count": os.cpu_count(), "repeats": repeats, "load_average_before": _load()}
     result["planner"] = stage("planner", planner.run, 3 if quick else 7) or []
-    fast = stage("in-process fast-time factor", in_process.fast_time_factor, "towing-tank-1", repeats=repeats)
+    # A harness run takes about 70 ms: three times the repeats, so one slow moment does not set the median.
+    fast = stage("in-process fast-time factor", in_process.fast_time_factor, "towing-tank-1", repeats=3 * repeats)
     campaign = stage("campaign throughput", in_process.campaign_throughput, n_runs=4 if quick else 8, repeats=repeats)
     result["fast_time_factor"] = {"in_process": fast["factor"] if fast else None, "mavlink": None}
     result["in_process"] = fast
