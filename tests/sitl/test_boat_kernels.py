@@ -12,8 +12,9 @@ import pytest
 
 from sitl import _boat_kernels
 from sitl.boat_model import BoatParams, BoatState, BoatTrack, boat_step, boat_steps
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _boat_kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_boat_kernels)
 
 PARAMS = BoatParams()
 #: Astern thrust weaker, no thruster lag, no dead band, finer sub-steps.
@@ -25,10 +26,7 @@ VARIANTS = (
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_boat_kernels, "COMPILED", False)
-    python_result = fn()
-    monkeypatch.setattr(_boat_kernels, "COMPILED", True)
-    return python_result, fn()
+    return both_paths(monkeypatch, _boat_kernels, fn)
 
 
 def _assert_same(a, b, what):

@@ -33,15 +33,13 @@ from sitl.sensors import (
     stationary_gps_figures,
 )
 from sitl.world import load_scenario, raycast_scan
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _sensor_kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_sensor_kernels)
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_sensor_kernels, "COMPILED", False)
-    reference = fn()
-    monkeypatch.setattr(_sensor_kernels, "COMPILED", True)
-    return reference, fn()
+    return both_paths(monkeypatch, _sensor_kernels, fn)
 
 
 def _bits(x, types: bool = True):

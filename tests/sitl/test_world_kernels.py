@@ -26,15 +26,13 @@ from sitl.world import (
     raycast_scan,
     scan_beam_angles_ccw_rad,
 )
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _world_kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_world_kernels)
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_world_kernels, "COMPILED", False)
-    reference = fn()
-    monkeypatch.setattr(_world_kernels, "COMPILED", True)
-    return reference, fn()
+    return both_paths(monkeypatch, _world_kernels, fn)
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:

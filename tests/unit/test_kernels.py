@@ -14,15 +14,13 @@ from companion.io.params import load_params
 from companion.perception.obstacles import ObstacleParams, corridor_clearance_m, recognise_obstacles, sort_beams
 from companion.planning.safety_zone import ZoneParams, plan_scan
 from tests.unit.test_safety_zone import SHARED_LIDAR, _random_scan, _recorded_scans
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_kernels)
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_kernels, "COMPILED", False)
-    numpy_result = fn()
-    monkeypatch.setattr(_kernels, "COMPILED", True)
-    return numpy_result, fn()
+    return both_paths(monkeypatch, _kernels, fn)
 
 
 def _recognition_fields(rec):

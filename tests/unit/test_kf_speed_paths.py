@@ -17,15 +17,13 @@ import pytest
 from companion import _kf_kernels
 from companion.estimation import kf as kf_module
 from companion.estimation.kf import KfParams, NavFilter, process_noise, transition, transition_jacobian
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _kf_kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_kf_kernels)
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_kf_kernels, "COMPILED", False)
-    numpy_result = fn()
-    monkeypatch.setattr(_kf_kernels, "COMPILED", True)
-    return numpy_result, fn()
+    return both_paths(monkeypatch, _kf_kernels, fn)
 
 
 def _bits(*arrays: np.ndarray) -> tuple:

@@ -28,15 +28,13 @@ from companion.perception.tracking import (
 )
 from tests.unit.test_scan_cost_paths import _random_scan
 from tests.unit.test_tracking import circle_scan
+from tests.kernel_paths import both_paths, needs_compiled
 
-pytestmark = pytest.mark.skipif(not _tracking_kernels.COMPILED, reason="the compiled kernels are not built")
+pytestmark = needs_compiled(_tracking_kernels)
 
 
 def _both(monkeypatch, fn):
-    monkeypatch.setattr(_tracking_kernels, "COMPILED", False)
-    numpy_result = fn()
-    monkeypatch.setattr(_tracking_kernels, "COMPILED", True)
-    return numpy_result, fn()
+    return both_paths(monkeypatch, _tracking_kernels, fn)
 
 
 def _assert_same_clusters(a, b, what):
