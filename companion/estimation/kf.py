@@ -733,6 +733,12 @@ class NavFilter:
         headings and yaw rates (see the module docstring).  Called by every output."""
         if not self.initialised:
             return
+        self._predict_pending()
+        if self._headings or self._yaw_rates:
+            self._fuse_heading_yaw_rate()
+
+    def _predict_pending(self) -> None:
+        """The prediction over the collected interval with its mean acceleration."""
         span_s = self._t_s - self._x_t_s  # type: ignore[operator]
         if span_s > 0.0:
             accel = None
@@ -743,11 +749,10 @@ class NavFilter:
             self._win_dv_fwd = self._win_dv_stbd = 0.0
             self._estimate = None
         self._win_accel = None
-        if self._headings or self._yaw_rates:
-            self._fuse_heading_yaw_rate()
 
-    def _fuse_heading_yaw_rate(self) -> None:
-        """The joint update of the collected headings and yaw rates at the state time."""
+    def _fuse_heading_yaw_rate(self, keep_posterior: bool = True) -> None:
+        """The joint update of the collected headings and yaw rates at the state time
+        (``keep_posterior`` false: the caller keeps it after its own update; compiled only)."""
         t_end = self._x_t_s
         if _kf_kernels.COMPILED and _KERNELS_AGREE:
             ekf = self._ekf
@@ -755,7 +760,8 @@ class NavFilter:
                                               self._heading_var, self._yaw_rate_var)
             self._headings.clear()
             self._yaw_rates.clear()
-            self._keep_posterior()
+            if keep_posterior:
+                self._keep_posterior()
             return
         x = self._ekf.x
         psi, rate = float(x[_PSI, 0]), float(x[_R, 0])
@@ -819,22 +825,14 @@ class NavFilter:
         else:
             sigma = float(sigma_m)
             _check_sigma("sigma_m", sigma)
-        # _accept_time, written out
-        if not math.isfinite(t_s):
-            raise KfInputError(f"t_s must be finite, got {(t_s,)}")
-        now_s = self._t_s
-        if now_s is not None and t_s < now_s:
-            self.out_of_order_dropped += 1
+        if not self._accept_time(t_s):
             return False
         fix_t_s = float(t_s)
         if not self.initialised:
-            self._advance(fix_t_s)
             self._pending_gps = (float(north_m), float(east_m), sigma)
             self._last_gps_t_s = fix_t_s
             self._try_initialise()
             return True
-        if fix_t_s - now_s > 0.0:  # type: ignore[operator]
-            self._advance(fix_t_s)
         north_m, east_m = float(north_m), float(east_m)
         if _kf_kernels.COMPILED and _KERNELS_AGREE:
             accepted = self._fuse_pending_and_gps(north_m, east_m, sigma)
@@ -866,38 +864,15 @@ class NavFilter:
         bool
             Whether the fix passed the gate and was fused.
         """
-        ekf = self._ekf
-        span_s = self._t_s - self._x_t_s  # type: ignore[operator]
-        if span_s > 0.0:
-            if self._win_accel:
-                accel: tuple[float, float] | None = (self._win_dv_fwd / span_s, self._win_dv_stbd / span_s)
-                a_fwd, a_stbd = accel  # type: ignore[misc]
-            else:
-                accel = None
-                a_fwd = a_stbd = 0.0
-            # _predict, written out
-            ekf.dt_s = span_s
-            ekf.accel_frd_m_s2 = accel
-            F, Q = self._F_Q
-            _kf_kernels.jacobian_and_noise(F, Q, ekf.x, a_fwd, a_stbd, accel is not None, span_s, *self._model_consts)
-            ekf.F, ekf.Q = F, Q
-            ekf.predict()  # filterpy's
-            _kf_kernels.symmetrize(ekf.P)  # filterpy's new P
-            self._x_t_s = self._t_s
-            self._win_dv_fwd = self._win_dv_stbd = 0.0
-        self._win_accel = None
-        headings, yaw_rates = self._headings, self._yaw_rates
-        fused = bool(headings or yaw_rates)
-        x, P = ekf.x, ekf.P
+        self._predict_pending()
+        fused = bool(self._headings or self._yaw_rates)
         if fused:
-            _kf_kernels.fuse_heading_yaw_rate(x, P, headings, yaw_rates, self._x_t_s, self._q_yaw,
-                                              self._heading_var, self._yaw_rate_var)
-            headings.clear()
-            yaw_rates.clear()
-        accepted = _kf_kernels.pair_update(x, P, _N, north_m, east_m, sigma_m * sigma_m, self.params.gate_chi2, True)
+            self._fuse_heading_yaw_rate(keep_posterior=False)
+        ekf = self._ekf
+        accepted = _kf_kernels.pair_update(ekf.x, ekf.P, _N, north_m, east_m, sigma_m * sigma_m, self.params.gate_chi2,
+                                           True)
         if accepted or fused:  # a position reset after a rejection keeps its own
-            ekf.x_post = x.copy()
-            ekf.P_post = P.copy()
+            self._keep_posterior()
         self._estimate = None
         return accepted
 
