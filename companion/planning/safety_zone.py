@@ -552,6 +552,16 @@ def _row_offsets3(rows: int, m: int) -> np.ndarray:
     return offsets
 
 
+def _free_from_columns(sin_beta: np.ndarray, cos_gamma: np.ndarray, k_all: np.ndarray, n_pts: int, spread_deg: float,
+                       inv_step: float, m: int) -> np.ndarray:
+    """The free grid from :func:`companion._kernels.grid_columns`' columns: NumPy's
+    ``arcsin`` and ``arccos`` in place, then the edge angles and the marking compiled."""
+    np.arcsin(sin_beta, out=sin_beta)
+    np.arccos(cos_gamma, out=cos_gamma)
+    _kernels.edges_from_arcs(sin_beta, cos_gamma, n_pts, spread_deg)
+    return _kernels.free_from_edges(k_all, sin_beta, cos_gamma, inv_step, m)
+
+
 def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.ndarray, back: np.ndarray,
                   reach2_m2: float, spread_deg: float, step_deg: float, m: int, offsets3: np.ndarray) -> np.ndarray:
     """:func:`swept_hull_blocked_deg` then :func:`rasterise_free`, for points on the grid.
@@ -566,12 +576,8 @@ def _free_on_grid(k: np.ndarray, ranges_m: np.ndarray, w: np.ndarray, front: np.
     """
     inv = 1.0 / step_deg
     if _kernels.COMPILED:  # the same columns and intervals, point by point; arcsin and arccos from NumPy
-        beta, gamma, k_all, n_pts = _kernels.grid_columns(k.astype(np.int64, copy=False), ranges_m, w, front, back,
-                                                          reach2_m2, m)
-        np.arcsin(beta, out=beta)
-        np.arccos(gamma, out=gamma)
-        _kernels.edges_from_arcs(beta, gamma, n_pts, spread_deg)
-        return _kernels.free_from_edges(k_all, beta, gamma, inv, m)
+        columns = _kernels.grid_columns(k.astype(np.int64, copy=False), ranges_m, w, front, back, reach2_m2, m)
+        return _free_from_columns(*columns, spread_deg, inv, m)
     r = np.maximum(ranges_m, 1e-9)
     inv_r = 1.0 / r
     near = (r * r <= reach2_m2).nonzero()[0]
@@ -777,10 +783,7 @@ def _plan_ours(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZone, 
                                      zp.clearance_m)
     if fused is not None:
         beta, gamma, k_all, n_pts, ahead_m, clear_now = fused
-        np.arcsin(beta, out=beta)
-        np.arccos(gamma, out=gamma)
-        _kernels.edges_from_arcs(beta, gamma, n_pts, spread)
-        free = _kernels.free_from_edges(k_all, beta, gamma, 1.0 / step, m)
+        free = _free_from_columns(beta, gamma, k_all, n_pts, spread, 1.0 / step, m)
         level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
         ahead = None if ahead_m == math.inf else ahead_m
     else:
