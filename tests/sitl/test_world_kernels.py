@@ -27,6 +27,7 @@ from sitl.world import (
     scan_beam_angles_ccw_rad,
 )
 from tests.kernel_paths import both_paths, needs_compiled
+from tests.sitl.test_fast_paths import _bounds, _moving_variant
 
 pytestmark = needs_compiled(_world_kernels)
 
@@ -37,23 +38,6 @@ def _both(monkeypatch, fn):
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a.view(np.int64), b.view(np.int64))
-
-
-def _moving_variant(world: World, rng: np.random.Generator) -> World:
-    """The world with every obstacle given a velocity, plus a moving buoy and a moving box."""
-    circles = tuple(Circle(c.center_ned_m, c.radius_m, tuple(rng.uniform(-0.5, 0.5, 2)), c.height_m)
-                    for c in world.circles)
-    polygons = tuple(Polygon(p.vertices_ned_m, tuple(rng.uniform(-0.3, 0.3, 2)), p.height_m) for p in world.polygons)
-    return World(walls=world.walls,
-                 circles=(*circles, Circle((3.0, 10.0), 0.4, (0.2, -0.5), 1.0)),
-                 polygons=(*polygons, Polygon(((2.0, 5.0), (3.0, 5.0), (3.0, 6.5), (2.0, 6.0)), (-0.2, 0.3), 1.0)))
-
-
-def _bounds(world: World) -> tuple[np.ndarray, np.ndarray]:
-    pts = [p for w in world.walls for p in w] + [c.center_ned_m for c in world.circles]
-    pts += [v for p in world.polygons for v in p.vertices_ned_m] + [(0.0, 0.0)]
-    arr = np.array(pts)
-    return arr.min(axis=0) - 3.0, arr.max(axis=0) + 3.0
 
 
 def _worlds() -> list[tuple[str, World]]:

@@ -89,10 +89,8 @@ def test_model_and_updates_match_numpy_on_random_states(monkeypatch):
         assert a == b
 
 
-def _events(rng: np.random.Generator) -> tuple[dict, list]:
-    """Random filter parameters and a random message sequence: IMU samples at 50 Hz with
-    jumps, repeats and long gaps, dropped accelerations, GPS with outliers (gated out, then
-    resets), GPS velocities, late messages, the initialisation in any order."""
+def _random_start(rng: np.random.Generator) -> tuple[dict, float, float, float]:
+    """Random filter parameter overrides, then a start time, heading and yaw rate."""
     overrides = {}
     if rng.random() < 0.3:
         overrides["imu_window_s"] = float(rng.choice([0.0, 0.05, 0.5]))
@@ -100,9 +98,17 @@ def _events(rng: np.random.Generator) -> tuple[dict, list]:
         overrides["max_predict_dt_s"] = float(rng.choice([0.1, 0.35]))
     if rng.random() < 0.3:
         overrides["gps_reset_s"] = float(rng.choice([0.5, 2.0]))
+    t_s = float(rng.uniform(0, 5))
+    return overrides, t_s, float(rng.uniform(-3.1, 3.1)), float(rng.normal(0, 0.3))
+
+
+def _events(rng: np.random.Generator) -> tuple[dict, list]:
+    """Random filter parameters and a random message sequence: IMU samples at 50 Hz with
+    jumps, repeats and long gaps, dropped accelerations, GPS with outliers (gated out, then
+    resets), GPS velocities, late messages, the initialisation in any order."""
+    overrides, t_s, psi_rad, rate_rad_s = _random_start(rng)
     events = []
-    t_s, north_m, east_m = float(rng.uniform(0, 5)), 0.0, 0.0
-    psi_rad, rate_rad_s = float(rng.uniform(-3.1, 3.1)), float(rng.normal(0, 0.3))
+    north_m, east_m = 0.0, 0.0
     for k in range(int(rng.integers(50, 300))):
         u = rng.random()
         if u < 0.03:
@@ -206,16 +212,9 @@ def _imu_batches(rng: np.random.Generator) -> tuple[dict, list]:
     order at 50 Hz with repeats and gaps of every length, between GPS fixes, estimates and
     predictions without acceleration; sometimes with a non-finite, late or malformed value, other element types (NumPy
     scalars and arrays, ints, lists, rows of three), or sequences of different lengths."""
-    overrides = {}
-    if rng.random() < 0.3:
-        overrides["imu_window_s"] = float(rng.choice([0.0, 0.05, 0.5]))
-    if rng.random() < 0.3:
-        overrides["max_predict_dt_s"] = float(rng.choice([0.1, 0.35]))
-    if rng.random() < 0.3:
-        overrides["gps_reset_s"] = float(rng.choice([0.5, 2.0]))
+    overrides, t_s, psi_rad, rate_rad_s = _random_start(rng)
     events = []
-    t_s, north_m, east_m = float(rng.uniform(0, 5)), 0.0, 0.0
-    psi_rad, rate_rad_s = float(rng.uniform(-3.1, 3.1)), float(rng.normal(0, 0.3))
+    north_m, east_m = 0.0, 0.0
     for _ in range(int(rng.integers(10, 60))):
         n = int(rng.choice([0, 1, 5, 5, 5, rng.integers(2, 13)]))
         times, accels, headings, yaw_rates = [], [], [], []
