@@ -64,22 +64,11 @@ def _load(values: object, out: cython.p_double, n: cython.Py_ssize_t) -> cython.
     item: object
     buf: Py_buffer
     ok: cython.bint
-    if type(values) is list:
-        seq_l: list = values
-        if len(seq_l) != n:
+    if type(values) is list or type(values) is tuple:
+        if len(values) != n:
             return False
         for i in range(n):
-            item = seq_l[i]
-            if type(item) is not float:
-                return False
-            out[i] = cython.cast(cython.double, item)
-        return True
-    if type(values) is tuple:
-        seq_t: tuple = values
-        if len(seq_t) != n:
-            return False
-        for i in range(n):
-            item = seq_t[i]
+            item = values[i]  # Cython's item access has fast paths for exact lists and tuples
             if type(item) is not float:
                 return False
             out[i] = cython.cast(cython.double, item)
