@@ -47,6 +47,7 @@ from companion.perception.tracking import (TrackSet, inject_predicted, inject_re
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_values, los_bearing_deg
 from companion.planning.mode import heading_choice
 from companion.planning.safety_zone import CRUISE_SPEED_M_S, ScanPlan, plan_scan
+from companion.frames import wrap_180_deg
 from companion.types import FailsafeParams, frozen_constructor
 
 
@@ -186,11 +187,11 @@ def autopilot_step(
     scan = inputs.scan
     if failsafe.use_lidar and not lidar_stale and scan is not None:
         goal = None
-        if goal_heading is not None:  # wrap_180_deg, then CCW from the bow
-            goal = -float((goal_heading - heading_deg + 180.0) % 360.0 - 180.0)
+        if goal_heading is not None:  # CCW from the bow
+            goal = -float(wrap_180_deg(goal_heading - heading_deg))
         prefer = None
         if state.last_desired_deg is not None:
-            prefer = -float((state.last_desired_deg - heading_deg + 180.0) % 360.0 - 180.0)
+            prefer = -float(wrap_180_deg(state.last_desired_deg - heading_deg))
         fence = None
         if mission.keep_in_ned_m and ours:
             fence = fence_points_ccw(mission.keep_in_ned_m, north_m, east_m, heading_deg, FENCE_REACH_M)

@@ -136,7 +136,7 @@ def heading_pid_step(
         for name, value in (("target_deg", target_deg), ("heading_deg", heading_deg), ("t_s", t_s)):
             if not isfinite(value):
                 raise PidInputError(f"{name} must be finite, got {value}")
-    error_deg = float((target_deg - heading_deg + 180.0) % 360.0 - 180.0)  # eq. 1, wrap_180_deg
+    error_deg = float(wrap_180_deg(target_deg - heading_deg))  # eq. 1
     dt_s = None
     prev_t_s = state.prev_t_s
     if prev_t_s is not None:

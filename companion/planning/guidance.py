@@ -81,7 +81,7 @@ def los_bearing_deg(start_north_m: float, start_east_m: float, north_m: float, e
         ahead = (north_m - start_north_m) * un + (east_m - start_east_m) * ue + lookahead_m  # along the leg
         if not ahead >= leg:
             target_north_m, target_east_m = start_north_m + ahead * un, start_east_m + ahead * ue
-    return degrees(atan2(target_east_m - east_m, target_north_m - north_m)) % 360.0  # bearing_to_deg
+    return bearing_to_deg(north_m, east_m, target_north_m, target_east_m)
 
 
 def fence_points_ccw(polygon_ned_m: tuple[tuple[float, float], ...], north_m: float, east_m: float,
@@ -249,7 +249,7 @@ def guidance_values(
         progress = replace(progress, index=index + 1)
         wp = waypoints[progress.index]
         to_wp_m = hypot(wp.north_m - north_m, wp.east_m - east_m)
-    return progress, degrees(atan2(wp.east_m - east_m, wp.north_m - north_m)) % 360.0, to_wp_m, arrived_at
+    return progress, bearing_to_deg(north_m, east_m, wp.north_m, wp.east_m), to_wp_m, arrived_at
 
 
 _new_guidance_output = frozen_constructor(GuidanceOutput)
