@@ -32,7 +32,7 @@ holds its heading until it is slow, since a sharp turn at speed swings the hull 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from math import isfinite, radians, sin
+from math import isfinite, radians
 from typing import Any
 
 import numpy as np
@@ -41,7 +41,7 @@ from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, 
 from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
-from companion.perception.tilt import drop_water_returns, tilt_may_hide
+from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, guidance_values, los_bearing_deg
@@ -202,8 +202,7 @@ def autopilot_step(
             # a tilted scan plane: returns where a dipping beam meets the water are no obstacles
             roll_rad, pitch_rad = radians(inputs.roll_deg), radians(inputs.pitch_deg)
             ranges, n_water = drop_water_returns(angles_deg, ranges, roll_rad, pitch_rad, tilt)
-            # unless level enough on every beam: then nothing is hidden by the tilt
-            tilted = not abs(sin(roll_rad)) + abs(sin(pitch_rad)) < sin(radians(tilt.min_dip_deg))
+            tilted = not attitude_is_level(roll_rad, pitch_rad, tilt)  # level: nothing is hidden by the tilt
         tp = params.tracking
         if tp.enabled:  # moving obstacles: their predicted paths join the scan as returns
             clusters = scan_clusters(angles_deg, ranges, north_m, east_m, heading_deg,

@@ -67,16 +67,21 @@ class TiltParams:
         if not (math.isfinite(self.scan_delay_s) and 0.0 <= self.scan_delay_s <= 1.0):
             raise TiltParamsError(f"scan_delay_s must be within [0, 1], got {self.scan_delay_s}")
 
+    @property
+    def level_sin(self) -> float:
+        """``sin(min_dip_deg)``: a beam whose dip sine lies within ± this is level."""
+        return math.sin(math.radians(self.min_dip_deg))
+
+
+def attitude_is_level(roll_rad: float, pitch_rad: float, params: TiltParams = TiltParams()) -> bool:
+    """Whether every beam is level within ``min_dip_deg`` (|dip sine| <= |sin roll| + |sin pitch|)."""
+    return abs(math.sin(pitch_rad)) + abs(math.sin(roll_rad)) < params.level_sin
+
 
 def beam_dip_sin(angles_ccw_deg: np.ndarray, roll_rad: float, pitch_rad: float) -> np.ndarray:
     """The sine of each beam's dip below the horizontal (positive: toward the water)."""
     a = np.radians(np.asarray(angles_ccw_deg, dtype=float))
     return -math.sin(pitch_rad) * np.cos(a) - math.cos(pitch_rad) * math.sin(roll_rad) * np.sin(a)
-
-
-#: The parameters last given to :func:`drop_water_returns` and the sine of their ``min_dip_deg``
-#: (the parameters are frozen: the same object, the same sine).
-_last_level: tuple[TiltParams | None, float] = (None, 0.0)
 
 
 def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_rad: float, pitch_rad: float,
@@ -86,14 +91,9 @@ def drop_water_returns(angles_ccw_deg: np.ndarray, ranges_m: np.ndarray, roll_ra
     Returns the new ranges and how many returns were taken as water.  With the attitude
     level within ``min_dip_deg`` on every beam, the input array itself and 0.
     """
-    global _last_level
-    last_params, level = _last_level
-    if params is not last_params:
-        level = math.sin(math.radians(params.min_dip_deg))
-        _last_level = (params, level)
-    # |s| <= |sin θ| + |sin φ| on every beam: a level enough attitude needs no arrays
-    if abs(math.sin(pitch_rad)) + abs(math.sin(roll_rad)) < level:
+    if attitude_is_level(roll_rad, pitch_rad, params):  # no arrays needed
         return ranges_m, 0
+    level = params.level_sin
     r = np.asarray(ranges_m, dtype=float)
     s = beam_dip_sin(angles_ccw_deg, roll_rad, pitch_rad)
     if float(np.abs(s).max(initial=0.0)) < level:
@@ -142,7 +142,7 @@ def tilt_may_hide(north_m: np.ndarray, east_m: np.ndarray, radius_m: np.ndarray,
     angles, dist = ned_to_scan(np.asarray(north_m, dtype=float), np.asarray(east_m, dtype=float),
                                boat_north_m, boat_east_m, heading_deg)
     s = beam_dip_sin(angles, roll_rad, pitch_rad)
-    level = math.sin(math.radians(params.min_dip_deg))
+    level = params.level_sin
     rising = s < -level
     dipping = s > level
     water_m = np.where(dipping, params.mount_height_m / np.where(dipping, s, 1.0), np.inf)
