@@ -101,7 +101,8 @@ def main(argv=None) -> int:
     for row in results:
         target = TARGETS.get(row["n"])
         verdict = "" if target is None else (f">= {target:g}x " + ("met" if row["speedup"] >= target else "NOT MET"))
-        print(f"{row['n']:>6}  {row['median_us']:>19.1f}  {row['loop_median_us']:>13.1f}  {row['speedup']:>8.1f}x  {verdict:<16}  {row['ours_us']:>12.1f}")
+        print(f"{row['n']:>6}  {row['median_us']:>19.1f}  {row['loop_median_us']:>13.1f}  {row['speedup']:>8.1f}x  "
+              f"{verdict:<16}  {row['ours_us']:>12.1f}")
     return 0
 
 

@@ -16,7 +16,7 @@ import math
 import os
 import sys
 from dataclasses import replace
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from companion.frames import cw_bearing_to_ccw_from_bow_deg, signed_bearing_deg
 from companion.io.params import CompanionParams, ParamsError, load_params
@@ -29,7 +29,7 @@ EXIT_USAGE = 2
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, status 2
+    def error(self, message: str) -> NoReturn:  # one line, status 2
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
@@ -216,7 +216,7 @@ def lean_pymavlink() -> None:
         return
     os.environ.setdefault("MAVLINK20", "1")
     os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
-    sys.modules.setdefault("pymavlink.dialects.v10.all", None)  # the import fails; mavutil goes on
+    sys.modules.setdefault("pymavlink.dialects.v10.all", None)  # type: ignore[arg-type]  # the import fails; mavutil goes on
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -39,9 +39,9 @@ def frozen_constructor(cls: type[T]) -> Callable[..., T]:
     params = cls.__dict__.get("__dataclass_params__")
     if params is None or not params.frozen or "__slots__" not in cls.__dict__:
         raise TypeError(f"{cls.__qualname__} is not a frozen dataclass with slots")
-    if hasattr(cls, "__post_init__") or not all(f.init for f in fields(cls)):
+    if hasattr(cls, "__post_init__") or not all(f.init for f in fields(cls)):  # type: ignore[arg-type]
         raise TypeError(f"{cls.__qualname__} has a __post_init__ or a field outside __init__")
-    names = [f.name for f in fields(cls)]
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
     body = "".join(f"    __set_{name}(__obj, {name})\n" for name in names)
     source = f"def make({', '.join(names)}, /):\n    __obj = __new(__cls)\n{body}    return __obj\n"
     namespace = {"__new": object.__new__, "__cls": cls, **{f"__set_{n}": getattr(cls, n).__set__ for n in names}}

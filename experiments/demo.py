@@ -122,7 +122,7 @@ def start_mission(m, scenario) -> int:
     """
     wait_ready(m)
     frame = LocalNedFrame(scenario.home_lat_deg, scenario.home_lon_deg)
-    points = [tuple(float(x) for x in frame.to_geodetic(n, e)) for n, e in scenario.mission_ned_m]
+    points = [(float(lat), float(lon)) for lat, lon in (frame.to_geodetic(n, e) for n, e in scenario.mission_ned_m)]
     upload_mission(m, (scenario.home_lat_deg, scenario.home_lon_deg), points)
     command(m, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0)
     command(m, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)

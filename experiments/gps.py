@@ -226,7 +226,7 @@ def simulate(
             cmd_port, cmd_stbd, pid = driver(t_s, math.degrees(heading_meas_rad) % 360.0,
                                              math.degrees(yaw_rate_meas_rad_s), pid)
     a = np.asarray(rows, dtype=float)
-    return GpsRun(*(a[:, i].copy() for i in range(11)), kf_gps_rejected=kf.gps_rejected)
+    return GpsRun(*(a[:, i].copy() for i in range(11)), kf_gps_rejected=kf.gps_rejected)  # type: ignore[misc, arg-type]
 
 
 # -- at rest -------------------------------------------------------------------------------------------
@@ -446,7 +446,7 @@ def print_moving(result: dict[str, Any]) -> None:
                 f"south-first runs with the same noise (seed {result['seed']})",
                 ["segment", "raw rms m", "LPF rms m", "EKF rms m", "raw lag m", "LPF lag m", "EKF lag m"], rows)
     goals = result["goals"]
-    print(f"  paper: no figure under way; the alpha 0.8 LPF lags 0.4 s, 0.6 m at 1.5 m/s")
+    print("  paper: no figure under way; the alpha 0.8 LPF lags 0.4 s, 0.6 m at 1.5 m/s")
     print(f"  goal: EKF lag <= LPF lag / 4 ({result['kf_lag_m']:.3f} vs {0.25 * result['lpf_lag_m']:.3f} m): "
           + ("met" if goals["kf_lag_le_quarter_lpf"] else "NOT MET"))
     print(f"  goal: EKF RMS < LPF RMS ({result['kf_rms_m']:.3f} vs {result['lpf_rms_m']:.3f} m): "

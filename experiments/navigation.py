@@ -54,7 +54,7 @@ import numpy as np
 from companion.io.params import CompanionParams, load_params
 from experiments.buoy_fields import BuoyFieldSpec, random_buoy_field
 from experiments.harness import RunResult, run_scenario, with_planner
-from sitl.geometry import Circle, World
+from sitl.geometry import World
 from sitl.scenario import Scenario, load_scenario
 
 SCENARIO_KEYS = ("reached", "collisions", "min_clearance_m", "time_s", "max_heading_error_deg")
@@ -409,7 +409,7 @@ def campaign_field(seed: int, index: int) -> tuple[str, Scenario]:
     if kind == "grid":
         spec = BuoyFieldSpec(buoy_radius_m=max(_BUOY_RADII_M))
         sc = random_buoy_field(rng, int(rng.integers(12, 25)), spec, name=name)
-        radius_choices = _BUOY_RADII_M
+        radius_choices: tuple[float, ...] = _BUOY_RADII_M
     elif kind == "narrow":
         spec = BuoyFieldSpec(buoy_radius_m=0.35, jitter_m=0.8, min_spacing_m=1.9)
         sc = random_buoy_field(rng, int(rng.integers(18, 25)), spec, name=name)

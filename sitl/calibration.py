@@ -26,10 +26,13 @@ import logging
 import math
 import sys
 from dataclasses import dataclass, replace
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 from sitl.boat_model import BoatModelError, BoatParams, BoatState, boat_step, effective_thrust_pct
 from sitl.geometry import wrap_pi
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "PAPER_GPS_FIGURES_M",
@@ -234,7 +237,7 @@ def turning_trace(
 
 
 def step_response_figures(
-    t_s: Sequence[float], response: Sequence[float], step: float, band_fraction: float = 0.05
+    t_s: Sequence[float] | np.ndarray, response: Sequence[float] | np.ndarray, step: float, band_fraction: float = 0.05
 ) -> dict[str, float]:
     """Overshoot, 10-90 % rise time and settling time of a step response.
 

@@ -28,7 +28,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from types import FrameType
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from sitl.boat_model import WaveParams
 from sitl.mavlink_server import MIN_INTERVAL_US, load_signing_key, validate_endpoint
@@ -255,7 +255,7 @@ def run_main(argv: Sequence[str]) -> int:
         sim = Simulation(config)
     except (ValueError, OSError) as exc:
         return _fail(str(exc))
-    previous: dict[int, object] = {}
+    previous: dict[signal.Signals, Any] = {}
 
     def _on_signal(signum: int, frame: FrameType | None) -> None:
         del frame
@@ -290,7 +290,7 @@ def run_main(argv: Sequence[str]) -> int:
         summary = None
     finally:
         for sig, handler in previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
+            signal.signal(sig, handler)
         sim.close()
     if summary is not None:
         print(

@@ -253,7 +253,7 @@ class _Upload:
     last_request_wall_s: float
 
 
-class _MissionCurrentExt(MSG.MAVLink_mission_current_message):
+class _MissionCurrentExt(mavlink2.MAVLink_mission_current_message):
     """MISSION_CURRENT with its MAVLink 2 extensions ``mission_id``, ``fence_id`` and
     ``rally_points_id`` (common.xml since 2023; the pymavlink dialect here stops at
     ``mission_mode``).  Extensions follow the base fields in declaration order and are
@@ -274,7 +274,7 @@ class _MissionCurrentExt(MSG.MAVLink_mission_current_message):
         return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
-class _MissionCountExt(MSG.MAVLink_mission_count_message):
+class _MissionCountExt(mavlink2.MAVLink_mission_count_message):
     """MISSION_COUNT with its MAVLink 2 extension ``opaque_id`` (the plan's id on download)."""
 
     def __init__(self, target_system: int, target_component: int, count: int, mission_type: int, opaque_id: int) -> None:
@@ -288,7 +288,7 @@ class _MissionCountExt(MSG.MAVLink_mission_count_message):
         return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
-class _MissionAckExt(MSG.MAVLink_mission_ack_message):
+class _MissionAckExt(mavlink2.MAVLink_mission_ack_message):
     """MISSION_ACK with its MAVLink 2 extension ``opaque_id`` (the new plan's id on upload)."""
 
     def __init__(self, target_system: int, target_component: int, type: int, mission_type: int, opaque_id: int) -> None:  # noqa: A002
@@ -936,7 +936,8 @@ class MavlinkServer:
             home_alt = fc.home.alt_m if fc.home is not None else tm.alt_m
             origin = fc.ekf_origin_set  # before the EKF's origin: lat = lon = 0, as ArduPilot
             mav.global_position_int_send(
-                boot_ms, _deg_e7(tm.lat_deg) if origin else 0, _deg_e7(tm.lon_deg) if origin else 0, int(tm.alt_m * 1000), int((tm.alt_m - home_alt) * 1000),
+                boot_ms, _deg_e7(tm.lat_deg) if origin else 0, _deg_e7(tm.lon_deg) if origin else 0,
+                int(tm.alt_m * 1000), int((tm.alt_m - home_alt) * 1000),
                 _clamp_int(tm.vel_north_m_s * 100, -32768, 32767), _clamp_int(tm.vel_east_m_s * 100, -32768, 32767), 0,
                 _cdeg_360(tm.heading_rad),
             )

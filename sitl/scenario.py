@@ -305,7 +305,7 @@ class _Reader:
         if key not in data:
             if default is None:
                 raise self.fail(section, None, f"missing key {self.label(section, key)!r}")
-            return tuple(tuple(p) for p in default)  # type: ignore[misc]
+            return tuple(tuple(p) for p in default)
         value = data[key]
         label = self.label(section, key)
         if not isinstance(value, list):

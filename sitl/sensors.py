@@ -467,7 +467,7 @@ def imu_measure_series(
     state: ImuState,
     params: ImuNoiseParams,
     dt_s: float,
-    normals: Sequence[float],
+    normals: Sequence[float] | np.ndarray,
     roll_rad: float,
     pitch_rad: float,
     heading_rad: Sequence[float],
@@ -548,7 +548,7 @@ def imu_measure_series(
             raise SensorError(f"the IMU state or parameters hold a value that is not a finite number: {state!r}")
         state, part = out
         for whole, piece in zip(series, part, strict=True):
-            whole.extend(piece)
+            whole.extend(piece)  # type: ignore[attr-defined]
     return state, series
 
 

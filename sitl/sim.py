@@ -605,7 +605,8 @@ class Simulation:
             self._last_imu = reading
             self.fc.update_attitude(t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
             if self.devices is not None:
-                self.devices.publish_imu(t_s, reading.roll_rad, reading.pitch_rad, reading.heading_rad, reading.gyro_frd_rad_s, reading.accel_frd_m_s2)
+                self.devices.publish_imu(t_s, reading.roll_rad, reading.pitch_rad, reading.heading_rad,
+                                         reading.gyro_frd_rad_s, reading.accel_frd_m_s2)
         if self.devices is not None and "lidar" in cfg.serial:
             out = _any_active(cfg.lidar_outages, t_s)
             if out != self._lidar_out:
@@ -613,7 +614,8 @@ class Simulation:
                 self.devices.set_lidar_outage(out)
             if self._lidar_every.due(step):
                 if self.devices.lidar_wants_scan():
-                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
+                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
+                                                self._rng_lidar, roll, pitch)
                     if cfg.lockstep:
                         self._held_scan = (t_s, angles, ranges)  # written after this instant's MAVLink
                     else:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 from companion.control.mixer import ThrustCommand
 
@@ -154,7 +155,7 @@ class ActuationSettings:
 
     @property
     def params(self) -> ActuationParams:
-        pwm = dict(min_us=self.pwm_min_us, trim_us=self.pwm_trim_us, max_us=self.pwm_max_us)
+        pwm: dict[str, Any] = dict(min_us=self.pwm_min_us, trim_us=self.pwm_trim_us, max_us=self.pwm_max_us)
         return ActuationParams(
             self.method,
             PwmChannel(self.steering_channel, **pwm),

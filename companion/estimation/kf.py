@@ -288,6 +288,8 @@ class _BoatEkf(ExtendedKalmanFilter):
         self.params = params
         self.dt_s = 0.0
         self.accel_frd_m_s2: tuple[float, float] | None = None
+        self.x: np.ndarray
+        self.P: np.ndarray
 
     def predict_x(self, u: object = 0) -> None:
         # filterpy's predict() calls this, then P = F·P·Fᵀ + Q with the F set beforehand.
@@ -474,7 +476,7 @@ class NavFilter:
             if gap_s > window_s:  # a long step: predicted now, split as needed
                 self._predict_steps(t_s)
                 return
-        if with_accel:
+        if accel is not None:
             self._win_dv_fwd += accel[0] * gap_s
             self._win_dv_stbd += accel[1] * gap_s
         self._win_accel = with_accel
@@ -748,7 +750,7 @@ class NavFilter:
                     if i == n:
                         return
             t_s = times_s[i]
-            self.predict_to(t_s, accels_frd_m_s2[i][:2])
+            self.predict_to(t_s, accels_frd_m_s2[i][:2])  # type: ignore[arg-type]  # predict_to checks it
             self.update_heading(t_s, headings_rad[i])
             self.update_yaw_rate(t_s, yaw_rates_rad_s[i])
             i += 1

@@ -41,7 +41,8 @@ class LpfState:
 
 
 _new_object = object.__new__
-_set_north_m, _set_east_m = LpfState.north_m.__set__, LpfState.east_m.__set__  # LpfState(...) without its __init__
+_set_north_m, _set_east_m = (LpfState.__dict__["north_m"].__set__,  # LpfState(...) without its __init__
+                              LpfState.__dict__["east_m"].__set__)
 
 
 def lpf_step(state: LpfState, north_m: float, east_m: float, alpha: float) -> LpfState:

@@ -223,7 +223,7 @@ class FcSession:
         prefix = "SERVO" if method == "servo" else "RC"
         ranges: dict[int, dict[str, int]] = {}
         for ch in channels:
-            values: dict[str, int] = {}
+            values: dict[str, Any] = {}
             for suffix, field_name in (("MIN", "min_us"), ("TRIM", "trim_us"), ("MAX", "max_us")):
                 v = read(f"{prefix}{ch}_{suffix}")
                 if v is not None:

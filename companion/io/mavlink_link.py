@@ -103,6 +103,9 @@ class ResyncingMAVLink(mavlink2.MAVLink):
     Every rescan starts one byte later, so parsing always moves on.
     """
 
+    buf: bytearray  # pymavlink's parse buffer and read position
+    buf_index: int
+
     def parse_char(self, c: Any) -> Any:
         m = super().parse_char(c)
         if m is None:

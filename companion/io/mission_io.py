@@ -1,7 +1,8 @@
 """Missions: downloaded from the flight controller, or read from a QGroundControl file.
 
 On ArduPilot, mission item 0 is home; the companion runs the items after it that a boat
-can do (:mod:`companion.planning.mission_run`) and notes the others as skipped.  The download follows the MAVLink mission protocol (MISSION_REQUEST_LIST →
+can do (:mod:`companion.planning.mission_run`) and notes the others as skipped.  The
+download follows the MAVLink mission protocol (MISSION_REQUEST_LIST →
 MISSION_COUNT → MISSION_REQUEST_INT/MISSION_ITEM_INT … → MISSION_ACK) with its timeouts
 (1.5 s for the count, 250 ms per item) and 5 retries.  Files: ``QGC WPL 110`` text
 (``.waypoints``, read with pymavlink's ``mavwp``) or a QGroundControl ``.plan`` (JSON).
@@ -212,6 +213,7 @@ def _load_plan(p: Path, text: str) -> GeoMission:
     raw_items = mission.get("items") if isinstance(mission, dict) else None
     if not isinstance(raw_items, list):
         raise MissionFileError(f"{p}: a .plan needs mission.items (a list)")
+    assert isinstance(mission, dict)
     home_pos = mission.get("plannedHomePosition")
     if home_pos is not None:
         if not (isinstance(home_pos, list) and len(home_pos) == 3 and all(_plan_number(v) for v in home_pos)):
@@ -249,7 +251,7 @@ def _load_plan(p: Path, text: str) -> GeoMission:
             raise MissionFileError(f"{where} ({command_name(command)}) has no position")
         p4 = tuple(float(v) if v is not None else 0.0 for v in params[:4])
         items.append((k, command, p4, float(lat) if lat is not None else 0.0, float(lon) if lon is not None else 0.0))  # type: ignore[arg-type]
-    items = [(seq, cmd, (float(jump_ids.get(round(ps[0]), ps[0])), *ps[1:]) if cmd == DO_JUMP else ps, lat, lon)  # type: ignore[misc]
+    items = [(seq, cmd, (float(jump_ids.get(round(ps[0]), ps[0])), *ps[1:]) if cmd == DO_JUMP else ps, lat, lon)
              for seq, cmd, ps, lat, lon in items]
     if home_pos is None:
         return _mission_from_items(items, str(p), home_required=False)

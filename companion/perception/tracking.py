@@ -99,7 +99,7 @@ class Clusters(NamedTuple):
     east_m: np.ndarray
     radius_m: np.ndarray
 
-    def __len__(self) -> int:  # type: ignore[override]
+    def __len__(self) -> int:
         return int(self.north_m.size)
 
 

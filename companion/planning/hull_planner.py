@@ -236,7 +236,7 @@ def plan_swept_hull(rec: Recognition, in_range: np.ndarray, zones: tuple[SafetyZ
         level_of = _kernels.grid_levels(free.view(np.uint8), n_levels, _turn_reach(m, float(zp.turn_overshoot)))
     else:
         level_of = np.full(m, n_levels - 1)
-    if seen_lo is not None:
+    if seen_lo is not None and seen_width is not None:
         level_of[(np.arange(m) * step - seen_lo) % 360.0 > seen_width] = -1
         pa, pr = pa[:n_real], pr[:n_real]  # the hull distances use real returns only
     ahead, clear_now = _hull_distances(pa, pr, half_l, half_w, zp.clearance_m, None if trig is None else trig[:2])

@@ -113,8 +113,8 @@ def mission_from_items(items: tuple[ItemNed, ...] | list[ItemNed], home_ned_m: t
         if target_seq < 0 or target_seq > max(seqs, default=0) or not later:
             raise MissionError(f"item {steps[k].seq}: DO_JUMP to item {target_seq}, which is not in the mission")
         steps[k] = replace(steps[k], jump_to=later[0])
-    points = tuple(s.point if s.kind != "rtl" else Waypoint(*home_ned_m) for s in steps
-                   if s.kind in ("waypoint", "loiter_time", "loiter_unlim", "rtl"))  # type: ignore[misc]
+    points = tuple(Waypoint(*home_ned_m) if s.kind == "rtl" or s.point is None else s.point for s in steps
+                   if s.kind in ("waypoint", "loiter_time", "loiter_unlim", "rtl"))
     if not points:
         raise MissionError("no item to navigate to (waypoint, loiter or return to launch)")
     return Mission(points, keep_in_ned_m, tuple(steps), home_ned_m)

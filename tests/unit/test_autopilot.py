@@ -1,6 +1,5 @@
 """The pure autopilot step (Fig. 10 end to end), the 'ours' planner, and the MAVLink encodings."""
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest

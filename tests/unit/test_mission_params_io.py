@@ -86,8 +86,8 @@ def test_save_rewrites_one_line_and_keeps_comments(tmp_path):
     save_to_file(path, "heading_pid", "kp_pct_per_deg", 0.7)
     save_to_file(path, "obstacles", "split_spread_failures", False)
     text = path.read_text()
-    assert next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg =")).startswith("kp_pct_per_deg = 0.7 ")
-    assert "# paper: Table 2" in next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg ="))
+    assert next(line for line in text.splitlines() if line.startswith("kp_pct_per_deg =")).startswith("kp_pct_per_deg = 0.7 ")
+    assert "# paper: Table 2" in next(line for line in text.splitlines() if line.startswith("kp_pct_per_deg ="))
     assert "split_spread_failures = false" in text
     p = load_params(path)
     assert p.heading_pid.kp_pct_per_deg == 0.7 and p.obstacles.split_spread_failures is False

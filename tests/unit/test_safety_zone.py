@@ -316,8 +316,10 @@ def test_vectorised_planner_matches_the_beam_by_beam_reference():
         assert len(plan.zones) == len(zones)
         for g, e in zip(plan.zones, zones):
             assert_allclose(
-                [g.start_ccw_deg, g.end_ccw_deg, np.nan if g.start_range_m is None else g.start_range_m, np.nan if g.end_range_m is None else g.end_range_m],
-                [e.start_ccw_deg, e.end_ccw_deg, np.nan if e.start_range_m is None else e.start_range_m, np.nan if e.end_range_m is None else e.end_range_m],
+                [g.start_ccw_deg, g.end_ccw_deg, np.nan if g.start_range_m is None else g.start_range_m,
+                 np.nan if g.end_range_m is None else g.end_range_m],
+                [e.start_ccw_deg, e.end_ccw_deg, np.nan if e.start_range_m is None else e.start_range_m,
+                 np.nan if e.end_range_m is None else e.end_range_m],
                 rtol=1e-12, atol=1e-9)
         assert plan.chosen_zone == chosen
         assert plan.nearest_obstacle_m == nearest
@@ -430,8 +432,8 @@ def test_the_chosen_heading_keeps_its_margin(n_beams):
             continue
         rec = plan.recognition
         on = np.zeros(rec.n_beams, dtype=bool)
-        for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):  # a loop over obstacles
-            on[f : l + 1] = True
+        for first, last in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):  # a loop over obstacles
+            on[first : last + 1] = True
         th = np.radians(rec.angles_deg[on])
         pts = np.column_stack((rec.ranges_m[on] * np.cos(th), rec.ranges_m[on] * np.sin(th)))
         margin, look = zp.levels[plan.level]
@@ -540,8 +542,8 @@ def test_obstacle_beams_points_and_corridor_from_the_tables(n: int) -> None:
     rec = recognise_obstacles(a, r)
     assert rec.shift > 0
     mask = np.zeros(n, dtype=bool)
-    for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):
-        mask[f:l + 1] = True
+    for first, last in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):
+        mask[first:last + 1] = True
     assert np.array_equal(obstacle_beam_mask(rec), mask)
     pos = np.flatnonzero(mask)
     ang, rng_m = rec.angles_deg[pos], rec.ranges_m[pos]
