@@ -148,7 +148,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "experiment":
         return run_guarded("boat-sitl", lambda: experiment_main(args[1:]))
-    return sitl_main(args)
+    return sitl_main(args, _truth_view)
+
+
+def _truth_view(address: str, token_path: str | None, sim: Any) -> Any:
+    """``boat-sitl --view``: the ground-truth view, imported only when asked for (aiohttp)."""
+    from experiments.truth_view import start_truth_view
+
+    return start_truth_view(address, token_path, sim)
 
 
 if __name__ == "__main__":

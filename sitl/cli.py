@@ -201,6 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-interval-us", type=_min_interval, default=MIN_INTERVAL_US, metavar="US",
                    help="refuse SET_MESSAGE_INTERVAL shorter than US with DENIED, as ArduPilot does under 25000 "
                         "(default); larger values act as a slow telemetry link")
+    p.add_argument("--view", metavar="HOST:PORT",
+                   help="serve a live view of the ground truth (the true boat, obstacles and scan) at HOST:PORT "
+                        "(loopback unless --view-token); off by default")
+    p.add_argument("--view-token", metavar="FILE", help="token (first line of FILE) every view request must carry; "
+                                                        "needed for a non-loopback --view")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
 
@@ -240,7 +245,14 @@ def _fail(message: str) -> int:
     return 2
 
 
-def run_main(argv: Sequence[str]) -> int:
+#: Builds the ground-truth view for ``--view``: ``(address, token_file, sim) -> viewer`` with
+#: ``viewer.observe(sim)``, ``viewer.url`` and ``viewer.stop()``; ValueError for a bad
+#: address or token.  ``sitl`` imports nothing of ``companion``, whose web view it is, so the
+#: ``boat-sitl`` script (:mod:`experiments.cli`) hands it in.
+ViewFactory = Callable[[str, "str | None", Simulation], Any]
+
+
+def run_main(argv: Sequence[str], view_factory: ViewFactory | None = None) -> int:
     """The plain form: build the simulation, print what it serves, run it."""
     try:
         args = build_parser().parse_args(list(argv))
@@ -250,11 +262,22 @@ def run_main(argv: Sequence[str]) -> int:
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    if args.view_token and not args.view:
+        return _fail("--view-token needs --view HOST:PORT")
+    if args.view and view_factory is None:
+        return _fail("--view needs the companion package's web view: run the boat-sitl command")
     try:
         config = _config(args)
         sim = Simulation(config)
     except (ValueError, OSError) as exc:
         return _fail(str(exc))
+    viewer = None
+    if args.view and view_factory is not None:
+        try:
+            viewer = view_factory(args.view, args.view_token, sim)
+        except ValueError as exc:
+            sim.close()
+            return _fail(str(exc))
     previous: dict[signal.Signals, Any] = {}
 
     def _on_signal(signum: int, frame: FrameType | None) -> None:
@@ -285,12 +308,16 @@ def run_main(argv: Sequence[str]) -> int:
                 print(f"{PROG}: {name} outage from t = {o.start_s:g} s to {o.end_s:g} s", flush=True)
         if config.log_path:
             print(f"{PROG}: logging ground truth to {config.log_path}", flush=True)
-        summary = sim.run()
+        if viewer is not None:
+            print(f"{PROG}: ground-truth view on {viewer.url}", flush=True)
+        summary = sim.run(viewer.observe if viewer is not None else None)
     except KeyboardInterrupt:
         summary = None
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if viewer is not None:
+            viewer.stop()
         sim.close()
     if summary is not None:
         print(
@@ -330,20 +357,22 @@ def run_guarded(prog: str, body: Callable[[], int]) -> int:
         return 2
 
 
-def _dispatch(args: list[str]) -> int:
+def _dispatch(args: list[str], view_factory: ViewFactory | None = None) -> int:
     command = SUBCOMMANDS.get(args[0]) if args else None
     try:
+        if command is run_main:
+            return run_main(args[1:], view_factory)
         if command is not None:
             return command(args[1:])
-        return run_main(args)
+        return run_main(args, view_factory)
     except SystemExit as exc:  # --help and friends
         return exc.code if isinstance(exc.code, int) else 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``boat-sitl``; returns the exit status."""
+def main(argv: Sequence[str] | None = None, view_factory: ViewFactory | None = None) -> int:
+    """Entry point of ``boat-sitl``; returns the exit status.  ``view_factory`` serves ``--view``."""
     args = list(sys.argv[1:] if argv is None else argv)
-    return run_guarded(PROG, lambda: _dispatch(args))
+    return run_guarded(PROG, lambda: _dispatch(args, view_factory))
 
 
 if __name__ == "__main__":

@@ -409,6 +409,8 @@ class Simulation:
         self._vel_ne = (0.0, 0.0)
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
+        #: The newest LiDAR revolution the devices served: (t_s, angles ccw deg, ranges m).
+        self.last_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         self._lockstep_engaged = False
         self._lockstep_seen = 0  # drive commands counted when lockstep last looked
         self._lockstep_warned = False
@@ -616,6 +618,7 @@ class Simulation:
                 if self.devices.lidar_wants_scan():
                     angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
                                                 self._rng_lidar, roll, pitch)
+                    self.last_scan = (t_s, angles, ranges)
                     if cfg.lockstep:
                         self._held_scan = (t_s, angles, ranges)  # written after this instant's MAVLink
                     else:
@@ -710,8 +713,13 @@ class Simulation:
         )
 
     # ------------------------------------------------------------------ paced run
-    def run(self) -> SimSummary:
-        """Step until ``duration_s`` of simulated time or :meth:`request_stop`."""
+    def run(self, observe: Callable[[Simulation], None] | None = None) -> SimSummary:
+        """Step until ``duration_s`` of simulated time or :meth:`request_stop`.
+
+        ``observe``, when given, is called with the simulation every 0.1 s of simulated
+        time (the LiDAR's rate); it must be quick, since the pace waits on it
+        (:mod:`experiments.truth_view` hands its values to a thread).
+        """
         cfg = self.config
         end_step = None if cfg.duration_s is None else round(cfg.duration_s / cfg.dt_s)
         wall0 = self._wall()
@@ -723,6 +731,8 @@ class Simulation:
             if end_step is not None and self._step_count >= end_step:
                 break
             self.step()
+            if observe is not None and self._lidar_every.due(self._step_count):
+                observe(self)
             if self._pace() != speedup:  # lockstep engaged or let go: a new reference
                 speedup = self._pace()
                 ref_wall, ref_t = self._wall(), self.t_s

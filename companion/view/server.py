@@ -26,6 +26,7 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from importlib import resources
 from typing import Any
 
@@ -89,10 +90,15 @@ def read_token(path: str) -> str:
 class ViewServer:
     """The live view, served from its own thread.  ``start()``, then ``publish()`` per step."""
 
-    def __init__(self, host: str, port: int, token: str | None = None) -> None:
+    def __init__(self, host: str, port: int, token: str | None = None,
+                 build: Callable[..., dict[str, Any]] = build_snapshot) -> None:
+        """``build`` turns :meth:`publish`'s keyword arguments (and ``trail``) into the
+        snapshot: :func:`~companion.view.snapshot.build_snapshot` unless told otherwise
+        (``boat-sitl --view`` builds the ground truth's)."""
         if token is None and not is_loopback(host):
             raise ViewError(f"--view {host}:{port}: a non-loopback address needs --view-token FILE")
         self.host, self.port = host, port
+        self._build = build
         self._token = token.encode("utf-8") if token is not None else None
         self._slot: tuple[int, dict[str, Any] | None] = (0, None)  # (version, the step's values)
         self._trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_POINTS)
@@ -214,7 +220,7 @@ class ViewServer:
     def _snapshot_bytes(self) -> bytes:
         version, values = self._slot
         if self._encoded[0] != version:
-            snap = build_snapshot(**values, trail=tuple(self._trail)) if values is not None else {}
+            snap = self._build(**values, trail=tuple(self._trail)) if values is not None else {}
             self._encoded = (version, json.dumps(snap, separators=(",", ":"), allow_nan=False).encode("utf-8"))
         return self._encoded[1]
 

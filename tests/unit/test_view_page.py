@@ -77,3 +77,30 @@ def test_the_page_draws_the_boat_zones_scan_and_tracks(tmp_path: Path) -> None:
 
     assert has((0x15, 0x65, 0xc0)) > 50  # the engaged boat's blue
     assert has((0xd3, 0x2f, 0x2f)) + has((0x2e, 0x7d, 0x32)) > 50  # heading rays / near obstacle red
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (.ci/run installs it)")
+def test_the_page_draws_the_sitls_ground_truth(tmp_path: Path) -> None:
+    from experiments.truth_view import truth_snapshot
+    from sitl.geometry import Circle, Polygon, World
+
+    world = World(walls=(((1.25, 0.0), (1.25, 40.0), (-1.25, 40.0), (-1.25, 0.0), (1.25, 0.0)),),
+                  circles=(Circle((0.0, 6.0), 0.3), Circle((0.5, 10.0), 0.3, velocity_ned_m_s=(0.0, -0.4))),
+                  polygons=(Polygon(((1.25, 7.75), (1.25, 8.25), (0.45, 8.25), (0.45, 7.75))),))
+    srv = ViewServer("127.0.0.1", 0, build=truth_snapshot)
+    srv.start()
+    try:
+        srv.publish(t_s=3.0, north_m=0.0, east_m=2.0, heading_deg=90.0, speed_m_s=0.9, port_pct=50.0, stbd_pct=45.0,
+                    mode="MANUAL", armed=True, failsafe=False, world=world,
+                    scan=(list(range(360)), [3.0] * 90 + [float("nan")] * 270), mission_ned_m=((1, 0.0, 38.0),),
+                    current_seq=1, hull_clearance_m=0.9, boat_length_m=1.2, boat_width_m=0.64)
+        dom = _chromium(tmp_path, f"http://127.0.0.1:{srv.port}/?poll=200", "--dump-dom")
+    finally:
+        srv.stop()
+    status = re.search(r'<div id="status">([^<]*)</div>', dom.stdout)
+    assert status is not None, dom.stdout[-2000:] + dom.stderr[-2000:]
+    counts = dict(kv.split("=") for kv in status.group(1).split())
+    assert counts["world"] == "4"  # the tank's wall, the box and two buoys
+    assert counts["scan_points"] == "90" and counts["tracks"] == "1" and counts["mission"] == "1"
+    assert counts["boat"] == "drawn" and counts["zones"] == "0"
+    assert "SITL ground truth" in dom.stdout and '<b id="mode">MANUAL</b>' in dom.stdout
