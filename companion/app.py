@@ -384,7 +384,13 @@ class Companion:
                   f"Same mission: {_waypoints(len(geo.waypoints))}, progress kept")
 
     def _set_mission(self, geo: GeoMission) -> bool:
-        """Take a mission; True when it is the one already followed (its progress is kept)."""
+        """Take a mission; True when it is the one already followed (its progress is kept).
+
+        The same plan is the same items at the same places, wherever home is: a flight
+        controller that rebooted mid-mission sets home afresh where the boat is, and the
+        boat carries on with the item it was running (the local frame moves to the new
+        home, and a home moved by DO_SET_HOME with it)."""
+        previous, old_frame = self.geo_mission, self.frame
         self.geo_mission = geo
         home = geo.home if geo.home is not None else geo.waypoints[0]
         if self.frame is None or (geo.home is not None and (self.frame.origin_lat_deg, self.frame.origin_lon_deg) != (home.lat_deg, home.lon_deg)):
@@ -396,7 +402,16 @@ class Companion:
         # MISSION_CURRENT of this plan will carry (its id, items after home): the reference
         # for noticing the next upload (None: take the next MISSION_CURRENT as it).
         self.mission_signature = (geo.mission_id, max(geo.item_count - 1, 0)) if geo.mission_id else None
-        same = self.mission is not None and self.mission == mission
+        same = self.mission is not None and (self.mission == mission or (
+            previous is not None and previous.waypoints == geo.waypoints and previous.items == geo.items
+            and len(self.mission.steps) == len(mission.steps)))
+        if same and old_frame is not None and old_frame is not self.frame:
+            moved = self.ap_state.progress.home_ned_m
+            if moved is not None:  # a DO_SET_HOME's home, in the new frame
+                lat, lon = old_frame.to_geodetic(*moved)
+                n, e = self.frame.to_ned(lat, lon)
+                self.ap_state = replace(self.ap_state, progress=replace(self.ap_state.progress,
+                                                                        home_ned_m=(float(n), float(e))))
         self.mission = mission
         if not same:
             self.ap_state = replace(self.ap_state, progress=type(self.ap_state.progress)())

@@ -524,15 +524,23 @@ class ScanAssembler:
     """Groups nodes into revolutions.
 
     A revolution starts at a node with S set -- or, when that node was lost, where the
-    angle falls back by more than 180 deg.  Nodes before the first start (a partial
-    revolution) are dropped, and a revolution is complete when the next one starts.
+    angle falls back by more than 180 deg -- within ``START_WINDOW_DEG`` of 0 deg.  Nodes
+    before the first start (a partial revolution) are dropped, and a revolution is complete
+    when the next one starts.  A revolution whose nodes leave a gap wider than
+    ``360 - MIN_COVERAGE_DEG`` is dropped whole (counted in ``revolutions_dropped``): on a
+    noisy line a damaged node can pass the parser's checks, and half a revolution would
+    reach a planner as open water where the other half had the obstacle.
     """
+
+    START_WINDOW_DEG = 30.0  # a revolution begins this close to 0 deg (the parser's max_step_deg)
+    MIN_COVERAGE_DEG = 330.0  # a revolution whose nodes leave a gap wider than 30 deg is not emitted
 
     def __init__(self) -> None:
         self._parts: list[NodeColumns] = []  # the revolution so far
         self._started = False
         self._last_angle: float | None = None
         self.nodes_dropped = 0
+        self.revolutions_dropped = 0
 
     def push(self, nodes: list[RplidarNode]) -> list[RplidarScan]:
         """Add nodes in stream order; return the revolutions they complete."""
@@ -556,6 +564,9 @@ class ScanAssembler:
         elif boundary.any():  # a wrap counts once a revolution has started
             first = int(np.argmax(boundary))
             boundary[first + 1:] |= wrapped[first + 1:]
+        # A revolution starts near 0 deg: a "wrap" anywhere else comes from a damaged node
+        # that passed the checks (a noisy line), and would cut the revolution in two.
+        boundary &= (angle < self.START_WINDOW_DEG) | (angle > 360.0 - self.START_WINDOW_DEG)
         scans: list[RplidarScan] = []
         begin = 0
         for b in np.flatnonzero(boundary).tolist():
@@ -563,7 +574,9 @@ class ScanAssembler:
                 if b > begin:
                     self._parts.append(_cut(nodes, begin, b))
                 if self._parts:
-                    scans.append(self._take())
+                    scan = self._take()
+                    if scan is not None:
+                        scans.append(scan)
             else:
                 self.nodes_dropped += b - begin
             self._started = True
@@ -574,14 +587,28 @@ class ScanAssembler:
             self.nodes_dropped += n - begin
         return scans
 
-    def _take(self) -> RplidarScan:
+    def _take(self) -> RplidarScan | None:
         nodes = NodeColumns.concat(self._parts)
         self._parts = []
+        angle = nodes.angle_cw_deg
+        if len(angle) == 0 or _covered_deg(angle) < self.MIN_COVERAGE_DEG:
+            # Part of a sweep (nodes lost on a noisy line, or a start damaged): a planner
+            # would take the sectors it lacks for open water.  Dropped whole.
+            self.nodes_dropped += len(angle)
+            self.revolutions_dropped += 1
+            return None
         return RplidarScan(
             np.asarray(nodes.angle_cw_deg, dtype=float),
             np.asarray(nodes.range_m, dtype=float),
             np.asarray(nodes.quality, dtype=np.int16),
         )
+
+
+def _covered_deg(angle_cw_deg: np.ndarray) -> float:
+    """360 minus the widest gap between consecutive node angles (round the circle), deg."""
+    a = np.sort(np.mod(angle_cw_deg, 360.0))
+    gaps = np.diff(np.append(a, a[0] + 360.0))
+    return float(360.0 - gaps.max())
 
 
 def _cut(nodes: NodeColumns, begin: int, end: int) -> NodeColumns:

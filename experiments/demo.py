@@ -83,8 +83,16 @@ def wait_ready(m, timeout_s: float = 60.0) -> None:
 
 
 def upload_mission(m, home: tuple[float, float], points: list[tuple[float, float]], timeout_s: float = 10.0) -> None:
-    """MISSION_COUNT → MISSION_REQUEST_INT … → MISSION_ACK, item 0 = home."""
-    items = [home] + points
+    """MISSION_COUNT → MISSION_REQUEST_INT … → MISSION_ACK, item 0 = home, then waypoints."""
+    upload_items(m, home, [(mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), lat, lon) for lat, lon in points], timeout_s)
+
+
+MissionItemSpec = tuple[int, tuple[float, float, float, float], float, float]  # (MAV_CMD, params 1-4, lat, lon)
+
+
+def upload_items(m, home: tuple[float, float], specs: list[MissionItemSpec], timeout_s: float = 10.0) -> None:
+    """Upload item 0 = home and then ``specs`` (a DO_ command has lat = lon = 0)."""
+    items = [(mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), *home), *specs]
     m.mav.mission_count_send(1, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -95,9 +103,11 @@ def upload_mission(m, home: tuple[float, float], points: list[tuple[float, float
             if msg.type != mavlink.MAV_MISSION_ACCEPTED:
                 raise RuntimeError(f"mission refused: {msg.type}")
             return
-        lat, lon = items[msg.seq]
+        if not 0 <= msg.seq < len(items):
+            continue
+        cmd, (p1, p2, p3, p4), lat, lon = items[msg.seq]
         frame = mavlink.MAV_FRAME_GLOBAL if msg.seq == 0 else mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-        m.mav.mission_item_int_send(1, 1, msg.seq, frame, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+        m.mav.mission_item_int_send(1, 1, msg.seq, frame, cmd, 0, 1, p1, p2, p3, p4,
                                     int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, mavlink.MAV_MISSION_TYPE_MISSION)
     raise RuntimeError("mission upload timed out")
 

@@ -207,13 +207,19 @@ class Telemetry:
 
 
 class _Batch:
-    """The file a link's MAVLink encoder writes to: bytes wait here until :meth:`flush`."""
+    """The file a link's MAVLink encoder writes to: bytes wait here until :meth:`flush`.
 
-    __slots__ = ("conn", "buf")
+    ``drop`` discards them instead (a link blacked out); ``corrupt`` passes them through a
+    noisy line first (:meth:`MavlinkServer.set_corruption`).
+    """
+
+    __slots__ = ("conn", "buf", "drop", "corrupt")
 
     def __init__(self, conn: Any) -> None:
         self.conn = conn
         self.buf = bytearray()
+        self.drop = False
+        self.corrupt: Callable[[bytes], bytes] | None = None
 
     def write(self, data: bytes) -> None:
         self.buf += data
@@ -222,6 +228,10 @@ class _Batch:
         if self.buf:
             data = bytes(self.buf)
             self.buf.clear()
+            if self.drop:
+                return
+            if self.corrupt is not None:
+                data = self.corrupt(data)
             self.conn.write(data)
 
 
@@ -367,6 +377,7 @@ class MavlinkServer:
         #: Commands that drive the outputs received so far (RC_CHANNELS_OVERRIDE, and
         #: DO_SET_SERVO in COMMAND_LONG / COMMAND_INT): what a lockstep simulation waits for.
         self.drive_commands = 0
+        self._blackout = False
         try:
             for i, endpoint in enumerate(checked):
                 self._links.append(self._open(i, endpoint))
@@ -396,6 +407,47 @@ class MavlinkServer:
             )
         logger.info("MAVLink link %d on %s", index, endpoint)
         return _Link(index, endpoint, conn, set(), {m: 1.0 for m in DEFAULT_STREAMS}, {}, deque(), out)
+
+    # ------------------------------------------------------------------ faults
+    @property
+    def blackout(self) -> bool:
+        """While True every link is silent both ways: what arrives is read and dropped,
+        nothing is sent (a telemetry radio out of range, or the flight controller off)."""
+        return self._blackout
+
+    @blackout.setter
+    def blackout(self, on: bool) -> None:
+        on = bool(on)
+        if on != self._blackout:
+            self._blackout = on
+            for link in self._links:
+                link.out.drop = on
+                link.out.buf.clear()
+
+    def set_corruption(self, corrupt_in: Callable[[bytes], bytes] | None,
+                       corrupt_out: Callable[[bytes], bytes] | None) -> None:
+        """Pass the bytes each link receives through ``corrupt_in`` before the parser, and
+        those it sends through ``corrupt_out`` (None: clean), as a noisy radio does."""
+        for link in self._links:
+            link.out.corrupt = corrupt_out
+            conn = link.conn
+            if corrupt_in is None:
+                conn.__dict__.pop("recv", None)  # the class's own recv again
+            else:
+                clean = type(conn).recv.__get__(conn)
+                conn.recv = lambda n=None, _clean=clean, _c=corrupt_in: _c(_clean(n))
+
+    def rebooted(self, fc: FlightController) -> None:
+        """The flight controller rebooted: serve ``fc`` from now on, with the links' stream
+        rates back to their defaults, no parameter stream and no upload in progress (what
+        a companion set before the reboot is gone, as on ArduPilot)."""
+        self.fc = fc
+        self._upload = None
+        for link in self._links:
+            link.intervals_s = {m: 1.0 for m in DEFAULT_STREAMS}
+            link.next_due_s = {}
+            link.param_queue.clear()
+            link.earliest_due_s = -math.inf
 
     @staticmethod
     def _accept_unsigned(mav: Any, msg_id: int) -> bool:
@@ -448,6 +500,8 @@ class MavlinkServer:
                     break
                 if msg is None:
                     break
+                if self._blackout:
+                    continue
                 if msg.get_type() == "BAD_DATA":
                     if "signature" in str(getattr(msg, "reason", "")).lower():
                         self.rejected_count += 1

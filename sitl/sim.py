@@ -351,6 +351,21 @@ class _Every:
         return step % self.period_steps == 0
 
 
+@dataclass(slots=True)
+class SimFaults:
+    """Faults switched on while the simulation runs (a soak's injector sets them).
+
+    Each ``*_until_s`` is a simulated time; the fault lasts while ``t_s`` is below it.
+    """
+
+    lidar_silent_until_s: float = -math.inf  #: the RPLidar writes nothing
+    gps_lost_until_s: float = -math.inf  #: no fix (as ``--gps-outage``)
+    gps_jump_until_s: float = -math.inf  #: every fix off by ``gps_jump_ned_m``
+    gps_jump_ned_m: tuple[float, float] = (0.0, 0.0)
+    link_blackout_until_s: float = -math.inf  #: every MAVLink link silent both ways (a radio out of range)
+    fc_down_until_s: float | None = None  #: the flight controller is rebooting (:meth:`Simulation.reboot_fc`)
+
+
 class Simulation:
     """One simulated boat with its flight controller, links and devices.
 
@@ -409,6 +424,10 @@ class Simulation:
         self._vel_ne = (0.0, 0.0)
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
+        #: Faults injected while running (:class:`SimFaults`; :meth:`reboot_fc`).
+        self.faults = SimFaults()
+        self._fc_boot_t_s = 0.0  # simulated time of the flight controller's last boot (its clock's zero)
+        self.fc_reboots = 0
         #: The newest LiDAR revolution the devices served: (t_s, angles ccw deg, ranges m).
         self.last_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         self._lockstep_engaged = False
@@ -511,22 +530,58 @@ class Simulation:
             )
         return items
 
+    # ------------------------------------------------------------------ faults while running
+    def reboot_fc(self, down_s: float = 3.0) -> None:
+        """Reboot the flight controller now, as a power glitch or a watchdog reset does.
+
+        For ``down_s`` of simulated time it is off: silent on every MAVLink link, no PWM on
+        its outputs.  Then it boots as ArduPilot does: its clock (``time_boot_ms``) starts
+        from zero, disarmed in INITIALISING until the GPS gives a fix and home is set
+        again, no RC overrides, the stream rates back to their defaults, the EKF origin
+        unset for its delay; its parameters and its mission (kept in storage) stay.
+        """
+        if not (math.isfinite(down_s) and down_s > 0.0):
+            raise SimError(f"down_s must be > 0 s, got {down_s}")
+        self.faults.fc_down_until_s = self.t_s + down_s
+        logger.info("t=%.2f s: flight controller reboots (%g s down)", self.t_s, down_s)
+
+    def _fc_boot(self) -> None:
+        mission = self.fc.mission[1:]
+        self.fc = FlightController(self.fc.params, self.fc.config)
+        if mission:
+            self.fc.mission_load(mission)
+        self._fc_boot_t_s = self.t_s
+        self.faults.fc_down_until_s = None
+        self._last_fix = None  # the new FC waits for its GPS's next report
+        self.fc_reboots += 1
+        if self.server is not None:
+            self.server.rebooted(self.fc)
+        self.fc.step(0.0)
+
     # ------------------------------------------------------------------ one step
     def step(self) -> None:
         """Advance the whole simulation by one physics step."""
         cfg = self.config
         t0 = self.t_s
+        faults = self.faults
+        if faults.fc_down_until_s is not None and t0 >= faults.fc_down_until_s:
+            self._fc_boot()
+        fc_up = faults.fc_down_until_s is None
         if self.server is not None:
-            self.server.poll(t0)
-        self.fc.step(t0)
-        port_pct, stbd_pct = self.fc.thrust_pct()
+            self.server.blackout = fc_up is False or t0 < faults.link_blackout_until_s
+            self.server.poll(t0 - self._fc_boot_t_s)
+        if fc_up:
+            self.fc.step(t0 - self._fc_boot_t_s)
+            port_pct, stbd_pct = self.fc.thrust_pct()
+        else:  # the flight controller is rebooting: no PWM, the ESCs idle
+            port_pct = stbd_pct = 0.0
         self.boat = boat_step(self.boat, port_pct, stbd_pct, cfg.boat, cfg.dt_s)
         self._step_count += 1
         self.t_s = self._step_count * cfg.dt_s
         self._scan_written = False
         self._sensors(self._step_count, self.t_s)
-        if self.server is not None:
-            self.server.update(self.t_s, self._telemetry)
+        if self.server is not None and fc_up:
+            self.server.update(self.t_s - self._fc_boot_t_s, self._telemetry)
         if self._held_scan is not None and self.devices is not None:
             self.devices.publish_scan(*self._held_scan)
         self._held_scan = None
@@ -560,7 +615,7 @@ class Simulation:
         start = self._wall()
         deadline = start + self.config.lockstep_timeout_s
         while not self._stop.is_set():
-            server.poll(self.t_s)
+            server.poll(self.t_s - self._fc_boot_t_s)
             if server.drive_commands != self._lockstep_seen:
                 self._lockstep_seen = server.drive_commands
                 if not self._lidar_unread():
@@ -605,12 +660,12 @@ class Simulation:
                 b.surge_accel_m_s2, b.sway_accel_m_s2,
             )
             self._last_imu = reading
-            self.fc.update_attitude(t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
+            self.fc.update_attitude(t_s - self._fc_boot_t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
             if self.devices is not None:
                 self.devices.publish_imu(t_s, reading.roll_rad, reading.pitch_rad, reading.heading_rad,
                                          reading.gyro_frd_rad_s, reading.accel_frd_m_s2)
         if self.devices is not None and "lidar" in cfg.serial:
-            out = _any_active(cfg.lidar_outages, t_s)
+            out = _any_active(cfg.lidar_outages, t_s) or t_s < self.faults.lidar_silent_until_s
             if out != self._lidar_out:
                 self._lidar_out = out
                 self.devices.set_lidar_outage(out)
@@ -657,9 +712,12 @@ class Simulation:
         c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
         vn = b.surge_m_s * c - b.sway_m_s * s
         ve = b.surge_m_s * s + b.sway_m_s * c
+        if t_s < self.faults.gps_jump_until_s:  # a multipath jump: every fix off by the same offset
+            err_n += self.faults.gps_jump_ned_m[0]
+            err_e += self.faults.gps_jump_ned_m[1]
         lat, lon = self.ned_to_geodetic(b.north_m + err_n, b.east_m + err_e)
         alt = self.scenario.home_alt_m
-        outage = _any_active(cfg.gps_outages, t_s)
+        outage = _any_active(cfg.gps_outages, t_s) or t_s < self.faults.gps_lost_until_s
         have_fix = t_s >= cfg.gps_fix_delay_s and not outage
         if have_fix:
             fix = GpsFix(lat, lon, alt, math.hypot(vn, ve), math.atan2(ve, vn), fix_type=3, satellites=_FIX_SATELLITES)
@@ -673,7 +731,7 @@ class Simulation:
             fix = GpsFix(lat0, lon0, alt, 0.0, 0.0, fix_type=1, satellites=_NO_FIX_SATELLITES)
             self._vel_ne = (0.0, 0.0)
         self._last_fix = fix
-        self.fc.update_gps(t_s, fix)
+        self.fc.update_gps(t_s - self._fc_boot_t_s, fix)
         if self.devices is not None:
             self.devices.publish_gps(
                 t_s, lat, lon, alt, fix.ground_speed_m_s, math.degrees(fix.course_rad) % 360.0, fix=have_fix,

@@ -16,6 +16,7 @@ import struct
 import termios
 import threading
 import tty
+from collections.abc import Callable
 
 import numpy as np
 
@@ -73,6 +74,9 @@ class _PtyPort:
         self.skipped_frames = 0
         self.client_open = False
         self.readable = False
+        #: While set, every chunk written goes through it first (a noisy line: see
+        #: :meth:`SerialDevices.set_corruption`).
+        self.corrupt: Callable[[bytes], bytes] | None = None
         self._dropping = False
         self.closed = False
 
@@ -149,6 +153,8 @@ class _PtyPort:
     def send(self, data: bytes) -> None:
         if not data or not self.client_open:
             return
+        if self.corrupt is not None:
+            data = self.corrupt(data)
         if len(self.pending) + len(data) > self.max_pending_bytes:
             self.flush()
         if len(self.pending) + len(data) > self.max_pending_bytes:
@@ -334,6 +340,12 @@ class SerialDevices:
     def lidar_outage(self) -> bool:
         """True while the LiDAR is failed: it writes nothing and ignores every request."""
         return self._lidar_outage
+
+    def set_corruption(self, corrupt: Callable[[bytes], bytes] | None) -> None:
+        """Pass every device's output through ``corrupt`` (flipped, dropped or inserted
+        bytes: a noisy line), or write it clean again (None)."""
+        for port in self._ports.values():
+            port.corrupt = corrupt
 
     def set_lidar_outage(self, active: bool) -> None:
         """Fail the LiDAR (``True``) or bring it back (``False``).
