@@ -29,7 +29,8 @@ The invariants, checked every 0.1 s of simulated time on the ground truth:
 - the companion drives again within :data:`RESUME_S` of the fault's end;
 - no collision (the hull's true clearance stays above 0);
 - no waypoint skipped: the companion's log advances its target one waypoint at a time, in
-  the mission's order, each when the true boat is within the arrival radius (+1 m);
+  the mission's order, each when the true boat is within the arrival radius (+2.5 m, the
+  GPS's error: a fix 20 m off must not count as an arrival);
 - no exception: the companion keeps running and writes no traceback.
 
 The companion's resident memory is sampled every simulated minute; its growth is the
@@ -77,7 +78,7 @@ GPS_JUMP_M = 20.0
 NEUTRAL_PCT = 2.0  # mean thrust at most this: neutral (or astern)
 DRIVING_PCT = 5.0  # mean thrust at least this: driving
 LOOP_PERIOD_S = 0.1  # one LiDAR revolution: the companion's step
-ARRIVAL_SLACK_M = 1.0
+ARRIVAL_SLACK_M = 2.5  # the GPS receiver's error (the paper's Fig. 6: 2.8 m at most over 15 min at rest)
 STORM_SETS = 200
 RSS_EVERY_S = 60.0
 COMPANION_COMPID = 191
@@ -466,6 +467,7 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
         "seed": seed,
         "faults": counts,
         "violations": sorted(watch.violations, key=lambda v: v["t_s"]),
+        "schedule": [{"t_s": f.t_s, "kind": f.kind, "duration_s": f.duration_s} for f in faults],
         "collisions": watch.collisions,
         "min_clearance_m": round(watch.min_clearance_m, 3),
         "rss_start_mb": round(float(rss[0, 1]), 1) if len(rss) else None,

@@ -1,0 +1,58 @@
+"""A short soak (``boat-sitl experiment soak``): four kinds of fault, one after the other,
+on the buoy loop in fast time over real MAVLink and the LiDAR's pty.
+
+The full figures (two simulated hours, every kind of fault) come from the experiment
+itself (README, reliability table); this run keeps its machinery honest in CI.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from e2e_harness import BIN
+from experiments.soak import FAULT_KINDS, neutral_deadline_s, schedule
+
+pytestmark = pytest.mark.slow
+KINDS = ("lidar_silent", "link_drop", "fc_reboot", "corrupt")
+
+
+def test_faults_are_spread_one_per_slot_every_kind_alike() -> None:
+    faults = schedule(np.random.default_rng(3), 2 * 3600.0, 4.0)
+    assert len(faults) == 70  # slots of 3600 / (4 x 9) = 100 s after the 120 s warm-up: (7200 - 120) // 100
+    counts = {k: sum(f.kind == k for f in faults) for k in FAULT_KINDS}
+    assert max(counts.values()) - min(counts.values()) <= 1
+    times = [f.t_s for f in faults]
+    assert times == sorted(times) and times[0] >= 120.0
+    slot = 3600.0 / (4.0 * len(FAULT_KINDS))
+    for k, f in enumerate(faults):  # each in its own slot, with room to end and resume
+        assert 120.0 + k * slot <= f.t_s and f.t_s + f.duration_s <= 120.0 + (k + 1) * slot
+
+
+def test_failsafe_deadlines_from_the_parameters() -> None:
+    fc = {"MOT_SLEWRATE": 100.0, "RC_OVERRIDE_TIME": 3.0}
+    companion = {"lidar_timeout_s": 0.5, "gps_timeout_s": 2.0}
+    assert neutral_deadline_s("link_drop", fc, companion) == pytest.approx(3.0 + 0.1 + 1.0)
+    assert neutral_deadline_s("lidar_silent", fc, companion) == pytest.approx(0.5 + 0.1 + 1.0)
+    assert neutral_deadline_s("lidar_silent", {**fc, "MOT_SLEWRATE": 50.0}, companion) == pytest.approx(2.6)
+    assert neutral_deadline_s("fc_reboot", fc, companion) == pytest.approx(0.1)
+    assert neutral_deadline_s("gps_jump", fc, companion) is None
+
+
+def test_a_short_soak_holds_every_invariant() -> None:
+    out = subprocess.run([str(BIN / "boat-sitl"), "experiment", "soak", "--hours", "0.09", "--per-hour", "18",
+                          "--kinds", ",".join(KINDS), "--seed", "1", "--json"],
+                         capture_output=True, text=True, timeout=600, check=False)
+    assert out.returncode == 0, out.stderr[-3000:]
+    r = json.loads(out.stdout)
+    print({k: r[k] for k in ("sim_hours", "wall_s", "faults", "neutral_delay_max_s", "resume_delay_max_s",
+                             "latency_p99_ms", "laps")})
+    assert r["faults"] == {k: 1 for k in KINDS}, r["schedule"]
+    assert r["violations"] == [] and r["collisions"] == 0 and r["exceptions"] == [], r
+    assert r["fc_reboots"] == 1 and r["rearms"] >= 1  # booted afresh, armed again by the ground station
+    assert set(r["neutral_delay_max_s"]) == {"lidar_silent", "link_drop", "fc_reboot"}
+    assert r["neutral_delay_max_s"]["link_drop"] <= 4.1 and r["neutral_delay_max_s"]["lidar_silent"] <= 1.6
+    assert set(r["resume_delay_max_s"]) == set(KINDS)
+    assert r["laps"] >= 1 and r["sim_hours"] == pytest.approx(0.09, abs=0.002)
