@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import queue
 import shutil
 import subprocess

@@ -231,8 +231,10 @@ def test_other_command_lines_go_to_the_sitl_unchanged(monkeypatch):
     import sitl.cli
 
     seen = []
-    monkeypatch.setattr(sitl.cli, "main", lambda argv: seen.append(list(argv)) or 7)
+    views = []
+    monkeypatch.setattr(sitl.cli, "main", lambda argv, view_factory=None: seen.append(list(argv)) or views.append(view_factory) or 7)
     argv = ["--scenario", "towing-tank-1", "--duration", "5"]
     assert cli.main(argv) == 7
     assert cli.main(["run", "--fast"]) == 7
     assert seen == [argv, ["run", "--fast"]]
+    assert all(callable(v) for v in views)  # the ground-truth view (boat-sitl --view), handed in
