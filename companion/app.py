@@ -64,9 +64,9 @@ from companion.io.mavlink_codec import (
 from companion.io.mavlink_link import CommandError, FcLink
 from companion.io.mission_io import GeoMission, MissionFileError, download_mission, mission_in_frame
 from companion.io.param_server import ParamServer
-from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.io.telemetry import Telemetry
+from companion.params import CompanionParams
 from companion.perception.tilt import attitude_at
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan

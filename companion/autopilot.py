@@ -12,10 +12,10 @@ Failsafes decided here, from data (a stale sensor is data):
 - no usable position (no GPS fix, or older than ``gps_timeout_s``) → both thrusters
   neutral (stop);
 - mission complete → brake astern while the boat still goes ahead (when its speed is
-  known; for at most ``BRAKE_MAX_S``), then both thrusters neutral; the last waypoint is approached at reduced n0;
+  known; for at most ``autopilot.brake_max_s``), then both thrusters neutral; the last waypoint is approached at reduced n0;
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held;
-- a dead end (standing still for ``STUCK_S``, aligned with a heading whose way is shut, so
-  that the speed limit keeps n0 at 0) → back out astern (``back-out``) for ``BACK_OUT_S``
+- a dead end (standing still for ``autopilot.stuck_s``, aligned with a heading whose way is shut, so
+  that the speed limit keeps n0 at 0) → back out astern (``back-out``) for ``back_out_s``
   with the heading held, if the scan shows nothing near astern; then plan again.
 
 Beyond the paper, n0 shrinks with the heading error (``thrust.turn_slowdown_deg``): the
@@ -23,11 +23,14 @@ boat turns before it goes, instead of sweeping wide at cruise speed.  With the p
 ``ours`` the plan also carries a speed limit (free distance ahead over a time to
 collision, and a crawl when the hull is close to anything): n0 is capped at the thrust
 that holds that speed (Table 5, scaled down to rest below its first row), and when the
-boat is faster than the limit by more than ``OVERSPEED_M_S`` it brakes astern, in
-proportion to the excess; if it must also turn by more than ``TURN_AFTER_STOP_DEG`` while
-faster than ``TURN_SPEED_M_S`` and the way ahead is free for its stopping distance, it
+boat is faster than the limit by more than ``autopilot.overspeed_m_s`` it brakes astern, in
+proportion to the excess; if it must also turn by more than ``turn_after_stop_deg`` while
+faster than ``turn_speed_m_s`` and the way ahead is free for its stopping distance, it
 holds its heading until it is slow, since a sharp turn at speed swings the hull wide.
 ``blocked`` brakes the same way while the boat still moves.
+
+Every such number is a parameter of the ``[autopilot]`` section
+(:class:`companion.params.AutopilotParams`), settable from the file and a ground station.
 """
 from __future__ import annotations
 
@@ -39,7 +42,6 @@ import numpy as np
 
 from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, thrust_for_speed_from_rest_pct
 from companion.control.pid import PidOutput, PidState, heading_pid_step
-from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
@@ -50,6 +52,7 @@ from companion.planning.mode import heading_choice
 from companion.planning.safety_zone import plan_scan
 from companion.planning.zones import CRUISE_SPEED_M_S, ScanPlan
 from companion.frames import wrap_180_deg
+from companion.params import AutopilotParams, CompanionParams
 from companion.types import FailsafeParams, frozen_constructor
 
 
@@ -114,27 +117,6 @@ class AutopilotOutput:
 
 STOP = ThrustCommand(0.0, 0.0)
 PID_START = PidState()  # the heading PID's state before its first step
-BRAKE_UNTIL_M_S = 0.15  # once the mission is done, brake astern until this slow
-BRAKE_PCT_PER_M_S = 30.0
-BRAKE_MAX_PCT = 40.0
-BRAKE_MAX_S = 4.0  # after the mission ends, brake for at most this long (a speed without sign cannot tell astern)
-APPROACH_RAMP_M = 4.0  # n0 ramps down over the last 4 m before the final arrival circle
-APPROACH_MIN_FRACTION = 0.3
-FENCE_REACH_M = 10.0  # keep-in edges farther than this cannot matter to the planner
-TURN_AFTER_STOP_DEG = 45.0  # a heading error beyond this at more than TURN_SPEED_M_S ...
-TURN_SPEED_M_S = 0.4  # ... with the way ahead free for the stopping distance: brake straight first
-BRAKE_DECEL_M_S2 = 0.7  # what braking astern achieves, conservatively (about 0.9 m/s^2 at -40 %)
-OVERSPEED_M_S = 0.2  # faster than the planner's speed limit by more than this: brake (speed estimates are noisy)
-STUCK_S = 8.0  # standing still this long, aligned with a heading whose way is shut: a dead end ...
-STUCK_SPEED_M_S = 0.25  # (the estimate of a boat at rest reads 0.1-0.15 m/s)
-STUCK_ERROR_DEG = 20.0
-BACK_OUT_S = 3.0  # ... back out astern this long (about half a metre) at BACK_OUT_PCT, then plan again
-BACK_OUT_PCT = -25.0
-BACK_OUT_FREE_M = 1.5  # only if nothing is nearer than this astern (the stern is 0.6 m behind the scan centre)
-BACK_OUT_SECTOR_DEG = 30.0  # half-width of the sector astern that must be free
-HOLD_INNER_FRACTION = 0.5  # holding at a loiter point: thrust rests inside this fraction of its radius ...
-HOLD_SPEED_M_S = 0.4  # ... and beyond it the boat creeps back at up to this speed,
-HOLD_GAIN_1_S = 0.5  # ... 0.5 m/s per metre past the inner circle
 
 
 def ahead_speed_m_s(inputs: AutopilotInputs) -> float | None:
@@ -142,15 +124,15 @@ def ahead_speed_m_s(inputs: AutopilotInputs) -> float | None:
     return inputs.surge_m_s if inputs.surge_m_s is not None else inputs.speed_m_s
 
 
-def _brake_pct(speed_m_s: float | None, limit_m_s: float) -> float | None:
+def _brake_pct(speed_m_s: float | None, limit_m_s: float, ap: AutopilotParams) -> float | None:
     """Astern n0 (< 0) when the boat goes ahead faster than ``limit_m_s``, else None.
 
     ``speed_m_s`` must be the speed ahead (:func:`ahead_speed_m_s`): braking astern on a
     boat that already goes astern would only drive it away faster.
     """
-    if speed_m_s is None or speed_m_s <= limit_m_s + OVERSPEED_M_S or speed_m_s <= BRAKE_UNTIL_M_S:
+    if speed_m_s is None or speed_m_s <= limit_m_s + ap.overspeed_m_s or speed_m_s <= ap.brake_until_m_s:
         return None
-    return -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * (speed_m_s - limit_m_s))
+    return -min(ap.brake_max_pct, ap.brake_pct_per_m_s * (speed_m_s - limit_m_s))
 
 
 def autopilot_step(
@@ -197,7 +179,7 @@ def autopilot_step(
             prefer = -float(wrap_180_deg(state.last_desired_deg - heading_deg))
         fence = None
         if mission.keep_in_ned_m and ours:
-            fence = fence_points_ccw(mission.keep_in_ned_m, north_m, east_m, heading_deg, FENCE_REACH_M)
+            fence = fence_points_ccw(mission.keep_in_ned_m, north_m, east_m, heading_deg, params.autopilot.fence_reach_m)
         angles_deg, ranges = scan[0], scan[1]
         tilt, obstacles = params.lidar_tilt, params.obstacles
         tilted = False
@@ -230,7 +212,7 @@ def autopilot_step(
     else:
         zone_bearing = nearest = None
     mode, desired_deg, _ = heading_choice(plan, heading_deg, goal_heading)  # the third is ``nearest``
-    thrust_params = params.thrust
+    thrust_params, ap = params.thrust, params.autopilot
     if mv.holding and mode == "waypoint":
         return _hold_step(state, inputs, mv, progress, leg_start, tracks, plan, nearest, zone_bearing, n_moving,
                           n_water, params)
@@ -239,8 +221,8 @@ def autopilot_step(
         thrust, n0 = STOP, 0.0
         done_t = state.done_t_s if state.done_t_s is not None else t_s
         ahead = ahead_speed_m_s(inputs)
-        if ahead is not None and ahead > BRAKE_UNTIL_M_S and t_s - done_t <= BRAKE_MAX_S:
-            n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
+        if ahead is not None and ahead > ap.brake_until_m_s and t_s - done_t <= ap.brake_max_s:
+            n0 = -min(ap.brake_max_pct, ap.brake_pct_per_m_s * ahead)  # brake: astern on both sides
             thrust = mix_thrust(n0, 0.0, thrust_params.limits)
         out = _new_output("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
                           progress.index, None, arrived_at, plan, n_moving, n_water)
@@ -253,7 +235,7 @@ def autopilot_step(
     if lidar_stale:
         mode, n0 = "lidar-stale", 0.0
     elif mode == "blocked":
-        n0 = _brake_pct(ahead_speed_m_s(inputs), 0.0) or 0.0
+        n0 = _brake_pct(ahead_speed_m_s(inputs), 0.0, ap) or 0.0
     else:
         distance = nearest
         if plan is not None and thrust_params.n0_distance == "ahead":
@@ -268,12 +250,13 @@ def autopilot_step(
         if mv.stop_at_target and distance_to_wp_m is not None and mv.radius_m is not None:
             # Approach the last waypoint (or a hold) slowly enough to stop inside its circle.
             radius = mv.radius_m
-            n0 *= min(1.0, max(APPROACH_MIN_FRACTION, (distance_to_wp_m - radius) / APPROACH_RAMP_M + APPROACH_MIN_FRACTION))
+            least = ap.approach_min_fraction
+            n0 *= min(1.0, max(least, (distance_to_wp_m - radius) / ap.approach_ramp_m + least))
         if mv.speed_m_s is not None:  # DO_CHANGE_SPEED: the thrust that holds that speed caps n0 (Table 5)
             n0_speed = thrust_for_speed_from_rest_pct(mv.speed_m_s, params.speed_table)
             if n0_speed < n0:
                 n0 = n0_speed
-            brake = _brake_pct(ahead_speed_m_s(inputs), mv.speed_m_s)
+            brake = _brake_pct(ahead_speed_m_s(inputs), mv.speed_m_s, ap)
             if brake is not None and mode == "waypoint":
                 n0 = brake
         if plan is not None and plan.level is not None:  # planner "ours": speed limit, turn first
@@ -284,33 +267,34 @@ def autopilot_step(
             if n0_limit < n0:  # min(n0, n0_limit)
                 n0 = n0_limit
             ahead = ahead_speed_m_s(inputs)
-            brake = _brake_pct(ahead, limit)
+            brake = _brake_pct(ahead, limit, ap)
             if brake is not None:
                 n0 = brake
                 speed = float(ahead)  # type: ignore[arg-type]
-                stopping_m = speed * speed / (2.0 * BRAKE_DECEL_M_S2)
-                if (abs(error_deg) > TURN_AFTER_STOP_DEG and speed > TURN_SPEED_M_S
+                stopping_m = speed * speed / (2.0 * ap.brake_decel_m_s2)
+                if (abs(error_deg) > ap.turn_after_stop_deg and speed > ap.turn_speed_m_s
                         and (plan.ahead_free_m is None or plan.ahead_free_m > stopping_m)):
                     hold_heading = True  # a sharp turn at speed swings wide: stop straight, then turn
     n = pid_out.output_pct
     if mode == "blocked" or hold_heading:
         n = 0.0
     # A dead end: the chosen heading's way is shut (the speed limit holds the boat at rest),
-    # the boat is aligned with it and has not moved for STUCK_S.  Waiting will not open it:
-    # back out astern for BACK_OUT_S, heading held, if the way astern is free; then plan again.
+    # the boat is aligned with it and has not moved for stuck_s.  Waiting will not open it:
+    # back out astern for back_out_s, heading held, if the way astern is free; then plan again.
     stuck_since, backing_until = state.stuck_since_s, state.backing_until_s
-    if backing_until is not None and t_s < backing_until and _astern_free(inputs, params.obstacles.range_min_m):
-        mode, n0 = "back-out", BACK_OUT_PCT
+    range_min_m = params.obstacles.range_min_m
+    if backing_until is not None and t_s < backing_until and _astern_free(inputs, range_min_m, ap):
+        mode, n0 = "back-out", ap.back_out_pct
         stuck_since = None
     else:
         backing_until = None
         speed = inputs.speed_m_s
-        if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed is not None and speed < STUCK_SPEED_M_S
-                and abs(error_deg) < STUCK_ERROR_DEG):
+        if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed is not None and speed < ap.stuck_speed_m_s
+                and abs(error_deg) < ap.stuck_error_deg):
             stuck_since = t_s if stuck_since is None else stuck_since
-            if t_s - stuck_since >= STUCK_S and _astern_free(inputs, params.obstacles.range_min_m):
-                backing_until, stuck_since = t_s + BACK_OUT_S, None
-                mode, n0 = "back-out", BACK_OUT_PCT
+            if t_s - stuck_since >= ap.stuck_s and _astern_free(inputs, range_min_m, ap):
+                backing_until, stuck_since = t_s + ap.back_out_s, None
+                mode, n0 = "back-out", ap.back_out_pct
         else:
             stuck_since = None
     thrust = mix_thrust(n0, n, thrust_params.limits)
@@ -329,30 +313,30 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
                params: CompanionParams) -> tuple[AutopilotState, AutopilotOutput]:
     """Station keeping at a loiter point (mode ``hold``), as Rover's loiter does it.
 
-    Inside ``HOLD_INNER_FRACTION`` of the radius the thrusters rest (braking astern
-    while the boat still goes ahead); farther out the boat turns to the point and creeps
-    back at a speed that grows with the distance past that inner circle, up to
-    ``HOLD_SPEED_M_S``, braking when faster.
+    Inside ``autopilot.hold_inner_fraction`` of the radius the thrusters rest (braking
+    astern while the boat still goes ahead); farther out the boat turns to the point and
+    creeps back at a speed that grows with the distance past that inner circle
+    (``hold_gain_1_s``), up to ``hold_speed_m_s``, braking when faster.
     """
     t_s, heading_deg = inputs.t_s, inputs.heading_deg
     distance, radius, desired = mv.distance_m, mv.radius_m, mv.bearing_deg
     assert distance is not None and radius is not None and desired is not None
-    limits = params.thrust.limits
+    limits, ap = params.thrust.limits, params.autopilot
     ahead = ahead_speed_m_s(inputs)
-    inner = HOLD_INNER_FRACTION * radius
+    inner = ap.hold_inner_fraction * radius
     if distance <= inner:
         n0 = 0.0
-        if ahead is not None and ahead > BRAKE_UNTIL_M_S:
-            n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)
+        if ahead is not None and ahead > ap.brake_until_m_s:
+            n0 = -min(ap.brake_max_pct, ap.brake_pct_per_m_s * ahead)
         out = _new_output("hold", mix_thrust(n0, 0.0, limits), None, None, n0, 0.0, None, nearest, zone_bearing,
                           progress.index, distance, mv.arrived_at, plan, n_moving, n_water)
         return _new_state(progress, PID_START, None, leg_start, None, tracks, None, None), out
     pid_state, pid_out = heading_pid_step(state.pid, desired, heading_deg, t_s, params.heading_pid, inputs.yaw_rate_deg_s)
-    speed = min(HOLD_SPEED_M_S, HOLD_GAIN_1_S * (distance - inner))
+    speed = min(ap.hold_speed_m_s, ap.hold_gain_1_s * (distance - inner))
     slow = params.thrust.turn_slowdown_deg
     fraction = max(0.0, 1.0 - abs(pid_out.error_deg) / slow) if slow > 0.0 else 1.0
     n0 = thrust_for_speed_from_rest_pct(speed, params.speed_table) * fraction
-    brake = _brake_pct(ahead, speed)
+    brake = _brake_pct(ahead, speed, ap)
     if brake is not None:
         n0 = brake
     out = _new_output("hold", mix_thrust(n0, pid_out.output_pct, limits), desired, pid_out.error_deg, n0,
@@ -361,13 +345,13 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
     return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None), out
 
 
-def _astern_free(inputs: AutopilotInputs, range_min_m: float) -> bool:
-    """Nothing nearer than BACK_OUT_FREE_M within BACK_OUT_SECTOR_DEG of the stern in the scan."""
+def _astern_free(inputs: AutopilotInputs, range_min_m: float, ap: AutopilotParams = AutopilotParams()) -> bool:
+    """Nothing nearer than ``ap.back_out_free_m`` within ``ap.back_out_sector_deg`` of the stern in the scan."""
     if inputs.scan is None:
         return False
     angles = np.asarray(inputs.scan[0], dtype=float)
     ranges = np.asarray(inputs.scan[1], dtype=float)
-    astern = np.abs((angles - 180.0 + 180.0) % 360.0 - 180.0) <= BACK_OUT_SECTOR_DEG
+    astern = np.abs((angles - 180.0 + 180.0) % 360.0 - 180.0) <= ap.back_out_sector_deg
     with np.errstate(invalid="ignore"):
-        near = astern & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < BACK_OUT_FREE_M)
+        near = astern & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < ap.back_out_free_m)
     return not bool(near.any())

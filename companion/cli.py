@@ -19,8 +19,10 @@ from dataclasses import replace
 from typing import Any, NoReturn, Sequence
 
 from companion.frames import cw_bearing_to_ccw_from_bow_deg, signed_bearing_deg
-from companion.io.params import CompanionParams, ParamsError, load_params
+from companion.io.params import load_params
 from companion.io.scan_csv import RecordedScan, ScanFileError, read_scan
+from companion.param_schema import ParamError
+from companion.params import CompanionParams
 from companion.perception.obstacles import ScanError
 from companion.planning.safety_zone import plan_scan
 from companion.planning.zones import ScanPlan
@@ -157,7 +159,7 @@ def _cmd_scan(args: argparse.Namespace) -> int:
         scan = read_scan(args.file, args.scan)
         goal_ccw = None if args.goal_bearing is None else cw_bearing_to_ccw_from_bow_deg(args.goal_bearing)
         plan = plan_scan(scan.angles_ccw_deg, scan.ranges_m, params.obstacles, params.safety_zone, goal_ccw_deg=goal_ccw)
-    except (ParamsError, ScanFileError) as exc:
+    except (ParamError, ScanFileError) as exc:
         print(f"companion scan: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except ScanError as exc:
@@ -248,7 +250,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             view = parse_view_address(args.view)
             view_token = read_token(args.view_token) if args.view_token else None
             ViewServer(view[0], view[1], view_token)  # refuses a non-loopback address without a token
-    except (ParamsError, MissionFileError, ValueError) as exc:
+    except (ParamError, MissionFileError, ValueError) as exc:
         print(f"companion run: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     lidar = None if args.lidar in (None, "none") else args.lidar
@@ -355,6 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument("--json", action="store_true", help="print one JSON object")
     mission.set_defaults(func=_cmd_mission)
 
+    params = sub.add_parser("params", help="check a parameter file and list every parameter (range, unit, GCS name, source)")
+    params.add_argument("--params", help="parameter file (default: the shipped params/boat.toml)")
+    shown = params.add_mutually_exclusive_group()
+    shown.add_argument("--json", action="store_true", help="print one JSON object")
+    shown.add_argument("--markdown", action="store_true", help="print the table of docs/parameters.md")
+    params.set_defaults(func=_cmd_params)
+
     plot = sub.add_parser("plot", help="draw Fig. 12/13-style panels from a companion loop log (CSV)")
     plot.add_argument("log", help="the companion-*.csv written by `companion run --log DIR`")
     plot.add_argument("-o", "--out", help="PNG to write (default: next to the log)")
@@ -375,6 +384,53 @@ def _cmd_mission(args: argparse.Namespace) -> int:
     d = route_dict(geo, route, frame)
     print(json.dumps(d) if args.json else route_text(d))
     return 0
+
+
+def _cmd_params(args: argparse.Namespace) -> int:
+    from companion.params import SCHEMA
+
+    try:
+        params = load_params(args.params)
+    except ParamError as exc:
+        print(f"companion params: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    defaults = CompanionParams()
+    rows = []
+    for section, keys in SCHEMA.items():
+        for key, entry in keys.items():
+            spec = entry.spec
+            rows.append({"name": entry.name, "value": entry.value(params), "default": entry.value(defaults),
+                         "range": spec.describe_range(), "unit": spec.unit, "gcs": spec.gcs, "cite": spec.cite,
+                         "doc": spec.doc})
+    if args.json:
+        print(json.dumps({"file": args.params, "params": rows}))
+    elif args.markdown:
+        print(params_markdown(rows))
+    else:
+        width = max(len(r["name"]) for r in rows)
+        for r in rows:
+            gcs = f"  [{r['gcs']}]" if r["gcs"] else ""
+            unit = f" {r['unit']}" if r["unit"] else ""
+            print(f"{r['name']:<{width}} = {_toml_value(r['value'])}{unit}   ({r['range']}){gcs}")
+        print(f"{len(rows)} parameters, {sum(1 for r in rows if r['gcs'])} settable from a ground station: "
+              f"{args.params or 'params/boat.toml'} is valid")
+    return 0
+
+
+def _toml_value(value: Any) -> str:
+    from companion.io.params import toml_literal
+
+    return toml_literal(value)
+
+
+def params_markdown(rows: list[dict[str, Any]]) -> str:
+    """The parameter table of ``docs/parameters.md`` (``companion params --markdown``)."""
+    out = ["| key | GCS name | unit | range | left out | boat.toml | source | meaning |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"`{r['name']}`", f"`{r['gcs']}`" if r["gcs"] else "", r["unit"], r["range"], f"`{_toml_value(r['default'])}`",
+                 f"`{_toml_value(r['value'])}`", r["cite"], r["doc"]]
+        out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return "\n".join(out)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

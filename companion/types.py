@@ -1,10 +1,11 @@
 """Value types passed between the companion's stages, and two small tools for their hot paths."""
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import TypeVar
+
+from companion.param_schema import ParamSet, param
 
 T = TypeVar("T")
 
@@ -53,43 +54,30 @@ def frozen_constructor(cls: type[T]) -> Callable[..., T]:
 
 
 @dataclass(frozen=True, slots=True)
-class BoatDims:
+class BoatDims(ParamSet):
     """Principal dimensions of the boat (Table 1, PASS Mk. I)."""
 
-    length_m: float = 1.2
-    width_m: float = 0.64
-    height_m: float = 0.44
-    draft_m: float = 0.08
-
-    def __post_init__(self) -> None:
-        for name in ("length_m", "width_m", "height_m", "draft_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    length_m: float = param(1.2, lo=0.1, hi=50.0, unit="m", cite="paper: Table 1", doc="hull length overall")
+    width_m: float = param(0.64, lo=0.05, hi=20.0, unit="m", cite="paper: Table 1", doc="hull width (beam)")
+    height_m: float = param(0.44, lo=0.01, hi=20.0, unit="m", cite="paper: Table 1", doc="hull height")
+    draft_m: float = param(0.08, lo=0.0, hi=10.0, unit="m", cite="paper: Table 1", doc="draft")
 
 
 @dataclass(frozen=True, slots=True)
-class FailsafeParams:
+class FailsafeParams(ParamSet):
     """When sensors or the link count as lost (seconds of flight-controller time)."""
 
-    lidar_timeout_s: float = 0.5
-    gps_timeout_s: float = 2.0
-    fc_heartbeat_timeout_s: float = 3.0
-    use_lidar: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("lidar_timeout_s", "gps_timeout_s", "fc_heartbeat_timeout_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be > 0, got {value}")
+    lidar_timeout_s: float = param(0.5, lo=0.05, hi=60.0, unit="s", gcs="FS_LIDAR_S",
+                                   doc="no scan for this long: no forward thrust (n0 = 0) until scans return")
+    gps_timeout_s: float = param(2.0, lo=0.1, hi=60.0, unit="s", gcs="FS_GPS_S", doc="no GPS fix for this long: stop")
+    fc_heartbeat_timeout_s: float = param(3.0, lo=0.5, hi=60.0, unit="s", gcs="FS_FC_HB_S",
+                                          doc="no flight-controller heartbeat for this long: stop sending, wait for it")
+    use_lidar: bool = param(True, in_file=False, doc="a LiDAR is fitted (set by `companion run --lidar`, not by the file)")
 
 
 @dataclass(frozen=True, slots=True)
-class EstimationParams:
+class EstimationParams(ParamSet):
     """Which position estimate the controller uses: the Kalman filter, the paper's LPF, or raw fixes."""
 
-    position_source: str = "kf"
-
-    def __post_init__(self) -> None:
-        if self.position_source not in ("kf", "lpf", "raw"):
-            raise ValueError(f"position_source must be 'kf', 'lpf' or 'raw', got {self.position_source!r}")
+    position_source: str = param("kf", choices=("kf", "lpf", "raw"), cite="ours (lpf: paper, eq. 6-7)",
+                                 doc="kf: filterpy EKF fusing GPS and IMU; lpf: the paper's low-pass filter; raw: the fixes")

@@ -28,7 +28,8 @@ import numpy as np
 
 from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
 from companion.estimation.lpf import PositionLpf
-from companion.io.params import CompanionParams, load_params
+from companion.io.params import load_params
+from companion.params import CompanionParams
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams

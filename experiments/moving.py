@@ -32,7 +32,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from companion.io.params import CompanionParams, load_params
+from companion.io.params import load_params
+from companion.params import CompanionParams
 from experiments.harness import run_scenario, with_planner
 from experiments.navigation import ExperimentError, draw_world, run_tasks, scenario_result, summarise
 from sitl.geometry import Circle, World

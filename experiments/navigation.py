@@ -51,7 +51,8 @@ from typing import Any, Callable, Iterable, TextIO
 
 import numpy as np
 
-from companion.io.params import CompanionParams, load_params
+from companion.io.params import load_params
+from companion.params import CompanionParams
 from experiments.buoy_fields import BuoyFieldSpec, random_buoy_field
 from experiments.harness import RunResult, run_scenario, with_planner
 from sitl.geometry import World

@@ -4,6 +4,8 @@
 - Only ``companion/io``, ``companion/app*``/``companion/cli`` and ``sitl`` import pymavlink.
 - Only ``drivers`` and ``sitl`` import pyserial.
 - The pure cores (estimation, perception, planning, control) import no I/O and no clock.
+- The pure cores, the autopilot step and the parameter declarations import nothing of
+  ``companion/io`` (relative imports included).
 - Only ``companion/view/server.py`` imports aiohttp.
 """
 from __future__ import annotations
@@ -18,15 +20,46 @@ CORES = ("estimation", "perception", "planning", "control")
 FORBIDDEN_IN_CORES = {"pymavlink", "serial", "socket", "time", "datetime", "subprocess", "threading"}
 
 
-def _imports(path: Path) -> set[str]:
+#: Modules of the pure side: they run in the harness as on the boat and must not reach the adapters.
+PURE_MODULES = ("companion/autopilot.py", "companion/params.py", "companion/param_schema.py", "companion/types.py",
+                "companion/frames.py", "companion/sensor_state.py")
+
+
+def _module_of(path: Path) -> str:
+    """The dotted module name of a file under ROOT (``companion/io/params.py`` -> ``companion.io.params``)."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, module: str | None = None) -> set[str]:
+    """Every module a file imports, relative imports resolved to absolute names.
+
+    ``from . import x`` in ``companion/planning/zones.py`` gives ``companion.planning`` and
+    ``companion.planning.x``; ``from ..io import params`` gives ``companion.io`` and
+    ``companion.io.params`` (the imported names may be modules).
+    """
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = (module or _module_of(path)).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0:
+                base = node.module or ""
+            else:
+                up = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+                base = ".".join(up + ([node.module] if node.module else []))
+            if base:
+                names.add(base)
+                names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
     return names
+
+
+def _imports_io(path: Path, module: str | None = None) -> list[str]:
+    return sorted(n for n in _imports(path, module) if n == "companion.io" or n.startswith("companion.io."))
 
 
 def _top(names: set[str]) -> set[str]:
@@ -48,6 +81,27 @@ def test_pure_cores_import_no_io_and_no_clock(core: str) -> None:
     assert files, f"companion/{core} has no modules"
     offenders = {str(p.relative_to(ROOT)): sorted(_top(_imports(p)) & FORBIDDEN_IN_CORES) for p in files}
     assert {k: v for k, v in offenders.items() if v} == {}
+
+
+@pytest.mark.parametrize("where", CORES + PURE_MODULES)
+def test_the_pure_side_imports_nothing_of_io(where: str) -> None:
+    target = ROOT / "companion" / where if where in CORES else ROOT / where
+    files = sorted(target.rglob("*.py")) if target.is_dir() else [target]
+    assert files and all(f.exists() for f in files), where
+    offenders = {p.relative_to(ROOT).as_posix(): _imports_io(p) for p in files}
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_relative_imports_are_resolved(tmp_path: Path) -> None:
+    """The check sees through relative imports: ``from ..io import params`` in a core is caught."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from ..io import params\nfrom ..io.params import load_params\nfrom . import zones\nimport numpy\n",
+                     encoding="utf-8")
+    assert _imports_io(probe, "companion.planning.probe") == ["companion.io", "companion.io.params",
+                                                               "companion.io.params.load_params"]
+    assert {"companion.planning", "companion.planning.zones", "numpy"} <= _imports(probe, "companion.planning.probe")
+    init = ROOT / "companion" / "io" / "__init__.py"
+    assert _module_of(init) == "companion.io"
 
 
 def test_pymavlink_only_at_the_edges() -> None:

@@ -19,56 +19,55 @@ Thrust percent maps to PWM linearly on each side of the trim, through per-channe
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from companion.control.mixer import ThrustCommand
+from companion.param_schema import ParamError, ParamSet, param, section
 
 METHODS = ("rc-mixed", "rc-direct", "servo")
 
 
 class ActuationError(ValueError):
-    """Bad PWM limits, channels or method."""
+    """A non-finite thrust to actuate (bad PWM limits, channels or method raise ParamError)."""
 
 
 @dataclass(frozen=True, slots=True)
-class PwmChannel:
-    channel: int
-    min_us: int = 1100
-    trim_us: int = 1500
-    max_us: int = 1900
-    reversed: bool = False
-    dead_zone_us: int = 0  # the flight controller's RCn_DZ for this input (rc-mixed)
+class PwmChannel(ParamSet):
+    """One PWM input or output of the flight controller, as the companion drives it."""
 
-    def __post_init__(self) -> None:
-        if not 0 <= self.dead_zone_us < min(self.max_us - self.trim_us, self.trim_us - self.min_us):
-            raise ActuationError(f"dead zone {self.dead_zone_us} us does not fit inside {self.min_us}..{self.max_us}")
-        if not 1 <= self.channel <= 16:
-            raise ActuationError(f"channel must be 1..16, got {self.channel}")
-        if not 800 <= self.min_us < self.trim_us < self.max_us <= 2200:
-            raise ActuationError(f"need 800 <= min < trim < max <= 2200 us, got {self.min_us}, {self.trim_us}, {self.max_us}")
+    channel: int = param(1, lo=1, hi=16, doc="RC input or servo output number")
+    min_us: int = param(1100, lo=800, hi=2200, unit="us", doc="PWM at -100 %")
+    trim_us: int = param(1500, lo=800, hi=2200, unit="us", doc="PWM at 0 %")
+    max_us: int = param(1900, lo=800, hi=2200, unit="us", doc="PWM at 100 %")
+    reversed: bool = param(False, doc="the channel pushes the other way")
+    dead_zone_us: int = param(0, lo=0, hi=1400, unit="us", doc="the flight controller's RCn_DZ for this input (rc-mixed)")
+
+    def _check(self) -> None:
+        if not self.min_us < self.trim_us < self.max_us:
+            self._refuse("trim_us", f"need min < trim < max, got {self.min_us}, {self.trim_us}, {self.max_us} us")
+        if not self.dead_zone_us < min(self.max_us - self.trim_us, self.trim_us - self.min_us):
+            self._refuse("dead_zone_us", f"dead zone {self.dead_zone_us} us does not fit inside {self.min_us}..{self.max_us}")
 
 
 @dataclass(frozen=True, slots=True)
-class ActuationParams:
-    method: str = "rc-mixed"
+class ActuationParams(ParamSet):
+    """What :func:`actuation_command` needs: the method and its channels (built from :class:`ActuationSettings`)."""
+
+    method: str = param("rc-mixed", choices=METHODS, doc="how thrust reaches the flight controller")
     # rc-mixed: steering and throttle inputs of ArduRover
-    steering: PwmChannel = field(default_factory=lambda: PwmChannel(1))
-    throttle: PwmChannel = field(default_factory=lambda: PwmChannel(3))
+    steering: PwmChannel = section(PwmChannel(1))
+    throttle: PwmChannel = section(PwmChannel(3))
     # rc-direct and servo: the thruster outputs (or their passthrough RC channels)
-    port: PwmChannel = field(default_factory=lambda: PwmChannel(1))
-    stbd: PwmChannel = field(default_factory=lambda: PwmChannel(3))
-    resend_hz: float = 10.0
+    port: PwmChannel = section(PwmChannel(1))
+    stbd: PwmChannel = section(PwmChannel(3))
+    resend_hz: float = param(10.0, lo=5.0, hi=50.0, unit="Hz", doc="overrides are resent at this rate even when unchanged")
 
-    def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ActuationError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+    def _check(self) -> None:
         if self.port.channel == self.stbd.channel:
-            raise ActuationError(f"port and starboard share channel {self.port.channel}")
+            self._refuse("stbd", f"port and starboard share channel {self.port.channel}")
         if self.steering.channel == self.throttle.channel:
-            raise ActuationError(f"steering and throttle share channel {self.steering.channel}")
-        if not (math.isfinite(self.resend_hz) and 5.0 <= self.resend_hz <= 50.0):
-            raise ActuationError(f"resend_hz must be within 5..50 Hz, got {self.resend_hz}")
+            self._refuse("throttle", f"steering and throttle share channel {self.steering.channel}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,23 +134,33 @@ def neutral_command(params: ActuationParams) -> ActuationCommand:
 
 
 @dataclass(frozen=True, slots=True)
-class ActuationSettings:
+class ActuationSettings(ParamSet):
     """The ``[actuation]`` section of params: flat values a ground station can set."""
 
-    method: str = "rc-mixed"
-    steering_channel: int = 1
-    throttle_channel: int = 3
-    port_channel: int = 1
-    stbd_channel: int = 3
-    pwm_min_us: int = 1100
-    pwm_trim_us: int = 1500
-    pwm_max_us: int = 1900
-    port_reversed: bool = False
-    stbd_reversed: bool = False
-    resend_hz: float = 10.0
+    method: str = param("rc-mixed", choices=METHODS,
+                        doc="rc-mixed: ch1 steering + ch3 throttle in MANUAL; rc-direct: RC passthrough; servo: DO_SET_SERVO")
+    steering_channel: int = param(1, lo=1, hi=8, doc="rc-mixed: ArduRover's steering input (RCMAP default)")
+    throttle_channel: int = param(3, lo=1, hi=8, doc="rc-mixed: ArduRover's throttle input (RCMAP default)")
+    port_channel: int = param(1, lo=1, hi=16, doc="rc-direct / servo: output (or RC channel) of the port thruster")
+    stbd_channel: int = param(3, lo=1, hi=16, doc="rc-direct / servo: output (or RC channel) of the starboard thruster")
+    pwm_min_us: int = param(1100, lo=800, hi=2200, unit="us", gcs="ACT_PWM_MIN", cite="ArduPilot SERVOn_MIN default",
+                            doc="PWM at -100 %")
+    pwm_trim_us: int = param(1500, lo=800, hi=2200, unit="us", gcs="ACT_PWM_TRIM", cite="ArduPilot SERVOn_TRIM default",
+                             doc="PWM at 0 %")
+    pwm_max_us: int = param(1900, lo=800, hi=2200, unit="us", gcs="ACT_PWM_MAX", cite="ArduPilot SERVOn_MAX default",
+                            doc="PWM at 100 %")
+    port_reversed: bool = param(False, gcs="ACT_PORT_REV", doc="the port thruster pushes astern for PWM above trim")
+    stbd_reversed: bool = param(False, gcs="ACT_STBD_REV", doc="the same for starboard")
+    resend_hz: float = param(10.0, lo=5.0, hi=50.0, unit="Hz", gcs="ACT_RESEND_HZ",
+                             doc="overrides are resent at this rate even when unchanged (ArduPilot drops them after RC_OVERRIDE_TIME)")
 
-    def __post_init__(self) -> None:
-        self.params  # noqa: B018 - validates
+    def _check(self) -> None:
+        try:
+            self.params  # noqa: B018 - the channels and PWM limits must make a valid ActuationParams
+        except ParamError as exc:
+            attr = {"trim_us": "pwm_trim_us", "dead_zone_us": "pwm_trim_us", "stbd": "stbd_channel",
+                    "throttle": "throttle_channel"}.get(exc.attr or "", "method")
+            self._refuse(attr, exc.reason)
 
     @property
     def params(self) -> ActuationParams:

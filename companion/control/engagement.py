@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from companion.param_schema import ParamSet, param
+
 ROVER_MODES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW", 7: "SIMPLE", 8: "DOCK",
                9: "CIRCLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED", 16: "INITIALISING"}
 MODE_NUMBERS = {name: number for number, name in ROVER_MODES.items()}
@@ -22,16 +24,13 @@ def mode_name(custom_mode: int | None) -> str:
 
 
 @dataclass(frozen=True, slots=True)
-class EngageParams:
-    mode: str = "MANUAL"
-    rc_channel: int = 0  # 0: no engage switch
-    rc_threshold_us: int = 1700
+class EngageParams(ParamSet):
+    """When the companion may drive: the flight mode it drives in, or an RC switch."""
 
-    def __post_init__(self) -> None:
-        if self.mode not in MODE_NUMBERS:
-            raise ValueError(f"engage mode must be one of {', '.join(MODE_NUMBERS)}, got {self.mode!r}")
-        if not 0 <= self.rc_channel <= 18:
-            raise ValueError(f"engage rc_channel must be 0 (none) or 1..18, got {self.rc_channel}")
+    mode: str = param("MANUAL", choices=tuple(MODE_NUMBERS), doc="drive only when armed in this flight mode ...")
+    rc_channel: int = param(0, lo=0, hi=18, gcs="ENG_RC_CHAN", doc="... or when this RC channel is high (0: no engage switch)")
+    rc_threshold_us: int = param(1700, lo=800, hi=2200, unit="us", gcs="ENG_RC_THRESH",
+                                 doc="PWM above which the engage switch counts as on")
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,21 +23,22 @@ from math import isfinite, isinf, isnan
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.types import clamp, frozen_constructor
 
 
 class MixerInputError(ValueError):
-    """A non-finite thrust, bad limits or a bad schedule."""
+    """A non-finite thrust or speed, or a negative obstacle distance (bad parameters raise ParamError)."""
 
 
 @dataclass(frozen=True, slots=True)
-class ThrustLimits:
-    min_pct: float = -100.0
-    max_pct: float = 100.0
+class ThrustLimits(ParamSet):
+    min_pct: float = param(-100.0, lo=-100.0, hi=100.0, unit="%", gcs="THR_MIN_PCT", doc="lowest thrust per side (full astern)")
+    max_pct: float = param(100.0, lo=-100.0, hi=100.0, unit="%", gcs="THR_MAX_PCT", doc="highest thrust per side (full ahead)")
 
-    def __post_init__(self) -> None:
-        if not (-100.0 <= self.min_pct < self.max_pct <= 100.0):
-            raise MixerInputError(f"thrust limits must satisfy -100 <= min < max <= 100, got {self.min_pct}, {self.max_pct}")
+    def _check(self) -> None:
+        if not self.min_pct < self.max_pct:
+            self._refuse("max_pct", f"must exceed min_pct, got min {self.min_pct}, max {self.max_pct}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +65,7 @@ _new_thrust_command = frozen_constructor(ThrustCommand)
 
 
 @dataclass(frozen=True, slots=True)
-class BaseThrustSchedule:
+class BaseThrustSchedule(ParamSet):
     """n0 against the distance to the nearest obstacle (piecewise linear).
 
     ``distances_m`` ascending; ``n0_pct`` the base thrust at each.  Below the first
@@ -72,20 +73,18 @@ class BaseThrustSchedule:
     the last value (cruise), which also applies when no obstacle is seen.
     """
 
-    distances_m: tuple[float, ...] = (1.0, 2.0, 4.0)
-    n0_pct: tuple[float, ...] = (0.0, 30.0, 60.0)
+    distances_m: tuple[float, ...] = param((1.0, 2.0, 4.0), kind="floats", lo=0.0, hi=200.0, unit="m", key="n0_distances_m",
+                                           cite="ours (paper: section 3.2, n0 set by the obstacle distance; numbers not given)",
+                                           doc="obstacle distances of the n0 schedule, ascending (the first: stop distance)")
+    n0_pct: tuple[float, ...] = param((0.0, 30.0, 60.0), kind="floats", lo=-100.0, hi=100.0, unit="%",
+                                      cite="ours (paper: section 3.2; 60 % is 1.5 m/s by Table 5)",
+                                      doc="base thrust n0 at each distance (the last: cruise)")
 
-    def __post_init__(self) -> None:
-        d = np.asarray(self.distances_m, dtype=float)
-        n = np.asarray(self.n0_pct, dtype=float)
-        if d.ndim != 1 or d.size < 1 or d.size != n.size:
-            raise MixerInputError(f"distances_m and n0_pct must be equally long and non-empty, got {d.size} and {n.size}")
-        if not (np.all(np.isfinite(d)) and np.all(np.isfinite(n))):
-            raise MixerInputError("the n0 schedule must be finite")
-        if np.any(np.diff(d) <= 0.0) or d[0] < 0.0:
-            raise MixerInputError(f"distances_m must be >= 0 and strictly ascending, got {self.distances_m}")
-        if np.any(np.abs(n) > 100.0):
-            raise MixerInputError(f"n0_pct must lie in [-100, 100], got {self.n0_pct}")
+    def _check(self) -> None:
+        if len(self.distances_m) != len(self.n0_pct):
+            self._refuse("n0_pct", f"n0_distances_m and n0_pct must be equally long, got {len(self.distances_m)} and {len(self.n0_pct)}")
+        if any(b <= a for a, b in zip(self.distances_m, self.distances_m[1:])):
+            self._refuse("distances_m", f"must be strictly ascending, got {list(self.distances_m)}")
 
     @property
     def stop_distance_m(self) -> float:
@@ -128,19 +127,21 @@ def base_thrust_pct(nearest_obstacle_m: float | None, schedule: BaseThrustSchedu
 
 
 @dataclass(frozen=True, slots=True)
-class SpeedTable:
+class SpeedTable(ParamSet):
     """Steady speed against thrust on both sides (Table 5, towing tank, beacons)."""
 
-    thrust_pct: tuple[float, ...] = (30.0, 40.0, 60.0, 80.0)  # Table 5
-    speed_m_s: tuple[float, ...] = (1.0, 1.2, 1.5, 1.8)  # Table 5
+    thrust_pct: tuple[float, ...] = param((30.0, 40.0, 60.0, 80.0), kind="floats", lo=-100.0, hi=100.0, unit="%",
+                                          cite="paper: Table 5", doc="thrust on both sides, ascending")
+    speed_m_s: tuple[float, ...] = param((1.0, 1.2, 1.5, 1.8), kind="floats", lo=0.0, hi=20.0, unit="m/s",
+                                         cite="paper: Table 5", doc="steady speed at each thrust, ascending")
 
-    def __post_init__(self) -> None:
-        t = np.asarray(self.thrust_pct, dtype=float)
-        s = np.asarray(self.speed_m_s, dtype=float)
-        if t.size < 2 or t.size != s.size:
-            raise MixerInputError("the speed table needs at least two equally long rows")
-        if np.any(np.diff(t) <= 0.0) or np.any(np.diff(s) <= 0.0):
-            raise MixerInputError("thrust and speed must both be strictly ascending in the speed table")
+    def _check(self) -> None:
+        if len(self.thrust_pct) < 2 or len(self.thrust_pct) != len(self.speed_m_s):
+            self._refuse("speed_m_s", f"the speed table needs at least two equally long rows, got {len(self.thrust_pct)} and {len(self.speed_m_s)}")
+        for attr in ("thrust_pct", "speed_m_s"):
+            row = getattr(self, attr)
+            if any(b <= a for a, b in zip(row, row[1:])):
+                self._refuse(attr, f"must be strictly ascending, got {list(row)}")
 
 
 def speed_for_thrust_m_s(thrust_pct: float, table: SpeedTable = SpeedTable()) -> float:

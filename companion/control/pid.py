@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from math import isfinite
 
 from companion.frames import wrap_180_deg
+from companion.param_schema import ParamSet, param
 from companion.types import clamp, frozen_constructor
 
 
@@ -44,21 +45,22 @@ class PidInputError(ValueError):
 
 
 @dataclass(frozen=True, slots=True)
-class HeadingGains:
+class HeadingGains(ParamSet):
     """Gains and limits of the heading PID (Table 2 defaults)."""
 
-    kp_pct_per_deg: float = 0.45  # Table 2
-    ki_pct_per_deg_s: float = 0.01  # Table 2
-    kd_pct_s_per_deg: float = 0.2  # Table 2
-    output_limit_pct: float = 100.0
-    integral_limit_pct: float = 20.0
-    derivative_on_measurement: bool = True
-
-    def __post_init__(self) -> None:
-        for name in ("kp_pct_per_deg", "ki_pct_per_deg_s", "kd_pct_s_per_deg", "output_limit_pct", "integral_limit_pct"):
-            value = getattr(self, name)
-            if not (isfinite(value) and value >= 0.0):
-                raise PidInputError(f"{name} must be finite and >= 0, got {value}")
+    kp_pct_per_deg: float = param(0.45, lo=0.0, hi=10.0, unit="%/deg", gcs="HDG_KP", cite="paper: Table 2 (eq. 2)",
+                                  doc="proportional gain: thrust difference per degree of heading error")
+    ki_pct_per_deg_s: float = param(0.01, lo=0.0, hi=10.0, unit="%/(deg s)", gcs="HDG_KI", cite="paper: Table 2 (eq. 2)",
+                                    doc="integral gain")
+    kd_pct_s_per_deg: float = param(0.2, lo=0.0, hi=10.0, unit="% s/deg", gcs="HDG_KD", cite="paper: Table 2 (eq. 2)",
+                                    doc="derivative gain (on the yaw rate with derivative_on_measurement)")
+    output_limit_pct: float = param(100.0, lo=0.0, hi=100.0, unit="%", gcs="HDG_OUT_MAX",
+                                    doc="the PID output is limited to plus or minus this")
+    integral_limit_pct: float = param(20.0, lo=0.0, hi=100.0, unit="%", gcs="HDG_I_MAX",
+                                      doc="anti-windup: |ki * integral| never exceeds this")
+    derivative_on_measurement: bool = param(True, gcs="HDG_D_ON_MEAS", cite="ours (false: paper, eq. 2)",
+                                            doc="damping on the measured heading or yaw rate (no kick when the target jumps); "
+                                                "false: the derivative of the error, as eq. 2")
 
 
 #: Named gain sets: ``"paper"`` is Table 2 with eq. 2's derivative of the error, ``"tuned"``

@@ -13,23 +13,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.param_schema import ParamSet, param
+
 
 class FilterInputError(ValueError):
-    """A non-finite position, a bad α or a non-increasing time stamp."""
+    """A non-finite position, a bad α given to the filter, or a non-increasing time stamp."""
 
 
 @dataclass(frozen=True, slots=True)
-class GpsFilterParams:
+class GpsFilterParams(ParamSet):
     """The GPS low-pass filter's constant and the GPS rate it was tuned for (section 3.3)."""
 
-    alpha: float = 0.8
-    rate_hz: float = 10.0
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.alpha < 1.0:
-            raise FilterInputError(f"alpha must be in [0, 1), got {self.alpha}")
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
-            raise FilterInputError(f"rate_hz must be > 0, got {self.rate_hz}")
+    alpha: float = param(0.8, lo=0.0, hi=0.999, gcs="LPF_ALPHA", cite="paper: section 3.3, eq. 6-7 (chosen by trial)",
+                         doc="low-pass constant: the weight of the previous estimate")
+    rate_hz: float = param(10.0, lo=0.1, hi=100.0, unit="Hz", cite="paper: section 2 (GPS at 10 Hz)",
+                           doc="the GPS rate alpha was tuned for")
 
 
 @dataclass(frozen=True, slots=True)

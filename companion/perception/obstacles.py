@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.perception import _kernels
 from companion.types import frozen_constructor
 
@@ -58,29 +59,29 @@ class ScanError(ValueError):
 
 
 @dataclass(frozen=True, slots=True)
-class ObstacleParams:
+class ObstacleParams(ParamSet):
     """Parameters of obstacle recognition (η1, η2 of section 3.4; the rest ours)."""
 
-    eta1_deg: float = 2.0
-    eta2_m: float = 0.3
-    range_min_m: float = 0.15
-    range_max_m: float = 12.0
-    mask_sectors_ccw_deg: tuple[tuple[float, float], ...] = ()
-    split_spread_failures: bool = True
-    fill_gap_beams: int = 2
+    eta1_deg: float = param(2.0, lo=0.0, hi=90.0, unit="deg", gcs="OBS_ETA1_DEG",
+                            cite="ours (paper: η1 of section 3.4, eq. 8, a beam count; value not given)",
+                            doc="an obstacle spans more than this angle")
+    eta2_m: float = param(0.3, lo=0.001, hi=10.0, unit="m", gcs="OBS_ETA2_M",
+                          cite="ours (paper: η2 of section 3.4, eq. 8; value not given)",
+                          doc="the ranges of an obstacle lie within plus or minus this of the run's mean")
+    range_min_m: float = param(0.15, lo=0.0, hi=10.0, unit="m", gcs="OBS_RMIN_M",
+                               doc="closer returns are the boat itself (hull, mast) and are ignored")
+    range_max_m: float = param(12.0, lo=0.1, hi=200.0, unit="m", gcs="OBS_RMAX_M",
+                               doc="the scanner's usable range; farther returns are free space")
+    mask_sectors_ccw_deg: tuple[tuple[float, float], ...] = param(
+        (), kind="sectors", unit="deg", doc="sectors [start, end] (CCW from the bow) blocked by the boat, e.g. [[170, 190]]")
+    split_spread_failures: bool = param(True, gcs="OBS_SPLIT", cite="ours (false: paper, Fig. 7 right)",
+                                        doc="cut runs that fail the spread test (slanted walls) into pieces instead of dropping them")
+    fill_gap_beams: int = param(2, lo=0, hi=50, gcs="OBS_FILL_GAP", cite="ours (0: paper, a dropout is free space)",
+                                doc="fill dropouts of up to this many beams between agreeing returns")
 
-    def __post_init__(self) -> None:
-        if not 0 <= self.fill_gap_beams <= 50:
-            raise ScanError(f"fill_gap_beams must be within 0..50, got {self.fill_gap_beams}")
-        if not (math.isfinite(self.eta1_deg) and self.eta1_deg >= 0.0):
-            raise ScanError(f"eta1_deg must be >= 0, got {self.eta1_deg}")
-        if not (math.isfinite(self.eta2_m) and self.eta2_m > 0.0):
-            raise ScanError(f"eta2_m must be > 0, got {self.eta2_m}")
-        if not (0.0 <= self.range_min_m < self.range_max_m):
-            raise ScanError(f"need 0 <= range_min_m < range_max_m, got {self.range_min_m}, {self.range_max_m}")
-        for sector in self.mask_sectors_ccw_deg:
-            if len(sector) != 2 or not all(math.isfinite(a) for a in sector):
-                raise ScanError(f"a masked sector is a pair of finite angles, got {sector}")
+    def _check(self) -> None:
+        if not self.range_min_m < self.range_max_m:
+            self._refuse("range_max_m", f"must exceed range_min_m, got range_min_m {self.range_min_m}, range_max_m {self.range_max_m}")
 
 
 class Obstacle(NamedTuple):

@@ -42,30 +42,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-class TiltParamsError(ValueError):
-    """A tilt parameter out of its range."""
+from companion.param_schema import ParamSet, param
 
 
 @dataclass(frozen=True, slots=True)
-class TiltParams:
+class TiltParams(ParamSet):
     """Tilt compensation of the scan (ours: the paper has none)."""
 
-    enabled: bool = True
-    mount_height_m: float = 0.3
-    water_margin: float = 0.25
-    min_dip_deg: float = 1.0
-    scan_delay_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.mount_height_m) and self.mount_height_m > 0.0):
-            raise TiltParamsError(f"mount_height_m must be > 0, got {self.mount_height_m}")
-        if not (math.isfinite(self.water_margin) and 0.0 <= self.water_margin < 1.0):
-            raise TiltParamsError(f"water_margin must be within [0, 1), got {self.water_margin}")
-        if not (math.isfinite(self.min_dip_deg) and 0.0 <= self.min_dip_deg < 90.0):
-            raise TiltParamsError(f"min_dip_deg must be within [0, 90), got {self.min_dip_deg}")
-        if not (math.isfinite(self.scan_delay_s) and 0.0 <= self.scan_delay_s <= 1.0):
-            raise TiltParamsError(f"scan_delay_s must be within [0, 1], got {self.scan_delay_s}")
+    enabled: bool = param(True, gcs="TILT_ENABLE", cite="ours (paper: its second named limit, roll and pitch tilt the scan)",
+                          doc="take out returns where a dipping beam meets the water (from the attitude)")
+    mount_height_m: float = param(0.3, lo=0.01, hi=10.0, unit="m", gcs="TILT_LIDAR_H_M",
+                                  doc="the scan centre's height above the water")
+    water_margin: float = param(0.25, lo=0.0, hi=0.99, gcs="TILT_WATER_MARG",
+                                doc="a return from (1 - this) x a beam's water range on is the water (allows for attitude error)")
+    min_dip_deg: float = param(1.0, lo=0.0, hi=45.0, unit="deg", doc="beams dipping less than this are taken as level")
+    scan_delay_s: float = param(0.1, lo=0.0, hi=1.0, unit="s", gcs="TILT_SCAN_DLY_S",
+                                doc="a scan is read this long after its beams were measured (RPLidar: about one revolution)")
 
     @property
     def level_sin(self) -> float:

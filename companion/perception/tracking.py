@@ -43,53 +43,42 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.perception import _tracking_kernels
 
 
-class TrackingParamsError(ValueError):
-    """A tracking parameter out of its range."""
-
-
 @dataclass(frozen=True, slots=True)
-class TrackingParams:
+class TrackingParams(ParamSet):
     """Parameters of moving-obstacle tracking (all ours: the paper has none)."""
 
-    enabled: bool = True
-    cluster_gap_m: float = 0.5
-    bridge_beams: int = 2
-    max_extent_m: float = 2.0
-    gate_m: float = 1.2
-    accel_sigma_m_s2: float = 0.3
-    meas_sigma_m: float = 0.2
-    min_hits: int = 10
-    min_speed_m_s: float = 0.3
-    min_travel_m: float = 1.0
-    max_speed_sigma_m_s: float = 0.2
-    max_age_s: float = 1.0
-    horizon_s: float = 30.0
-    horizon_factor: float = 10.0
-    sample_s: float = 0.25
-    margin_m: float = 0.3
-    clear_of_boat_m: float = 1.5
-    remember_hits: int = 3
-
-    def __post_init__(self) -> None:
-        positive = ("cluster_gap_m", "max_extent_m", "gate_m", "accel_sigma_m_s2", "meas_sigma_m",
-                    "max_speed_sigma_m_s", "max_age_s", "sample_s", "horizon_factor")
-        for name in positive:
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise TrackingParamsError(f"{name} must be > 0, got {v}")
-        for name in ("min_speed_m_s", "min_travel_m", "horizon_s", "margin_m", "clear_of_boat_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise TrackingParamsError(f"{name} must be >= 0, got {v}")
-        if not 0 <= self.remember_hits <= 100:
-            raise TrackingParamsError(f"remember_hits must be within 0..100, got {self.remember_hits}")
-        if not 0 <= self.bridge_beams <= 10:
-            raise TrackingParamsError(f"bridge_beams must be within 0..10, got {self.bridge_beams}")
-        if self.min_hits < 1:
-            raise TrackingParamsError(f"min_hits must be >= 1, got {self.min_hits}")
+    enabled: bool = param(True, gcs="TRK_ENABLE", cite="ours (paper: static obstacles only, its first named limit)",
+                          doc="track compact LiDAR clusters across scans and plan around the path of those that move")
+    cluster_gap_m: float = param(0.5, lo=0.05, hi=5.0, unit="m", doc="a range jump beyond this ends a cluster ...")
+    bridge_beams: int = param(2, lo=0, hi=10, doc="... as do more than this many beams in a row with no return")
+    max_extent_m: float = param(2.0, lo=0.1, hi=20.0, unit="m", gcs="TRK_MAX_EXT_M",
+                                doc="clusters longer than this are structures (walls, quays) and are not tracked")
+    gate_m: float = param(1.2, lo=0.1, hi=10.0, unit="m", gcs="TRK_GATE_M",
+                          doc="a cluster this near a track's predicted position belongs to it")
+    accel_sigma_m_s2: float = param(0.3, lo=0.01, hi=10.0, unit="m/s^2", doc="the tracks' constant-velocity filters: white acceleration ...")
+    meas_sigma_m: float = param(0.2, lo=0.01, hi=5.0, unit="m", doc="... and the noise of a cluster's centre")
+    min_hits: int = param(10, lo=1, hi=100, gcs="TRK_MIN_HITS", doc="updates (1 s at 10 Hz) before a track may count as moving ...")
+    min_speed_m_s: float = param(0.3, lo=0.0, hi=10.0, unit="m/s", gcs="TRK_MIN_SPD",
+                                 doc="... at this speed or more, relative to the motion the tracks share (the boat's own position error) ...")
+    min_travel_m: float = param(1.0, lo=0.0, hi=20.0, unit="m", gcs="TRK_MIN_TRAVEL",
+                                doc="... having gone at least this far, and farther than its own size, from where it was first seen ...")
+    max_speed_sigma_m_s: float = param(0.2, lo=0.01, hi=10.0, unit="m/s", doc="... with its speed known to this")
+    max_age_s: float = param(1.0, lo=0.1, hi=10.0, unit="s", doc="a track unseen this long is dropped")
+    horizon_s: float = param(30.0, lo=0.0, hi=60.0, unit="s", gcs="TRK_HORIZON_S",
+                             doc="a moving obstacle's path is swept at most this far ahead ...")
+    horizon_factor: float = param(10.0, lo=0.1, hi=20.0,
+                                  doc="... and at most this many times the time the boat needs to get there")
+    sample_s: float = param(0.25, lo=0.05, hi=5.0, unit="s", doc="the path is sampled this often")
+    margin_m: float = param(0.3, lo=0.0, hi=5.0, unit="m", gcs="TRK_MARGIN_M",
+                            doc="the swept path is this much wider than the obstacle on each side")
+    clear_of_boat_m: float = param(1.5, lo=0.0, hi=10.0, unit="m",
+                                   doc="the path within this distance of the boat is left open (a head-on obstacle must not box it in)")
+    remember_hits: int = param(3, lo=0, hi=100, doc="a track seen this often that drops out of view where the tilt may hide it "
+                                                     "is put back where it was, until max_age_s (0: never)")
 
 
 class Clusters(NamedTuple):

@@ -17,6 +17,7 @@ from math import atan2, degrees, hypot
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.types import frozen_constructor
 
 
@@ -25,17 +26,14 @@ class MissionError(ValueError):
 
 
 @dataclass(frozen=True, slots=True)
-class GuidanceParams:
+class GuidanceParams(ParamSet):
     """Arrival radius (section 3.3) and the grid used for local coordinates."""
 
-    arrival_radius_m: float = 2.5
-    projection: str = "auto"  # "auto" (UTM-K in Korea, UTM elsewhere), "utmk" or "utm"
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.arrival_radius_m) and self.arrival_radius_m > 0.0):
-            raise MissionError(f"arrival_radius_m must be > 0, got {self.arrival_radius_m}")
-        if self.projection not in ("auto", "utmk", "utm"):
-            raise MissionError(f"projection must be 'auto', 'utmk' or 'utm', got {self.projection!r}")
+    arrival_radius_m: float = param(2.5, lo=0.1, hi=100.0, unit="m", gcs="WP_ARRIVE_M",
+                                    cite="paper: section 3.3 (about twice the boat length, after Fossen 2002)",
+                                    doc="a waypoint is reached inside this radius (when the mission item gives none)")
+    projection: str = param("auto", choices=("auto", "utmk", "utm"), cite="paper: section 3.3, UTM-K; ours: auto",
+                            doc="auto: UTM-K (EPSG:5179) in Korea, the point's UTM zone elsewhere; utmk; utm")
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,7 +288,9 @@ def guidance_values(
     (progress, desired_heading_deg, distance_to_waypoint_m, arrived_at)
         The fields of :class:`GuidanceOutput`, in order.
     """
-    from companion.planning.mission_run import mission_values  # the one implementation (it imports this module)
+    from companion.planning.mission_run import (
+        mission_values,  # the one implementation (it imports this module)
+    )
 
     mv = mission_values(progress, mission, north_m, east_m, 0.0, arrival_radius_m)
     return mv.progress, mv.bearing_deg, mv.distance_m, mv.arrived_at

@@ -38,6 +38,7 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.perception.obstacles import Obstacle, Recognition
 from companion.planning import _kernels
 
@@ -45,12 +46,8 @@ HeadingWeighting = Literal["text", "printed"]
 CRUISE_SPEED_M_S = 1.5  # Table 5: 60 % thrust; the proximity limit rises to this at slow_clearance_m
 
 
-class ZoneParamsError(ValueError):
-    """Bad safety-zone parameters."""
-
-
 @dataclass(frozen=True, slots=True)
-class ZoneParams:
+class ZoneParams(ParamSet):
     """Safety-zone parameters.
 
     ``planner = "paper"`` is section 3.4 as written: the widest zone, heading by eq. 11.
@@ -79,56 +76,48 @@ class ZoneParams:
     moves zone edges in for :func:`usable_interval`.
     """
 
-    detection_range_m: float = 5.0
-    heading_weighting: HeadingWeighting = "text"
-    planner: str = "ours"
-    clearance_m: float = 0.47  # half the hull width (0.32 m, Table 1) plus 0.15 m
-    hysteresis_deg: float = 30.0
-    margin_m: float = 0.40
-    min_margin_m: float = 0.05
-    lookahead_m: float = 6.0
-    min_lookahead_m: float = 1.0
-    margin_levels: int = 6
-    heading_step_deg: float = 2.0
-    level_penalty_deg: float = 30.0
-    turn_weight: float = 0.25
-    turn_overshoot: float = 0.3
-    los_lookahead_m: float = 8.0
-    ttc_s: float = 1.5
-    stop_gap_m: float = 0.3
-    slow_clearance_m: float = 0.6
-    stop_clearance_m: float = 0.15
-    min_speed_m_s: float = 0.3
+    detection_range_m: float = param(5.0, lo=0.1, hi=200.0, unit="m", gcs="ZONE_DETECT_M",
+                                     cite="ours (paper: Fig. 10, the detection range; value not given; teams use 2-5 m)",
+                                     doc="obstacles nearer than this switch from waypoint following to avoidance")
+    heading_weighting: HeadingWeighting = param("text", choices=("text", "printed"), cite="paper: eq. 11",
+                                                doc="text: lean away from the nearer obstacle, as the text says; printed: eq. 11 as printed")
+    planner: str = param("ours", choices=("paper", "ours"), cite="paper: section 3.4 (planner paper)",
+                         doc="paper: the widest zone, heading by eq. 11; ours: the hull must fit, the zone nearest the goal")
+    clearance_m: float = param(0.47, lo=0.0, hi=10.0, unit="m", gcs="ZONE_CLEAR_M",
+                               doc="half the hull width (0.32 m, Table 1) plus 0.15 m; a zone the hull cannot pass is no zone")
+    hysteresis_deg: float = param(30.0, lo=0.0, hi=90.0, unit="deg", gcs="ZONE_HYST_DEG",
+                                  doc="leaving the previous heading costs half the angle, at most this")
+    margin_m: float = param(0.40, lo=0.0, hi=5.0, unit="m", gcs="ZONE_MARGIN_M",
+                            doc="the widest margin kept between the hull outline and any obstacle ...")
+    min_margin_m: float = param(0.05, lo=0.0, hi=5.0, unit="m", gcs="ZONE_MARGIN_MIN", doc="... down to this, when nothing wider fits")
+    lookahead_m: float = param(6.0, lo=0.1, hi=50.0, unit="m", gcs="ZONE_LOOK_M",
+                               doc="the hull is swept straight ahead this far at the widest margin ...")
+    min_lookahead_m: float = param(1.0, lo=0.1, hi=50.0, unit="m", gcs="ZONE_LOOK_MIN", doc="... and this far at the narrowest")
+    margin_levels: int = param(6, lo=1, hi=16, doc="margin/look-ahead levels between the two")
+    heading_step_deg: float = param(2.0, lo=0.1, hi=10.0, unit="deg", doc="candidate headings every this many degrees (must divide 360)")
+    level_penalty_deg: float = param(30.0, lo=0.0, hi=180.0, unit="deg", doc="cost of each level below the widest, in degrees of heading")
+    turn_weight: float = param(0.25, lo=0.0, hi=10.0, doc="cost per degree of turn from the current heading")
+    turn_overshoot: float = param(0.3, lo=0.0, hi=2.0, doc="the heading loop's overshoot allowed for when checking a turn in place")
+    los_lookahead_m: float = param(8.0, lo=0.0, hi=100.0, unit="m",
+                                   doc="the goal bearing follows the mission leg, this far ahead (line of sight; 0: straight at the waypoint)")
+    ttc_s: float = param(1.5, lo=0.1, hi=30.0, unit="s", gcs="ZONE_TTC_S",
+                         doc="speed limit: free distance ahead (less stop_gap_m) over this time")
+    stop_gap_m: float = param(0.3, lo=0.0, hi=10.0, unit="m", gcs="ZONE_STOP_GAP_M", doc="stop this short of an obstacle ahead")
+    slow_clearance_m: float = param(0.6, lo=0.0, hi=10.0, unit="m", gcs="ZONE_SLOW_CLR_M",
+                                    doc="below this clearance in any direction the speed limit falls ...")
+    stop_clearance_m: float = param(0.15, lo=0.0, hi=10.0, unit="m", gcs="ZONE_STOP_CLR_M", doc="... to min_speed_m_s at this clearance")
+    min_speed_m_s: float = param(0.3, lo=0.0, hi=5.0, unit="m/s", doc="the slowest the speed limit goes while the path is clear")
 
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.detection_range_m) and self.detection_range_m > 0.0):
-            raise ZoneParamsError(f"detection_range_m must be > 0, got {self.detection_range_m}")
-        if self.heading_weighting not in ("text", "printed"):
-            raise ZoneParamsError(f"heading_weighting must be 'text' or 'printed', got {self.heading_weighting!r}")
-        if self.planner not in ("paper", "ours"):
-            raise ZoneParamsError(f"planner must be 'paper' or 'ours', got {self.planner!r}")
-        if not (math.isfinite(self.clearance_m) and self.clearance_m >= 0.0):
-            raise ZoneParamsError(f"clearance_m must be >= 0, got {self.clearance_m}")
-        if not (math.isfinite(self.hysteresis_deg) and self.hysteresis_deg >= 0.0):
-            raise ZoneParamsError(f"hysteresis_deg must be >= 0, got {self.hysteresis_deg}")
-        if not (math.isfinite(self.min_margin_m) and 0.0 <= self.min_margin_m <= self.margin_m < math.inf):
-            raise ZoneParamsError(f"need 0 <= min_margin_m <= margin_m, got {self.min_margin_m}, {self.margin_m}")
-        if not (math.isfinite(self.lookahead_m) and 0.0 < self.min_lookahead_m <= self.lookahead_m):
-            raise ZoneParamsError(f"need 0 < min_lookahead_m <= lookahead_m, got {self.min_lookahead_m}, {self.lookahead_m}")
-        if not 1 <= self.margin_levels <= 16:
-            raise ZoneParamsError(f"margin_levels must be within 1..16, got {self.margin_levels}")
-        if not (math.isfinite(self.heading_step_deg) and 0.1 <= self.heading_step_deg <= 10.0
-                and abs(360.0 / self.heading_step_deg - round(360.0 / self.heading_step_deg)) < 1e-9):
-            raise ZoneParamsError(f"heading_step_deg must divide 360 and lie in 0.1..10, got {self.heading_step_deg}")
-        for name in ("level_penalty_deg", "turn_weight", "turn_overshoot", "los_lookahead_m", "ttc_s", "stop_gap_m", "slow_clearance_m", "stop_clearance_m", "min_speed_m_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ZoneParamsError(f"{name} must be >= 0, got {value}")
-        if self.ttc_s <= 0.0:
-            raise ZoneParamsError(f"ttc_s must be > 0, got {self.ttc_s}")
+    def _check(self) -> None:
+        if self.min_margin_m > self.margin_m:
+            self._refuse("min_margin_m", f"must not exceed margin_m, got {self.min_margin_m} > {self.margin_m}")
+        if self.min_lookahead_m > self.lookahead_m:
+            self._refuse("min_lookahead_m", f"must not exceed lookahead_m, got {self.min_lookahead_m} > {self.lookahead_m}")
+        steps = 360.0 / self.heading_step_deg
+        if abs(steps - round(steps)) >= 1e-9:
+            self._refuse("heading_step_deg", f"must divide 360, got {self.heading_step_deg}")
         if self.stop_clearance_m >= self.slow_clearance_m:
-            raise ZoneParamsError(
-                f"stop_clearance_m ({self.stop_clearance_m}) must be below slow_clearance_m ({self.slow_clearance_m})")
+            self._refuse("stop_clearance_m", f"must be below slow_clearance_m, got {self.stop_clearance_m} >= {self.slow_clearance_m}")
 
     @property
     def levels(self) -> tuple[tuple[float, float], ...]:

@@ -2,7 +2,6 @@
 import pytest
 
 from companion.control.actuation import (
-    ActuationError,
     ActuationParams,
     ActuationSettings,
     PwmChannel,
@@ -13,6 +12,7 @@ from companion.control.actuation import (
 )
 from companion.control.engagement import EngageInputs, EngageParams, engagement_event, evaluate_engagement
 from companion.control.mixer import ThrustCommand
+from companion.param_schema import ParamError
 
 
 @pytest.mark.parametrize("pct, pwm", [(0.0, 1500), (100.0, 1900), (-100.0, 1100), (50.0, 1700), (-25.0, 1400), (150.0, 1900)])
@@ -61,15 +61,15 @@ def test_rc_direct_and_servo_address_the_thrusters():
 
 
 def test_bad_actuation_params():
-    with pytest.raises(ActuationError, match="method"):
+    with pytest.raises(ParamError, match="method"):
         ActuationParams(method="guided")
-    with pytest.raises(ActuationError, match="share"):
+    with pytest.raises(ParamError, match="share"):
         ActuationParams(method="servo", port=PwmChannel(1), stbd=PwmChannel(1))
-    with pytest.raises(ActuationError):
+    with pytest.raises(ParamError, match="min < trim < max"):
         PwmChannel(1, min_us=1600)
-    with pytest.raises(ActuationError, match="resend"):
+    with pytest.raises(ParamError, match="resend"):
         ActuationParams(resend_hz=1.0)
-    with pytest.raises(ActuationError):
+    with pytest.raises(ParamError, match="ActuationSettings.pwm_trim_us: need min < trim < max"):
         ActuationSettings(pwm_trim_us=2000)
 
 

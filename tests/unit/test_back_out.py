@@ -1,11 +1,13 @@
 """Backing out of a dead end: standing still, aligned, with the chosen heading's way shut."""
 from __future__ import annotations
 
-import numpy as np
-import pytest
+from dataclasses import replace
 
-import companion.autopilot as autopilot
+import numpy as np
+
 from companion.autopilot import AutopilotInputs, _astern_free
+from companion.io.params import load_params
+from companion.params import AutopilotParams
 from experiments.navigation import campaign_field, run_navigation
 
 ANGLES = np.arange(360.0)
@@ -31,9 +33,15 @@ def test_astern_must_be_free_to_back_out() -> None:
     r[180] = 0.1  # the boat's own hull (below range_min_m) is not an obstacle
     assert _astern_free(_inputs(r), 0.15)
     assert not _astern_free(_inputs(None), 0.15)  # nothing seen: do not reverse blind
+    # the sector and the free distance are [autopilot] parameters
+    r[:] = np.nan
+    r[140] = 1.0  # 40° off the stern, 1 m away: outside the default ±30°, inside ±45°
+    assert _astern_free(_inputs(r), 0.15)
+    assert not _astern_free(_inputs(r), 0.15, AutopilotParams(back_out_sector_deg=45.0))
+    assert _astern_free(_inputs(r), 0.15, AutopilotParams(back_out_sector_deg=45.0, back_out_free_m=0.9))
 
 
-def test_a_boat_wedged_in_a_gap_backs_out_and_gets_through(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_boat_wedged_in_a_gap_backs_out_and_gets_through() -> None:
     # Campaign field 479 of seed 0 (a decoy row): the boat noses into the narrow centre gap
     # at an angle, 0.1 m from a buoy, and the only heading worth taking is shut ahead.
     kind, sc = campaign_field(0, 479)
@@ -42,6 +50,7 @@ def test_a_boat_wedged_in_a_gap_backs_out_and_gets_through(monkeypatch: pytest.M
     assert result["reached"] and result["collisions"] == 0
     assert "back-out" in run.modes
     # without backing out it stands there until the time runs out
-    monkeypatch.setattr(autopilot, "STUCK_S", float("inf"))
-    result, run, _ = run_navigation(sc, "ours", 479, None, 120.0)
+    params = load_params()
+    never = replace(params, autopilot=replace(params.autopilot, stuck_s=600.0))  # longer than the run
+    result, run, _ = run_navigation(sc, "ours", 479, never, 120.0)
     assert not result["reached"] and result["collisions"] == 0 and "back-out" not in run.modes

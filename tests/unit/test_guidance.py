@@ -2,6 +2,7 @@
 import math
 import pytest
 
+from companion.param_schema import ParamError
 from companion.planning.guidance import (
     GuidanceParams,
     Mission,
@@ -74,5 +75,5 @@ def test_bad_missions():
         Waypoint(0.0, 0.0, radius_m=0.0)
     with pytest.raises(MissionError, match="outside"):
         guidance_step(MissionProgress(index=5), Mission.from_points([(1.0, 1.0)]), 0.0, 0.0)
-    with pytest.raises(MissionError):
+    with pytest.raises(ParamError, match="arrival_radius_m"):
         GuidanceParams(arrival_radius_m=-1.0)

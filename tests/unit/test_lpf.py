@@ -4,6 +4,7 @@ import math
 import pytest
 
 from companion.estimation.lpf import FilterInputError, GpsFilterParams, LpfState, PositionLpf, lpf_step, speed_from_fixes
+from companion.param_schema import ParamError
 
 
 def test_first_fix_initialises_then_alpha_weights():
@@ -30,7 +31,7 @@ def test_alpha_zero_passes_fixes_through():
 def test_bad_alpha(alpha):
     with pytest.raises(FilterInputError, match="alpha"):
         PositionLpf(alpha)
-    with pytest.raises(FilterInputError):
+    with pytest.raises(ParamError, match="GpsFilterParams.alpha"):
         GpsFilterParams(alpha=alpha)
 
 

@@ -4,8 +4,10 @@ import json
 import pytest
 
 from companion.io.mission_io import MissionFileError, load_mission_file
-from companion.io.param_server import ENTRIES, apply_set, param_value, save_to_file
-from companion.io.params import ParamsError, load_params
+from companion.io.param_server import ENTRIES, apply_set
+from companion.io.params import load_params, save_to_file
+from companion.param_schema import ParamError
+from companion.params import param_value
 from params import DEFAULT_PARAMS_PATH
 
 WPL = """QGC WPL 110
@@ -62,18 +64,22 @@ def test_gcs_set_is_validated_like_the_file():
     new = apply_set(p, "HDG_KP", 0.6)
     assert new.heading_pid.kp_pct_per_deg == pytest.approx(0.6) and p.heading_pid.kp_pct_per_deg != 0.6
     assert apply_set(p, "OBS_SPLIT", 0.0).obstacles.split_spread_failures is False
-    with pytest.raises(ParamsError, match="outside"):
+    with pytest.raises(ParamError, match=r"^LPF_ALPHA: 1.5 is outside \[0.0, 0.999\]$") as info:
         apply_set(p, "LPF_ALPHA", 1.5)
-    with pytest.raises(ParamsError, match="exceeds"):
+    assert (info.value.name, info.value.file, info.value.line) == ("LPF_ALPHA", None, None)
+    with pytest.raises(ParamError, match="exceeds"):
         apply_set(p, "ZONE_DETECT_M", 50.0)  # beyond the LiDAR's 12 m
-    with pytest.raises(ParamsError, match="unknown"):
+    with pytest.raises(ParamError, match="unknown"):
         apply_set(p, "NOPE", 1.0)
-    with pytest.raises(ParamsError, match="integer"):
+    with pytest.raises(ParamError, match="integer"):
         apply_set(p, "OBS_FILL_GAP", 1.5)
+    with pytest.raises(ParamError, match=r"^AP_STUCK_S: 0.1 is outside \[0.5, 600.0\]$"):
+        apply_set(p, "AP_STUCK_S", 0.1)
+    assert apply_set(p, "AP_STUCK_S", 12.0).autopilot.stuck_s == 12.0
 
 
 def test_gcs_names_unique_and_short():
-    names = [e[0] for e in ENTRIES]
+    names = [e.gcs for e in ENTRIES]
     assert len(names) == len(set(names)) and all(len(n) <= 16 for n in names)
     p = load_params()
     assert param_value(p, "thrust", "turn_slowdown_deg") == p.thrust.turn_slowdown_deg

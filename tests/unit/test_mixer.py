@@ -13,6 +13,7 @@ from companion.control.mixer import (
     thrust_for_speed_pct,
 )
 from companion.control.pid import HeadingGains, PidState, heading_pid_step
+from companion.param_schema import ParamError
 
 
 def test_positive_error_turns_clockwise_port_up():
@@ -43,7 +44,7 @@ def test_turn_larger_than_range_is_limited():
 def test_custom_limits():
     cmd = mix_thrust(50.0, 10.0, ThrustLimits(min_pct=0.0, max_pct=55.0))
     assert (cmd.port_pct, cmd.stbd_pct) == (55.0, 35.0)
-    with pytest.raises(MixerInputError):
+    with pytest.raises(ParamError, match="max_pct: must exceed min_pct"):
         ThrustLimits(min_pct=10.0, max_pct=5.0)
     with pytest.raises(MixerInputError):
         mix_thrust(float("nan"), 0.0)
@@ -62,9 +63,9 @@ def test_n0_schedule_slows_near_obstacles_and_stops():
 
 
 def test_bad_schedules():
-    with pytest.raises(MixerInputError, match="ascending"):
+    with pytest.raises(ParamError, match="ascending"):
         BaseThrustSchedule(distances_m=(2.0, 1.0), n0_pct=(0.0, 10.0))
-    with pytest.raises(MixerInputError, match="equally long"):
+    with pytest.raises(ParamError, match="equally long"):
         BaseThrustSchedule(distances_m=(1.0, 2.0), n0_pct=(0.0,))
     with pytest.raises(MixerInputError):
         base_thrust_pct(-1.0)
@@ -75,7 +76,7 @@ def test_table5_interpolation():
     assert speed_for_thrust_m_s(50.0) == pytest.approx(1.35)
     assert thrust_for_speed_pct(1.5) == pytest.approx(60.0)
     assert thrust_for_speed_pct(1.65) == pytest.approx(70.0)
-    with pytest.raises(MixerInputError):
+    with pytest.raises(ParamError, match="thrust_pct: must be strictly ascending"):
         SpeedTable(thrust_pct=(30.0, 20.0), speed_m_s=(1.0, 1.2))
 
 

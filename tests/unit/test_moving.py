@@ -6,7 +6,8 @@ from dataclasses import replace
 
 import pytest
 
-from companion.io.params import ParamsError, load_params, params_from_mapping
+from companion.io.params import load_params, params_from_mapping
+from companion.param_schema import ParamError
 from experiments.harness import run_scenario, with_planner
 from experiments.moving import CONFIGS, config_params, encounter, moving_obstacles
 
@@ -87,8 +88,8 @@ def test_the_experiment_reports_each_config() -> None:
 
 def test_tracking_parameters_are_validated_with_the_file_line() -> None:
     text = "[tracking]\nenabled = true\nmin_speed_m_s = -1.0\n"
-    with pytest.raises(ParamsError) as err:
+    with pytest.raises(ParamError) as err:
         params_from_mapping({"tracking": {"enabled": True, "min_speed_m_s": -1.0}}, "boat.toml", text)
-    assert err.value.line == 3 and "min_speed_m_s" in err.value.reason
-    with pytest.raises(ParamsError, match="unknown key tracking.speed"):
+    assert err.value.line == 3 and err.value.name == "tracking.min_speed_m_s" and "outside" in err.value.reason
+    with pytest.raises(ParamError, match="unknown key tracking.speed"):
         params_from_mapping({"tracking": {"speed": 1.0}}, "boat.toml", "[tracking]\nspeed = 1.0\n")

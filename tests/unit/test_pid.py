@@ -2,6 +2,7 @@
 import pytest
 
 from companion.control.pid import HeadingGains, PidInputError, PidState, heading_pid_step
+from companion.param_schema import ParamError
 
 PAPER = HeadingGains()  # kp 0.45, ki 0.01, kd 0.2 (Table 2)
 PAPER_FORM = HeadingGains(derivative_on_measurement=False)
@@ -99,5 +100,5 @@ def test_bad_inputs():
         heading_pid_step(state, 10.0, 0.0, 0.5, PAPER)
     with pytest.raises(PidInputError, match="heading_deg"):
         heading_pid_step(PidState(), 10.0, float("nan"), 0.0, PAPER)
-    with pytest.raises(PidInputError, match="kp"):
+    with pytest.raises(ParamError, match="kp"):
         HeadingGains(kp_pct_per_deg=-1.0)

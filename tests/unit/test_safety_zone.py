@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from companion.param_schema import ParamError
 from companion.perception.obstacles import ObstacleParams, ScanError, recognise_obstacles, sort_beams
 from companion.planning.mode import select_heading
 from companion.planning.reference_loop import plan_scan_loop
 from companion.planning.hull_planner import free_headings, grid_levels
 from companion.planning.safety_zone import plan_scan
-from companion.planning.zones import SafetyZone, ZoneParams, ZoneParamsError, zone_heading_ccw_deg
+from companion.planning.zones import SafetyZone, ZoneParams, zone_heading_ccw_deg
 from tests.numpy_reference import rasterise_free, swept_hull_blocked_deg
 
 
@@ -147,11 +148,11 @@ def test_bad_scans_raise(angles, ranges, match):
 
 
 def test_bad_params_raise():
-    with pytest.raises(ScanError):
+    with pytest.raises(ParamError, match=r"ObstacleParams.eta2_m: 0.0 is outside \[0.001, 10.0\]"):
         ObstacleParams(eta2_m=0.0)
-    with pytest.raises(ScanError):
+    with pytest.raises(ParamError, match="range_max_m: must exceed range_min_m"):
         ObstacleParams(range_min_m=5.0, range_max_m=1.0)
-    with pytest.raises(ZoneParamsError):
+    with pytest.raises(ParamError, match="heading_weighting"):
         ZoneParams(heading_weighting="sideways")  # type: ignore[arg-type]
 
 
@@ -469,11 +470,11 @@ def test_ours_goes_straight_for_a_free_goal_and_slows_near_things():
 
 
 def test_ours_bad_params_raise():
-    with pytest.raises(ZoneParamsError, match="margin"):
+    with pytest.raises(ParamError, match="margin"):
         ZoneParams(margin_m=0.1, min_margin_m=0.2)
-    with pytest.raises(ZoneParamsError, match="heading_step_deg"):
+    with pytest.raises(ParamError, match="heading_step_deg: must divide 360"):
         ZoneParams(heading_step_deg=7.0)
-    with pytest.raises(ZoneParamsError, match="stop_clearance_m"):
+    with pytest.raises(ParamError, match="stop_clearance_m"):
         ZoneParams(stop_clearance_m=0.7)
     assert ZoneParams().levels[0] == (0.05, 1.0) and ZoneParams().levels[-1] == pytest.approx((0.40, 6.0))
 
@@ -533,7 +534,11 @@ def test_scan_geometry_is_cached_on_the_angles_values() -> None:
 
 @pytest.mark.parametrize("n", [360, 1440])
 def test_obstacle_beams_points_and_corridor_from_the_tables(n: int) -> None:
-    from companion.perception.obstacles import corridor_clearance_m, obstacle_beam_mask, obstacle_points
+    from companion.perception.obstacles import (
+        corridor_clearance_m,
+        obstacle_beam_mask,
+        obstacle_points,
+    )
 
     rng = np.random.default_rng(n)
     a = np.arange(n) * 360.0 / n

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.perception.tilt import TiltParams, TiltParamsError, beam_dip_sin, drop_water_returns
+from companion.param_schema import ParamError
+from companion.perception.tilt import TiltParams, beam_dip_sin, drop_water_returns
 from sitl.geometry import Circle, World
 from sitl.sensors import LidarParams, lidar_scan
 
@@ -62,11 +63,11 @@ def test_the_sitls_water_returns_are_all_found_and_a_buoy_is_kept() -> None:
 
 
 def test_bad_tilt_params_are_refused() -> None:
-    with pytest.raises(TiltParamsError, match="mount_height_m"):
+    with pytest.raises(ParamError, match="mount_height_m"):
         TiltParams(mount_height_m=0.0)
-    with pytest.raises(TiltParamsError, match="water_margin"):
+    with pytest.raises(ParamError, match="water_margin"):
         TiltParams(water_margin=1.0)
-    with pytest.raises(TiltParamsError, match="min_dip_deg"):
+    with pytest.raises(ParamError, match="min_dip_deg"):
         TiltParams(min_dip_deg=-1.0)
 
 
@@ -115,7 +116,7 @@ def test_the_attitude_of_a_scan_is_interpolated_at_its_instant() -> None:
     assert attitude_at(samples, 0.5) == (2.0, -4.0)  # before the first: the first
     assert attitude_at(samples, 9.0) == (5.0, -5.0)  # after the last: the last
     assert attitude_at([], 1.0) is None
-    with pytest.raises(TiltParamsError, match="scan_delay_s"):
+    with pytest.raises(ParamError, match="scan_delay_s"):
         TiltParams(scan_delay_s=2.0)
 
 

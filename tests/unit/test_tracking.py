@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from companion.frames import ned_to_scan, scan_to_ned
+from companion.param_schema import ParamError
 from companion.perception.tracking import (
     Clusters,
     Track,
     TrackingParams,
-    TrackingParamsError,
     TrackSet,
     inject_predicted,
     moving_tracks,
@@ -244,13 +244,13 @@ def test_the_path_is_swept_to_the_edge_of_range_and_stops_short_of_the_boat() ->
 
 
 def test_bad_tracking_params_are_refused() -> None:
-    with pytest.raises(TrackingParamsError, match="gate_m"):
+    with pytest.raises(ParamError, match="gate_m"):
         TrackingParams(gate_m=0.0)
-    with pytest.raises(TrackingParamsError, match="min_hits"):
+    with pytest.raises(ParamError, match="min_hits"):
         TrackingParams(min_hits=0)
-    with pytest.raises(TrackingParamsError, match="horizon_s"):
+    with pytest.raises(ParamError, match="horizon_s"):
         TrackingParams(horizon_s=-1.0)
-    with pytest.raises(TrackingParamsError, match="bridge_beams"):
+    with pytest.raises(ParamError, match="bridge_beams"):
         TrackingParams(bridge_beams=11)
 
 
