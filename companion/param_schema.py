@@ -94,6 +94,7 @@ class Param:
     choices: tuple[str, ...] = ()  # for "str"
     key: str | None = None  # the file's key, when it differs from the field name
     in_file: bool = True  # False: set by the program (a command-line option), not by the file
+    lo_open: bool = False  # True: the value must exceed ``lo`` (a noise level, a time constant)
 
     def describe_range(self) -> str:
         """The allowed values as people read them: ``0 .. 10``, ``'a', 'b'``, ``true/false``."""
@@ -104,7 +105,12 @@ class Param:
         if self.kind == "sectors":
             return "[[start_deg, end_deg], ...]"
         lo, hi = _number_text(self.lo, self.kind), _number_text(self.hi, self.kind)
-        text = f"{lo} .. {hi}" if self.lo is not None and self.hi is not None else (f">= {lo}" if self.lo is not None else f"<= {hi}")
+        if self.lo_open:
+            text = f"> {lo}" + (f", <= {hi}" if self.hi is not None else "")
+        elif self.lo is not None and self.hi is not None:
+            text = f"{lo} .. {hi}"
+        else:
+            text = f">= {lo}" if self.lo is not None else f"<= {hi}"
         return f"[{text}, ...]" if self.kind == "floats" else text
 
 
@@ -116,18 +122,21 @@ def _number_text(x: float | None, kind: str) -> str:
 
 def param(default: Any, *, lo: float | None = None, hi: float | None = None, unit: str = "", gcs: str | None = None,
           cite: str = "ours", doc: str = "", choices: tuple[str, ...] = (), kind: str | None = None,
-          key: str | None = None, in_file: bool = True) -> Any:
+          key: str | None = None, in_file: bool = True, lo_open: bool = False) -> Any:
     """A dataclass field declaring one parameter (see the module docstring).
 
     ``kind`` follows from the default (bool, int, float, str); give it for tuples
-    (``"floats"`` or ``"sectors"``).  Ranges are inclusive.  Declaration mistakes (a GCS
+    (``"floats"`` or ``"sectors"``).  Ranges are inclusive, but for ``lo_open``: the value
+    must then exceed ``lo``.  Declaration mistakes (a GCS
     name longer than 16 characters, a default outside its own range) raise TypeError at
     import.
     """
     if kind is None:
         kind = ("bool" if isinstance(default, bool) else "int" if isinstance(default, int)
                 else "float" if isinstance(default, float) else "str" if isinstance(default, str) else "")
-    spec = Param(kind, lo, hi, unit, gcs, cite, doc, tuple(choices), key, in_file)
+    spec = Param(kind, lo, hi, unit, gcs, cite, doc, tuple(choices), key, in_file, lo_open)
+    if lo_open and lo is None:
+        raise TypeError("lo_open needs lo")
     if kind not in KINDS:
         raise TypeError(f"param kind must be one of {KINDS}, got {kind!r} for default {default!r}")
     if gcs is not None and (len(gcs) > GCS_NAME_MAX or kind not in ("float", "int", "bool")):
@@ -166,8 +175,14 @@ def check_value(spec: Param, value: Any, name: str) -> Any:
     def in_range(x: float) -> float:
         if not math.isfinite(x):
             raise ParamError(f"must be finite, got {x}", name)
+        shown = int(x) if kind == "int" else x
+        if spec.lo_open and spec.lo is not None and not x > spec.lo:
+            raise ParamError(f"must be > {_number_text(spec.lo, kind)}, got {shown}", name)
         if (spec.lo is not None and x < spec.lo) or (spec.hi is not None and x > spec.hi):
-            shown = int(x) if kind == "int" else x
+            if spec.hi is None:
+                raise ParamError(f"must be >= {_number_text(spec.lo, kind)}, got {shown}", name)
+            if spec.lo is None:
+                raise ParamError(f"must be <= {_number_text(spec.hi, kind)}, got {shown}", name)
             raise ParamError(f"{shown} is outside [{_number_text(spec.lo, kind)}, {_number_text(spec.hi, kind)}]", name)
         return x
 

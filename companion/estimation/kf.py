@@ -67,11 +67,11 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from companion.estimation import _kernels
 from companion.frames import wrap_pi
+from companion.param_schema import ParamSet, param
 
 __all__ = [
     "KfInputError",
     "KfNotInitialisedError",
-    "KfParamError",
     "KfParams",
     "KfTimeError",
     "NavEstimate",
@@ -81,10 +81,6 @@ __all__ = [
 # Indices into the state vector.
 _N, _E, _VN, _VE, _PSI, _R, _BF, _BS = range(8)
 _DIM_X = 8
-
-
-class KfParamError(ValueError):
-    """A filter parameter out of range (the message names it and its value)."""
 
 
 class KfInputError(ValueError):
@@ -100,7 +96,7 @@ class KfNotInitialisedError(RuntimeError):
 
 
 @dataclass(frozen=True, slots=True)
-class KfParams:
+class KfParams(ParamSet):
     """Noise levels, gate and timing of the navigation filter.
 
     The defaults suit PASS Mk. I: GPS at 10 Hz with white noise of about 0.5-1 m plus a
@@ -155,42 +151,24 @@ class KfParams:
         heading/yaw-rate update, s (0: predict and update at every sample).
     """
 
-    gps_sigma_m: float = 1.0
-    heading_sigma_rad: float = math.radians(3.0)
-    yaw_rate_sigma_rad_s: float = math.radians(1.0)
-    accel_noise_m_s2: float = 0.3
-    yaw_accel_noise_rad_s2: float = 0.5
-    gate_chi2: float = 13.8
-    max_predict_dt_s: float = 1.0
-    stale_gps_s: float = 1.0
-    gps_reset_s: float = 5.0
-    init_vel_sigma_m_s: float = 1.0
-    init_yaw_rate_sigma_rad_s: float = 0.5
-    accel_bias_sigma_m_s2: float = 0.2
-    accel_bias_tau_s: float = 3600.0
-    imu_window_s: float = 0.25
-
-    def __post_init__(self) -> None:
-        for name in (
-            "gps_sigma_m",
-            "heading_sigma_rad",
-            "yaw_rate_sigma_rad_s",
-            "gate_chi2",
-            "max_predict_dt_s",
-            "stale_gps_s",
-            "gps_reset_s",
-            "init_vel_sigma_m_s",
-            "init_yaw_rate_sigma_rad_s",
-            "accel_bias_sigma_m_s2",
-            "accel_bias_tau_s",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise KfParamError(f"{name} must be finite and > 0, got {value}")
-        for name in ("accel_noise_m_s2", "yaw_accel_noise_rad_s2", "imu_window_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise KfParamError(f"{name} must be finite and >= 0, got {value}")
+    gps_sigma_m: float = param(1.0, lo=0.0, lo_open=True, unit="m", doc="standard deviation of a GPS fix, per axis")
+    heading_sigma_rad: float = param(math.radians(3.0), lo=0.0, lo_open=True, unit="rad",
+                                     doc="standard deviation of the compass/AHRS heading")
+    yaw_rate_sigma_rad_s: float = param(math.radians(1.0), lo=0.0, lo_open=True, unit="rad/s",
+                                        doc="standard deviation of the gyro yaw rate")
+    accel_noise_m_s2: float = param(0.3, lo=0.0, unit="m/s^2", doc="unmodelled horizontal acceleration (white noise)")
+    yaw_accel_noise_rad_s2: float = param(0.5, lo=0.0, unit="rad/s^2", doc="unmodelled yaw acceleration (white noise)")
+    gate_chi2: float = param(13.8, lo=0.0, lo_open=True, doc="innovation gate (chi-square, 2 dof at 99.9 %)")
+    max_predict_dt_s: float = param(1.0, lo=0.0, lo_open=True, unit="s", doc="longest single prediction step")
+    stale_gps_s: float = param(1.0, lo=0.0, lo_open=True, unit="s", doc="a GPS fix older than this is stale")
+    gps_reset_s: float = param(5.0, lo=0.0, lo_open=True, unit="s", doc="every fix rejected this long: reset to the next")
+    init_vel_sigma_m_s: float = param(1.0, lo=0.0, lo_open=True, unit="m/s", doc="standard deviation of the initial velocity")
+    init_yaw_rate_sigma_rad_s: float = param(0.5, lo=0.0, lo_open=True, unit="rad/s",
+                                             doc="standard deviation of the initial yaw rate without a gyro reading")
+    accel_bias_sigma_m_s2: float = param(0.2, lo=0.0, lo_open=True, unit="m/s^2",
+                                         doc="standard deviation of the accelerometer's horizontal bias")
+    accel_bias_tau_s: float = param(3600.0, lo=0.0, lo_open=True, unit="s", doc="correlation time of that bias")
+    imu_window_s: float = param(0.25, lo=0.0, unit="s", doc="longest interval of IMU samples pre-integrated into one prediction")
 
 
 @dataclass(frozen=True, slots=True)

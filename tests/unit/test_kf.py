@@ -26,7 +26,6 @@ from companion.estimation import _kernels as _kf_kernels
 from companion.estimation.kf import (
     KfInputError,
     KfNotInitialisedError,
-    KfParamError,
     KfParams,
     KfTimeError,
     NavEstimate,
@@ -34,6 +33,7 @@ from companion.estimation.kf import (
 )
 from companion.estimation.lpf import PositionLpf
 from companion.frames import wrap_pi
+from companion.param_schema import ParamError
 
 
 
@@ -545,7 +545,7 @@ def test_transition_rotates_body_acceleration_into_ned() -> None:
     [("gps_sigma_m", 0.0), ("heading_sigma_rad", -1.0), ("accel_noise_m_s2", float("nan")), ("gate_chi2", 0.0), ("max_predict_dt_s", float("inf"))],
 )
 def test_bad_params_raise(field_name: str, value: float) -> None:
-    with pytest.raises(KfParamError, match=field_name):
+    with pytest.raises(ParamError, match=f"KfParams.{field_name}: "):
         KfParams(**{field_name: value})
 
 
@@ -694,5 +694,5 @@ def test_samples_are_held_until_the_output_is_used() -> None:
 
 
 def test_imu_window_must_not_be_negative() -> None:
-    with pytest.raises(KfParamError, match="imu_window_s"):
+    with pytest.raises(ParamError, match=r"^KfParams.imu_window_s: must be >= 0.0, got -0.1$"):
         KfParams(imu_window_s=-0.1)

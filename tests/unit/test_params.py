@@ -11,7 +11,7 @@ import pytest
 from companion.cli import main as companion_main
 from companion.control.pid import HeadingGains
 from companion.io.params import dump_params, load_params, params_from_mapping
-from companion.param_schema import ParamError, ParamSet, declared_fields
+from companion.param_schema import ParamError, ParamSet
 from companion.params import GCS_ENTRIES, SCHEMA, AutopilotParams, CompanionParams, gcs_parameters
 from companion.planning.zones import ZoneParams
 from params import DEFAULT_PARAMS_PATH
