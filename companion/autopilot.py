@@ -50,7 +50,7 @@ from companion.planning.guidance import Mission, MissionProgress, fence_points_c
 from companion.planning.mission_run import MissionValues, mission_values
 from companion.planning.mode import heading_choice
 from companion.planning.safety_zone import plan_scan
-from companion.planning.zones import CRUISE_SPEED_M_S, ScanPlan
+from companion.planning.zones import ScanPlan
 from companion.frames import wrap_180_deg
 from companion.params import AutopilotParams, CompanionParams
 from companion.types import FailsafeParams, frozen_constructor
@@ -260,7 +260,7 @@ def autopilot_step(
             if brake is not None and mode == "waypoint":
                 n0 = brake
         if plan is not None and plan.level is not None:  # planner "ours": speed limit, turn first
-            limit = CRUISE_SPEED_M_S * turn_fraction
+            limit = zp.cruise_speed_m_s * turn_fraction
             if plan.speed_limit_m_s is not None and plan.speed_limit_m_s < limit:  # min(limit, ...)
                 limit = plan.speed_limit_m_s
             n0_limit = thrust_for_speed_from_rest_pct(limit, params.speed_table)

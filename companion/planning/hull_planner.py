@@ -29,7 +29,7 @@ import numpy as np
 from companion.frames import ccw_from_bow_to_cw_bearing_deg
 from companion.perception.obstacles import Recognition, obstacle_points_with_trig
 from companion.planning import _kernels
-from companion.planning.zones import (CRUISE_SPEED_M_S, SafetyZone, ScanPlan, ZoneParams, signed_bearing_ccw,
+from companion.planning.zones import (SafetyZone, ScanPlan, ZoneParams, signed_bearing_ccw,
                                       zone_heading_ccw_deg)
 from companion.types import frozen_constructor
 
@@ -158,7 +158,7 @@ def _ours_tables(zp: ZoneParams, half_l: float, half_w: float) -> _OursTables:
         a.setflags(write=False)
     tables = _OursTables(margins, looks, pad, widths, fronts, back, float((back * back + widths * widths).max()), m,
                          grid, turn_cost,
-                         max(zp.slow_clearance_m + half_l + half_w, half_l + zp.stop_gap_m + zp.ttc_s * CRUISE_SPEED_M_S),
+                         max(zp.slow_clearance_m + half_l + half_w, half_l + zp.stop_gap_m + zp.ttc_s * zp.cruise_speed_m_s),
                          np.append(zp.level_penalty_deg * np.arange(zp.margin_levels - 1, -1, -1), np.inf))
     if len(_OURS_CACHE) >= 16:
         _OURS_CACHE.pop(next(iter(_OURS_CACHE)))
@@ -284,5 +284,5 @@ def _speed_limit_m_s(ahead_m: float | None, clear_now_m: float | None, zp: ZoneP
         limit = max(0.0, ahead_m - zp.stop_gap_m) / zp.ttc_s
     if clear_now_m is not None and clear_now_m < zp.slow_clearance_m:
         frac = (clear_now_m - zp.stop_clearance_m) / (zp.slow_clearance_m - zp.stop_clearance_m)
-        limit = min(limit, zp.min_speed_m_s + max(0.0, frac) * (CRUISE_SPEED_M_S - zp.min_speed_m_s))
+        limit = min(limit, zp.min_speed_m_s + max(0.0, frac) * (zp.cruise_speed_m_s - zp.min_speed_m_s))
     return None if math.isinf(limit) else limit

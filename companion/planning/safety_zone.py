@@ -13,9 +13,9 @@ import numpy as np
 from companion.perception.obstacles import ObstacleParams, recognise_obstacles
 from companion.planning.hull_planner import plan_swept_hull
 from companion.planning.paper_planner import plan_widest_zone
-from companion.planning.zones import CRUISE_SPEED_M_S, ScanPlan, ZoneParams, zones_and_nearest
+from companion.planning.zones import ScanPlan, ZoneParams, zones_and_nearest
 
-__all__ = ["CRUISE_SPEED_M_S", "ScanPlan", "ZoneParams", "plan_scan"]
+__all__ = ["ScanPlan", "ZoneParams", "plan_scan"]
 
 
 def plan_scan(

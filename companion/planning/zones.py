@@ -43,7 +43,6 @@ from companion.perception.obstacles import Obstacle, Recognition
 from companion.planning import _kernels
 
 HeadingWeighting = Literal["text", "printed"]
-CRUISE_SPEED_M_S = 1.5  # Table 5: 60 % thrust; the proximity limit rises to this at slow_clearance_m
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +106,9 @@ class ZoneParams(ParamSet):
                                     doc="below this clearance in any direction the speed limit falls ...")
     stop_clearance_m: float = param(0.15, lo=0.0, hi=10.0, unit="m", gcs="ZONE_STOP_CLR_M", doc="... to min_speed_m_s at this clearance")
     min_speed_m_s: float = param(0.3, lo=0.0, hi=5.0, unit="m/s", doc="the slowest the speed limit goes while the path is clear")
+    cruise_speed_m_s: float = param(1.5, lo=0.1, hi=5.0, unit="m/s", gcs="ZONE_CRUISE_SPD",
+                                    cite="paper: Table 5 (60 % thrust, the n0 schedule's cruise)",
+                                    doc="the speed limit rises to this at slow_clearance_m, and the heading error scales it down")
 
     def _check(self) -> None:
         if self.min_margin_m > self.margin_m:
@@ -118,6 +120,8 @@ class ZoneParams(ParamSet):
             self._refuse("heading_step_deg", f"must divide 360, got {self.heading_step_deg}")
         if self.stop_clearance_m >= self.slow_clearance_m:
             self._refuse("stop_clearance_m", f"must be below slow_clearance_m, got {self.stop_clearance_m} >= {self.slow_clearance_m}")
+        if self.min_speed_m_s > self.cruise_speed_m_s:
+            self._refuse("min_speed_m_s", f"must not exceed cruise_speed_m_s, got {self.min_speed_m_s} > {self.cruise_speed_m_s}")
 
     @property
     def levels(self) -> tuple[tuple[float, float], ...]:

@@ -140,8 +140,8 @@ def test_gcs_names_fit_mavlink():
 
 # --- the one schema: declared on the dataclasses, derived everywhere ----------------------
 
-#: The ground-station names before the [autopilot] section came, in their index order:
-#: ground stations and saved parameter lists keep working.
+#: The ground-station names before the cruise speed and the [autopilot] section became
+#: parameters, in their order: ground stations and saved parameter lists keep working.
 GCS_NAMES_KEPT = [
     "HDG_KP", "HDG_KI", "HDG_KD", "HDG_OUT_MAX", "HDG_I_MAX", "HDG_D_ON_MEAS", "LPF_ALPHA", "WP_ARRIVE_M",
     "OBS_ETA1_DEG", "OBS_ETA2_M", "OBS_RMIN_M", "OBS_RMAX_M", "OBS_SPLIT", "OBS_FILL_GAP", "ZONE_DETECT_M",
@@ -171,7 +171,7 @@ def test_the_schema_covers_every_field_of_every_section():
     in_file = {path for path, spec in leaves if spec.in_file}
     derived = {(e.section,) + e.path for keys in SCHEMA.values() for e in keys.values()}
     assert derived == in_file
-    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 112
+    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 113
     assert [path for path, spec in leaves if not spec.in_file] == [("failsafe", "use_lidar")]  # set by --lidar
     for keys in SCHEMA.values():
         for e in keys.values():
@@ -185,8 +185,9 @@ def test_the_schema_covers_every_field_of_every_section():
 
 def test_the_ground_station_table_is_derived_and_keeps_its_names():
     names = [e.gcs for e in GCS_ENTRIES]
-    assert names[: len(GCS_NAMES_KEPT)] == GCS_NAMES_KEPT
-    assert all(n.startswith("AP_") for n in names[len(GCS_NAMES_KEPT):]) and len(names) == 73
+    assert [n for n in names if n in GCS_NAMES_KEPT] == GCS_NAMES_KEPT  # all kept, in their order
+    added = [n for n in names if n not in GCS_NAMES_KEPT]
+    assert added[0] == "ZONE_CRUISE_SPD" and all(n.startswith("AP_") for n in added[1:]) and len(names) == 74
     assert len(set(names)) == len(names) and max(map(len, names)) <= 16
     scalar = {e.gcs for keys in SCHEMA.values() for e in keys.values() if e.gcs}
     assert scalar == set(names)
@@ -265,7 +266,7 @@ def test_check_params_cli_exits_2_with_one_line(tmp_path, capsys):
     assert err == f"companion params: error: {bad}:4: safety_zone.margin_levels: 20 is outside [1, 16]\n"
     assert companion_main(["params"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[-1].startswith("112 parameters, 73 settable from a ground station")
+    assert out[-1].startswith("113 parameters, 74 settable from a ground station")
     assert any(line.startswith("autopilot.stuck_s") and "[AP_STUCK_S]" in line and "8.0 s" in line for line in out)
 
 
@@ -285,4 +286,4 @@ def test_docs_list_every_parameter_as_the_command_prints_them(capsys):
     table = capsys.readouterr().out.strip()
     doc = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
     assert table in doc, "docs/parameters.md is stale: paste `companion params --markdown`"
-    assert table.count("\n") == 2 + 112 - 1
+    assert table.count("\n") == 2 + 113 - 1
