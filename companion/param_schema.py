@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 #: The longest parameter name MAVLink's PARAM_VALUE/PARAM_SET carry (``param_id``, char[16]).
@@ -159,7 +159,7 @@ def section(default: Any) -> Any:
     return field(default=default, metadata={"section": type(default)})
 
 
-def subsections(default: Any) -> Any:
+def subsection(default: Any) -> Any:
     """A field holding a nested :class:`ParamSet` that is a section of its own (``[boat]``, ...)."""
     return field(default=default, metadata={"subsection": type(default)})
 
@@ -253,7 +253,7 @@ class ParamSet:
 
     def __post_init__(self) -> None:
         cls = type(self)
-        for attr, spec, nested in declared_fields(cls):
+        for attr, spec, nested in declared_fields(cls):  # type: ignore[arg-type]
             value = getattr(self, attr)
             if spec is not None:
                 try:
@@ -276,9 +276,5 @@ class ParamSet:
         raise ParamError(reason, f"{cls.__name__}.{attr}", owner=cls, attr=attr)
 
 
-def is_param_set(obj: Any) -> bool:
-    return is_dataclass(obj) and isinstance(obj, type) and issubclass(obj, ParamSet)
-
-
 __all__ = ["GCS_NAME_MAX", "KINDS", "Param", "ParamError", "ParamSet", "check_value", "declared_fields",
-           "is_param_set", "param", "section", "subsections"]
+           "param", "section", "subsection"]

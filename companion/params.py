@@ -32,7 +32,7 @@ from companion.param_schema import (
     declared_fields,
     param,
     section,
-    subsections,
+    subsection,
 )
 from companion.perception.obstacles import ObstacleParams
 from companion.perception.tilt import TiltParams
@@ -112,21 +112,21 @@ class AutopilotParams(ParamSet):
 class CompanionParams(ParamSet):
     """All the companion's parameters, one frozen dataclass per section of ``params/boat.toml``."""
 
-    boat: BoatDims = subsections(BoatDims())
-    heading_pid: HeadingGains = subsections(HeadingGains())
-    gps_filter: GpsFilterParams = subsections(GpsFilterParams())
-    guidance: GuidanceParams = subsections(GuidanceParams())
-    obstacles: ObstacleParams = subsections(ObstacleParams())
-    safety_zone: ZoneParams = subsections(ZoneParams())
-    lidar_tilt: TiltParams = subsections(TiltParams())
-    tracking: TrackingParams = subsections(TrackingParams())
-    thrust: ThrustParams = subsections(ThrustParams())
-    speed_table: SpeedTable = subsections(SpeedTable())
-    estimation: EstimationParams = subsections(EstimationParams())
-    actuation: ActuationSettings = subsections(ActuationSettings())
-    engage: EngageParams = subsections(EngageParams())
-    failsafe: FailsafeParams = subsections(FailsafeParams())
-    autopilot: AutopilotParams = subsections(AutopilotParams())
+    boat: BoatDims = subsection(BoatDims())
+    heading_pid: HeadingGains = subsection(HeadingGains())
+    gps_filter: GpsFilterParams = subsection(GpsFilterParams())
+    guidance: GuidanceParams = subsection(GuidanceParams())
+    obstacles: ObstacleParams = subsection(ObstacleParams())
+    safety_zone: ZoneParams = subsection(ZoneParams())
+    lidar_tilt: TiltParams = subsection(TiltParams())
+    tracking: TrackingParams = subsection(TrackingParams())
+    thrust: ThrustParams = subsection(ThrustParams())
+    speed_table: SpeedTable = subsection(SpeedTable())
+    estimation: EstimationParams = subsection(EstimationParams())
+    actuation: ActuationSettings = subsection(ActuationSettings())
+    engage: EngageParams = subsection(EngageParams())
+    failsafe: FailsafeParams = subsection(FailsafeParams())
+    autopilot: AutopilotParams = subsection(AutopilotParams())
 
     def _check(self) -> None:
         detect, reach = self.safety_zone.detection_range_m, self.obstacles.range_max_m
