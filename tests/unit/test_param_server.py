@@ -90,7 +90,7 @@ def test_an_out_of_range_set_is_refused_and_a_good_one_applied_and_saved(rig: Ri
     assert not [m for m in replies if m.get_type() == "STATUSTEXT"]
     assert rig.params.autopilot.stuck_s == 12.5
     saved = (tmp_path / "boat.toml").read_text(encoding="utf-8")
-    line = next(l for l in saved.splitlines() if l.startswith("stuck_s ="))
+    line = next(row for row in saved.splitlines() if row.startswith("stuck_s ="))
     assert line.startswith("stuck_s = 12.5 ") and "# standing still" in line
     assert load_params(tmp_path / "boat.toml").autopilot.stuck_s == 12.5
 
