@@ -211,6 +211,7 @@ def autopilot_step(
         zone_bearing, nearest = plan.desired_bearing_deg, plan.nearest_obstacle_m
     else:
         zone_bearing = nearest = None
+    mode: str  # the planner's, then the step's own (lidar-stale, back-out, ...)
     mode, desired_deg, _ = heading_choice(plan, heading_deg, goal_heading)  # the third is ``nearest``
     thrust_params, ap = params.thrust, params.autopilot
     if mv.holding and mode == "waypoint":
@@ -281,15 +282,16 @@ def autopilot_step(
     # A dead end: the chosen heading's way is shut (the speed limit holds the boat at rest),
     # the boat is aligned with it and has not moved for stuck_s.  Waiting will not open it:
     # back out astern for back_out_s, heading held, if the way astern is free; then plan again.
-    stuck_since, backing_until = state.stuck_since_s, state.backing_until_s
+    stuck_since: float | None = state.stuck_since_s
+    backing_until: float | None = state.backing_until_s
     range_min_m = params.obstacles.range_min_m
     if backing_until is not None and t_s < backing_until and _astern_free(inputs, range_min_m, ap):
         mode, n0 = "back-out", ap.back_out_pct
         stuck_since = None
     else:
         backing_until = None
-        speed = inputs.speed_m_s
-        if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed is not None and speed < ap.stuck_speed_m_s
+        speed_now = inputs.speed_m_s
+        if (mode in ("avoid", "blocked") and n0 <= 0.0 and speed_now is not None and speed_now < ap.stuck_speed_m_s
                 and abs(error_deg) < ap.stuck_error_deg):
             stuck_since = t_s if stuck_since is None else stuck_since
             if t_s - stuck_since >= ap.stuck_s and _astern_free(inputs, range_min_m, ap):

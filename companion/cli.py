@@ -349,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-runtime", type=float, metavar="S", help="stop after S wall seconds")
     run.add_argument("--connect-timeout", type=float, default=30.0, metavar="S", help="wait this long for the flight controller")
     run.add_argument("--view", metavar="HOST:PORT", help="serve a live view of what the boat sees and decides (loopback unless --view-token)")
-    run.add_argument("--view-token", metavar="FILE", help="token (first line of FILE) every view request must carry; needed for a non-loopback --view")
+    run.add_argument("--view-token", metavar="FILE",
+                     help="token (first line of FILE) every view request must carry; needed for a non-loopback --view")
     run.set_defaults(func=_cmd_run)
 
     mission = sub.add_parser("mission", help="print the plan a mission file makes the boat run (legs, speeds, holds)")

@@ -245,16 +245,16 @@ def _safety_zones(rec: Recognition, detection_range_m: float) -> tuple[tuple[Saf
         return (SafetyZone(float(ang[0]), float(ang[-1]), None, None),), in_range
     dist = dist_a.tolist()
     zones: list[SafetyZone] = []
-    f, l = first.tolist(), last.tolist()
+    f, lst = first.tolist(), last.tolist()
     rr = rec.ranges_m
     if f[0] > 0:
         zones.append(SafetyZone(float(ang[0]), float(ang[f[0]]), None, dist[0], None, float(rr[f[0]])))
     for j in range(m - 1):
-        if f[j + 1] - l[j] > 1:
-            zones.append(SafetyZone(float(ang[l[j]]), float(ang[f[j + 1]]), dist[j], dist[j + 1],
-                                    float(rr[l[j]]), float(rr[f[j + 1]])))
-    if l[-1] < n - 1:
-        zones.append(SafetyZone(float(ang[l[-1]]), float(ang[-1]), dist[-1], None, float(rr[l[-1]]), None))
+        if f[j + 1] - lst[j] > 1:
+            zones.append(SafetyZone(float(ang[lst[j]]), float(ang[f[j + 1]]), dist[j], dist[j + 1],
+                                    float(rr[lst[j]]), float(rr[f[j + 1]])))
+    if lst[-1] < n - 1:
+        zones.append(SafetyZone(float(ang[lst[-1]]), float(ang[-1]), dist[-1], None, float(rr[lst[-1]]), None))
     return tuple(zones), in_range
 
 

@@ -44,7 +44,7 @@ def test_default_gains_are_ours_and_cite_table2():
     assert p.heading_pid.derivative_on_measurement is True
     assert p.heading_pid.kp_pct_per_deg > 0.45  # tuned (docs/experiments.md)
     text = DEFAULT_PARAMS_PATH.read_text(encoding="utf-8")
-    kp_line = next(l for l in text.splitlines() if l.startswith("kp_pct_per_deg ="))
+    kp_line = next(line for line in text.splitlines() if line.startswith("kp_pct_per_deg ="))
     assert "Table 2" in kp_line and "0.45" in kp_line
 
 
@@ -65,7 +65,7 @@ def test_shipped_file_sets_every_key_and_cites_it():
     for section, keys in SCHEMA.items():
         assert f"[{section}]" in text
         for key in keys:
-            line = next(l for l in text.splitlines() if l.strip().startswith(f"{key} ="))
+            line = next(ln for ln in text.splitlines() if ln.strip().startswith(f"{key} ="))
             assert "#" in line or key in ("n0_distances_m", "n0_pct", "thrust_pct", "speed_m_s", "length_m", "width_m", "height_m", "draft_m"), key
 
 
