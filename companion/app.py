@@ -39,7 +39,6 @@ import math
 import threading
 import time
 from array import array
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -50,7 +49,6 @@ from pymavlink import mavutil
 from companion.autopilot import AutopilotOutput, AutopilotState, autopilot_step
 from companion.control.actuation import ActuationCommand, ActuationParams, actuation_command, neutral_command
 from companion.control.engagement import EngageInputs, Engagement, engagement_event, evaluate_engagement, mode_name
-from companion.estimation.lpf import PositionLpf
 from companion.frames import LocalNedFrame
 from companion.io.actuator import Actuator
 from companion.io.clocks import DualClockTimer, FcClock
@@ -67,19 +65,16 @@ from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.io.telemetry import Telemetry
-from companion.perception.tilt import attitude_at
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan
+from companion.sensor_intake import SensorIntake
 from companion.sensor_state import SensorState, autopilot_inputs, position_ned_m
 from companion.types import FailsafeParams
 
 mavlink = mavutil.mavlink
 logger = logging.getLogger(__name__)
 
-ATTITUDE_HISTORY = 100  # attitude samples kept (2 s at 50 Hz): a scan's own attitude is looked up in them
 MAX_MESSAGES_PER_PASS = 200  # then the loop looks at its sensors and the clock again
-KF_MAX_GAP_S = 5.0  # a longer silence (a lost link) restarts the filter instead of predicting across it
-MAX_FIX_FROM_HOME_M = 50_000.0  # a GPS fix farther than this from home is not this boat's
 ENGAGE_PERIOD_S = 0.02  # engagement is evaluated at most this often (and on every autopilot heartbeat that changes it)
 STOPPED_M_S = 0.2  # --exit-when-done: the boat counts as stopped below this speed
 BRAKE_TIMEOUT_S = 10.0  # ... or this long after the mission completed
@@ -130,13 +125,15 @@ class Companion:
         self.fc = FcSession(self._say, self._on_message)
         self.rc_channels: list[int] = []
         self.ap_state = AutopilotState()
-        self._reset_estimates()
+        # the newest samples and the estimators, fed by the handlers below; each sample also
+        # goes to the replay log (companion.io.replay_log) once the logs are open
+        self.intake = SensorIntake(self.params.gps_filter.alpha, self.telemetry.log_input)
+        self._reset_estimates(first=True)
         self.threads: list[Any] = []
         self.wake = Waker()
         self.lidar_thread: LidarThread | None = None
         self.gps_thread: NmeaGpsThread | None = None
         self.imu_thread: WitImuThread | None = None
-        self.frame: LocalNedFrame | None = None
         self.geo_mission: GeoMission | None = options.mission
         self.mission: Mission | None = None
         self.param_server: ParamServer | None = None
@@ -187,7 +184,7 @@ class Companion:
         return self.telemetry.csv_path
 
     # -- state -----------------------------------------------------------------------
-    def _reset_estimates(self) -> None:
+    def _reset_estimates(self, first: bool = False) -> None:
         """Forget everything estimated from the flight controller's data.
 
         At start and when the flight controller restarts (its clock went back): the
@@ -195,20 +192,37 @@ class Companion:
         (they are on the old clock).  The progress through the mission is kept.
         """
         # The newest samples, from which each step's inputs are built (companion.sensor_state).
-        # The speed is taken as 0 until the GPS reports one.
-        self.sensors = SensorState(gps_speed_m_s=0.0)
-        self.attitudes: deque[tuple[float, float, float]] = deque(maxlen=ATTITUDE_HISTORY)  # (t_s, roll, pitch) deg
+        if not first:
+            self.intake.reset(self.params.gps_filter.alpha)
         self.att_new = False
         self.att_arrival = 0.0  # host monotonic time of the newest attitude (latency without a LiDAR)
-        self.fix_lat_lon_deg: tuple[float, float] | None = None  # the newest fix, for the log
-        self.lpf = PositionLpf(self.params.gps_filter.alpha)
-        self.kf = self._make_kf()
-        self.accel_frd: tuple[float, float] | None = None
         self.plan: ScanPlan | None = None
         self.scan_arrival: float | None = None
         self.scan_host_s: float | None = None  # host clock when the newest scan was taken, until it is logged
         self.ap_state = AutopilotState(progress=self.ap_state.progress)
         self.last_out: AutopilotOutput | None = None
+
+    @property
+    def sensors(self) -> SensorState:
+        """The newest samples (companion.sensor_intake)."""
+        return self.intake.sensors
+
+    @property
+    def frame(self) -> LocalNedFrame | None:
+        return self.intake.frame
+
+    @property
+    def fix_lat_lon_deg(self) -> tuple[float, float] | None:
+        return self.intake.fix_lat_lon_deg
+
+    @property
+    def accel_frd(self) -> tuple[float, float] | None:
+        return self.intake.accel_frd
+
+    @property
+    def kf(self) -> Any:
+        """The navigation filter (companion.estimation.kf.NavFilter)."""
+        return self.intake.kf
 
     @property
     def heading_deg(self) -> float | None:
@@ -232,13 +246,6 @@ class Companion:
     @property
     def pos_lpf(self) -> tuple[float, float] | None:
         return self.sensors.pos_lpf_ned_m
-
-    def _make_kf(self) -> Any:
-        try:
-            from companion.estimation.kf import NavFilter
-        except ImportError:  # pragma: no cover - the filter ships with the package
-            return None
-        return NavFilter()
 
     @property
     def actuation(self) -> ActuationParams:
@@ -272,8 +279,9 @@ class Companion:
         old = self.params
         self.params = new
         self._actuation = self._failsafe = None
+        self.telemetry.log_params(new)
         if new.gps_filter.alpha != old.gps_filter.alpha:
-            self.lpf.alpha = new.gps_filter.alpha
+            self.intake.set_alpha(new.gps_filter.alpha)
 
     def _warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
@@ -289,7 +297,7 @@ class Companion:
         if self.opt.log_dir is None:
             return
         try:
-            self.telemetry.open_logs(self.opt.log_dir, scans=self.opt.lidar is not None)
+            self.telemetry.open_logs(self.opt.log_dir, scans=self.opt.lidar is not None, params=self.params)
         except OSError as exc:
             raise StartupError(f"cannot write logs to {self.opt.log_dir}: {exc.strerror or exc}") from None
 
@@ -387,12 +395,12 @@ class Companion:
         """Take a mission; True when it is the one already followed (its progress is kept)."""
         self.geo_mission = geo
         home = geo.home if geo.home is not None else geo.waypoints[0]
-        if self.frame is None or (geo.home is not None and (self.frame.origin_lat_deg, self.frame.origin_lon_deg) != (home.lat_deg, home.lon_deg)):
-            self.frame = LocalNedFrame(home.lat_deg, home.lon_deg, self.params.guidance.projection)  # type: ignore[arg-type]
-            self.lpf.reset()
-            self.kf = self._make_kf()
-            self.sensors = replace(self.sensors, pos_raw_ned_m=None, pos_lpf_ned_m=None)
-        mission = mission_in_frame(geo, self.frame.to_ned)
+        self.telemetry.log_mission(geo)
+        frame = self.frame
+        if frame is None or (geo.home is not None and (frame.origin_lat_deg, frame.origin_lon_deg) != (home.lat_deg, home.lon_deg)):
+            frame = LocalNedFrame(home.lat_deg, home.lon_deg, self.params.guidance.projection)  # type: ignore[arg-type]
+            self.intake.set_frame(frame)
+        mission = mission_in_frame(geo, frame.to_ned)
         # MISSION_CURRENT of this plan will carry (its id, items after home): the reference
         # for noticing the next upload (None: take the next MISSION_CURRENT as it).
         self.mission_signature = (geo.mission_id, max(geo.item_count - 1, 0)) if geo.mission_id else None
@@ -501,31 +509,20 @@ class Companion:
             att = decode_attitude(msg)
             if att is None:
                 return
-            roll_deg, pitch_deg = math.degrees(att.roll_rad), math.degrees(att.pitch_rad)
-            self.sensors = replace(self.sensors, heading_rad=att.heading_rad, yaw_rate_rad_s=att.yaw_rate_rad_s,
-                                   attitude_deg=(roll_deg, pitch_deg))
-            if not self.attitudes or att.t_s > self.attitudes[-1][0]:
-                self.attitudes.append((att.t_s, roll_deg, pitch_deg))
+            self.intake.on_attitude(att.t_s, att.heading_rad, att.yaw_rate_rad_s, att.roll_rad, att.pitch_rad)
             self.att_new = True
             self.att_arrival = time.monotonic()
-            kf = self._kf_at(att.t_s)
-            if kf is not None and kf.initialised:
-                kf.update_heading(att.t_s, att.heading_rad)
-                kf.update_yaw_rate(att.t_s, att.yaw_rate_rad_s)
         elif kind == "SCALED_IMU" and self.opt.imu is None:
             imu = decode_scaled_imu(msg)
             if imu is None:
                 return
-            self.accel_frd = imu.accel_frd_m_s2[:2]
-            kf = self._kf_at(imu.t_s)
-            if kf is not None and kf.initialised:
-                kf.predict_to(max(imu.t_s, self.kf_time()), self.accel_frd)
+            self.intake.on_accel(imu.t_s, imu.accel_frd_m_s2[0], imu.accel_frd_m_s2[1])
         elif kind == "GPS_RAW_INT" and self.opt.gps is None:
             t = self.clock.t_s
             if t is not None:
                 fix = decode_gps_raw_int(msg, t)
                 if fix is not None and fix.has_fix:
-                    self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
+                    self.intake.on_fix(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s)
         elif kind == "RC_CHANNELS":
             self.rc_channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
         elif kind == "MISSION_CURRENT":
@@ -534,40 +531,6 @@ class Companion:
             logger.info("flight controller: %s", msg.text)
         elif kind == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_DO_SET_SERVO and msg.result != mavlink.MAV_RESULT_ACCEPTED:
             self._warn_once("servo-refused", f"DO_SET_SERVO refused by the flight controller (result {msg.result})")
-
-    def _kf_at(self, t_s: float) -> Any:
-        """The filter, ready for a measurement at ``t_s``: restarted after a long silence.
-
-        Predicting across minutes without data would take as many steps and mean
-        nothing; the filter starts again from the next fix and heading instead.
-        """
-        kf = self.kf
-        if kf is not None and kf.initialised and kf.t_s is not None and t_s - kf.t_s > KF_MAX_GAP_S:
-            logger.warning("estimator restarted: no data for %.1f s", t_s - kf.t_s)
-            self.kf = kf = self._make_kf()
-        return kf
-
-    def kf_time(self) -> float:
-        t = self.kf.t_s if self.kf is not None else None
-        return t if t is not None else -math.inf
-
-    def _on_gps(self, t_s: float, lat: float, lon: float, speed: float | None, course: float | None) -> None:
-        if self.frame is None:
-            return
-        n, e = self.frame.to_ned(lat, lon)
-        n, e = float(n), float(e)
-        if not (math.isfinite(n) and math.isfinite(e)) or math.hypot(n, e) > MAX_FIX_FROM_HOME_M:
-            self._warn_once("far-fix", f"ignored a GPS fix {math.hypot(n, e) / 1000.0:.0f} km from home")
-            return
-        self.fix_lat_lon_deg = (lat, lon)
-        sensors = self.sensors
-        self.sensors = sensors = replace(sensors, pos_raw_ned_m=(n, e), pos_lpf_ned_m=self.lpf.update(n, e), gps_t_s=t_s,
-                                         gps_speed_m_s=speed if speed is not None else sensors.gps_speed_m_s)
-        kf = self._kf_at(t_s)
-        if kf is not None:
-            kf.update_gps(t_s, n, e)
-            if sensors.heading_rad is not None and not kf.initialised:
-                kf.update_heading(t_s, sensors.heading_rad)
 
     def _check_mission_change(self, msg: Any) -> None:
         """A new upload shows in MISSION_CURRENT: its ``mission_id`` (MAVLink 2 extension) or its ``total``.
@@ -600,20 +563,14 @@ class Companion:
         if self.gps_thread is not None and t is not None:
             for _, fix in self.gps_thread.drain():
                 if fix.fix_valid and fix.lat_deg is not None and fix.lon_deg is not None:
-                    self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
+                    self.intake.on_fix(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s)
         if self.imu_thread is not None and t is not None:
             for arrival, sample in self.imu_thread.drain():
                 if not math.isfinite(sample.heading_rad):
                     continue
-                sensors = replace(self.sensors, heading_rad=sample.heading_rad)
-                if math.isfinite(sample.roll_rad) and math.isfinite(sample.pitch_rad):
-                    attitude = (math.degrees(sample.roll_rad), math.degrees(sample.pitch_rad))
-                    sensors = replace(sensors, attitude_deg=attitude)
-                    if not self.attitudes or t > self.attitudes[-1][0]:
-                        self.attitudes.append((t, *attitude))
-                if sample.gyro_frd_rad_s is not None:
-                    sensors = replace(sensors, yaw_rate_rad_s=sample.gyro_frd_rad_s[2])
-                self.sensors = sensors
+                gyro = sample.gyro_frd_rad_s
+                self.intake.on_ahrs(t, sample.heading_rad, sample.roll_rad, sample.pitch_rad,
+                                    None if gyro is None else gyro[2])
                 self.att_new = True
                 self.att_arrival = arrival
         return new_scan
@@ -621,13 +578,12 @@ class Companion:
     def take_scan(self, t_s: float, angles_ccw_deg: Any, ranges_m: Any) -> None:
         """A new LiDAR scan, taken at flight-controller time ``t_s``."""
         # the attitude when its beams were measured, not when it was read (tilt.py)
-        self.sensors = replace(self.sensors, scan=(angles_ccw_deg, ranges_m), scan_t_s=t_s,
-                               scan_attitude_deg=attitude_at(self.attitudes, t_s - self.params.lidar_tilt.scan_delay_s))
+        self.intake.take_scan(t_s, angles_ccw_deg, ranges_m, self.params.lidar_tilt.scan_delay_s)
 
     # -- the loop ------------------------------------------------------------------------------------
     def estimate(self) -> Any:
         """The navigation filter's estimate now (None while it has none)."""
-        return self.kf.estimate() if self.kf is not None and self.kf.initialised else None
+        return self.intake.estimate()
 
     def position(self) -> tuple[float, float] | None:
         """The position the autopilot steers by (companion.sensor_state.position_ned_m)."""
@@ -651,8 +607,11 @@ class Companion:
         self.ap_state, out = autopilot_step(self.ap_state, inputs, self.mission, self.params, self.failsafe)
         engaged = self.engagement is not None and self.engagement.engaged
         latency = None
+        pwm = None
         if engaged:
-            self._send_command(actuation_command(out.thrust, self.actuation))
+            cmd = actuation_command(out.thrust, self.actuation)
+            self._send_command(cmd)
+            pwm = cmd.pwm_us
             latency = (time.monotonic() - arrival_s) * 1000.0
             self.stats.latencies_ms.append(latency)
             self.actuator.step_made(t, time.monotonic())
@@ -671,7 +630,7 @@ class Companion:
             self.stats.mission_complete = True
             self.done_speed_m_s = inputs.speed_m_s
         self.telemetry.log_step(inputs, out, engaged, latency, kf, host_s, self.plan, self.fix_lat_lon_deg,
-                                self.pos_raw, self.pos_lpf)
+                                self.pos_raw, self.pos_lpf, pwm)
         if self.view is not None:  # the newest values into the view's slot; it builds and sends them
             boat = self.params.boat
             self.view.publish(t_s=t, out=out, north_m=inputs.north_m, east_m=inputs.east_m,

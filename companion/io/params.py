@@ -363,6 +363,31 @@ def load_params(path: str | Path | None = None) -> CompanionParams:
     return params_from_mapping(data, str(p), text)
 
 
+def params_to_mapping(params: CompanionParams) -> dict[str, dict[str, Any]]:
+    """Every declared key of ``params`` as a mapping of sections, as a params file holds it.
+
+    The inverse of :func:`params_from_mapping` (tuples become lists): the replay log keeps
+    the parameters a run used this way, and ``params_from_mapping`` rebuilds them.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for section, keys in SCHEMA.items():
+        stage = getattr(params, section)
+        entries: dict[str, Any] = {}
+        for key, spec in keys.items():
+            if section == "thrust":
+                part, attr = THRUST_KEYS[key]
+                value = getattr(getattr(stage, part) if part else stage, attr)
+            else:
+                value = getattr(stage, spec.attr or key)
+            if spec.kind == "floats":
+                value = [float(v) for v in value]
+            elif spec.kind == "sectors":
+                value = [[float(a), float(b)] for a, b in value]
+            entries[key] = value
+        out[section] = entries
+    return out
+
+
 def gcs_parameters(params: CompanionParams) -> dict[str, float]:
     """The scalar parameters as a ground station sees them: {GCS name: value}."""
     out: dict[str, float] = {}
@@ -382,5 +407,5 @@ def gcs_parameters(params: CompanionParams) -> dict[str, float]:
 
 __all__ = [
     "CompanionParams", "ParamsError", "SCHEMA", "Spec", "ThrustParams",
-    "gcs_parameters", "load_params", "params_from_mapping",
+    "gcs_parameters", "load_params", "params_from_mapping", "params_to_mapping",
 ]

@@ -5,8 +5,10 @@
   ``ZONE_BRG``, ``MOVING``, ``WATER``;
 - OBSTACLE_DISTANCE at 10 Hz of the host clock: the newest scan in 72 sectors;
 - with ``--log DIR``: the loop CSV (one row per step), the obstacles seen
-  (``.obstacles.csv``) and the scans taken (``.scans.csv.gz``,
-  :mod:`companion.io.scan_log`); the ``.tlog`` is written by the link itself.
+  (``.obstacles.csv``), the scans taken (``.scans.csv.gz``, :mod:`companion.io.scan_log`)
+  and every sample and decision of the loop (``.replay.jsonl.gz``,
+  :mod:`companion.io.replay_log`) for ``companion replay``; the ``.tlog`` is written by
+  the link itself.
 
 The telemetry rates are the host's: they are for people, and a ``--speedup`` SITL
 should not flood the ground station.
@@ -26,6 +28,9 @@ from companion.autopilot import AutopilotInputs, AutopilotOutput
 from companion.io.clocks import DualClockTimer
 from companion.io.mavlink_codec import obstacle_distance_sectors
 from companion.io.mavlink_link import FcLink
+from companion.io.params import CompanionParams, params_to_mapping
+from companion.io.replay_log import SUFFIX as REPLAY_SUFFIX
+from companion.io.replay_log import ReplayLogWriter, mission_to_dict
 from companion.io.scan_log import ScanLogWriter
 
 mavlink = mavutil.mavlink
@@ -69,6 +74,7 @@ class Telemetry:
         self._obstacle_file: Any = None
         self._obstacle_csv: Any = None
         self.scan_log: ScanLogWriter | None = None
+        self.replay_log: ReplayLogWriter | None = None
 
     # -- words -----------------------------------------------------------------------
     def say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
@@ -102,8 +108,8 @@ class Telemetry:
                 od.min_distance_cm, od.max_distance_cm, od.increment_deg, od.angle_offset_deg, mavlink.MAV_FRAME_BODY_FRD))
 
     # -- logs ------------------------------------------------------------------------
-    def open_logs(self, log_dir: Path, scans: bool) -> None:
-        """Open this run's logs in ``log_dir`` (``scans``: with the scan log).
+    def open_logs(self, log_dir: Path, scans: bool, params: CompanionParams | None = None) -> None:
+        """Open this run's logs in ``log_dir`` (``scans``: with the scan log; ``params``: the run's).
 
         Raises
         ------
@@ -118,22 +124,57 @@ class Telemetry:
         self._obstacle_file = open(csv_path.with_suffix(".obstacles.csv"), "w", newline="", encoding="utf-8")  # noqa: SIM115
         if scans:
             self.scan_log = ScanLogWriter(csv_path.with_suffix(".scans.csv.gz"))
+        self.replay_log = ReplayLogWriter(csv_path.with_suffix(REPLAY_SUFFIX))
+        self.replay_log.write("start", {"use_lidar": scans})
+        if params is not None:
+            self.log_params(params)
         self._csv = csv.writer(self._csv_file)
         self._csv.writerow(LOG_COLUMNS)
         self._obstacle_csv = csv.writer(self._obstacle_file)
         self._obstacle_csv.writerow(("t_s", "north_m", "east_m", "range_m"))
 
+    # -- the replay log (companion.io.replay_log) ---------------------------------------
+    def _replay_write(self, kind: str, *values: Any) -> None:
+        if self.replay_log is None:
+            return
+        try:
+            self.replay_log.write(kind, *values)
+        except OSError as exc:
+            logger.warning("cannot write the replay log: %s", exc)
+            self.replay_log = None
+
+    def log_input(self, kind: str, values: tuple[Any, ...]) -> None:
+        """A sample the loop took (:class:`companion.sensor_intake.SensorIntake`'s recorder)."""
+        if self.replay_log is not None:
+            self._replay_write(kind, *values)
+
+    def log_params(self, params: CompanionParams) -> None:
+        """The parameters from now on."""
+        if self.replay_log is not None:
+            self._replay_write("params", params_to_mapping(params))
+
+    def log_mission(self, geo: Any) -> None:
+        """A mission taken (a :class:`companion.io.mission_io.GeoMission`)."""
+        if self.replay_log is not None:
+            self._replay_write("mission", mission_to_dict(geo))
+
     def log_step(self, inputs: AutopilotInputs, out: AutopilotOutput, engaged: bool, latency_ms: float | None,
                  estimate: Any, host_s: float, plan: Any, fix_lat_lon_deg: tuple[float, float] | None,
-                 raw: tuple[float, float] | None, lpf: tuple[float, float] | None) -> None:
-        """One row of the loop CSV, and the obstacles in range to their CSV.
+                 raw: tuple[float, float] | None, lpf: tuple[float, float] | None,
+                 pwm_us: dict[int, int] | None = None) -> None:
+        """One row of the loop CSV and of the replay log, and the obstacles in range to their CSV.
 
         ``estimate`` is the filter's (None: none), ``plan`` the newest scan's plan (its
-        counts), ``host_s`` the host's clock (Unix s) when the step ran.
+        counts), ``host_s`` the host's clock (Unix s) when the step ran, ``pwm_us`` the
+        command sent ({channel: µs}; None: not driving).
         """
+        t = inputs.t_s
+        if self.replay_log is not None:
+            self._replay_write("step", t, int(engaged), out.mode, out.thrust.port_pct, out.thrust.stbd_pct,
+                               out.desired_heading_deg, out.n0_pct, out.waypoint_index, out.arrived_at,
+                               None if pwm_us is None else {str(k): int(v) for k, v in pwm_us.items()})
         if self._csv is None:
             return
-        t = inputs.t_s
         pos = None if inputs.north_m is None or inputs.east_m is None else (inputs.north_m, inputs.east_m)
         heading_deg = inputs.heading_deg
         gps, kf = fix_lat_lon_deg, estimate
@@ -169,8 +210,8 @@ class Telemetry:
             self.scan_log = None
 
     def close(self) -> None:
-        for fh in (self._csv_file, self._obstacle_file, self.scan_log):
+        for fh in (self._csv_file, self._obstacle_file, self.scan_log, self.replay_log):
             if fh is not None:
                 fh.close()
-        self._csv_file = self._obstacle_file = self.scan_log = None
+        self._csv_file = self._obstacle_file = self.scan_log = self.replay_log = None
         self._csv = self._obstacle_csv = None
