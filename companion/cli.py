@@ -4,7 +4,8 @@
 runs the planner on one recorded scan: which obstacles it recognised, which safety zones it found, which
 it chose and the heading it would steer — for a user asking "why did the boat turn
 there?".  ``companion mission FILE [--json]`` prints the legs, speeds, holds and length a
-mission file makes the boat run.  Bad arguments and files give one line on stderr and
+mission file makes the boat run.  ``companion replay LOG`` plays a recorded run or a ROS
+bag back through the estimation, planner and control (:mod:`companion.replay`).  Bad arguments and files give one line on stderr and
 exit status 2.
 """
 from __future__ import annotations
@@ -355,11 +356,213 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument("--json", action="store_true", help="print one JSON object")
     mission.set_defaults(func=_cmd_mission)
 
+    rp = sub.add_parser("replay", help="play a recorded run or a ROS bag through the estimation, planner and control")
+    rp.add_argument("log", help="a run's companion-*.csv (or its .replay.jsonl.gz), or a ROS 1 .bag / ROS 2 bag (directory, .db3, .mcap)")
+    rp.add_argument("--params", help="parameter file to replay with (default: the run's own; for a bag, the shipped params/boat.toml)")
+    rp.add_argument("--mission", help="for a bag: the mission (default: one waypoint 1000 m ahead of the start)")
+    rp.add_argument("--json", action="store_true", help="print one JSON object")
+    rp.add_argument("--plot", metavar="OUT.png", help="draw one step: the scan with its safety zones beside the trajectory")
+    rp.add_argument("--at", type=_finite, metavar="T", help="the step nearest T s drawn by --plot (default: the closest obstacle)")
+    rp.add_argument("--decisions", metavar="OUT.csv", help="write every replayed step's decision")
+    rp.add_argument("--view", metavar="HOST:PORT", help="serve the live view from the replay (loopback)")
+    rp.add_argument("--speed", type=_positive, metavar="X", help="pace the replay X times real time (default: as fast as it goes)")
+    for role, kind in (("scan", "sensor_msgs/LaserScan"), ("fix", "sensor_msgs/NavSatFix"), ("imu", "sensor_msgs/Imu"),
+                       ("odom", "nav_msgs/Odometry")):
+        rp.add_argument(f"--topic-{role}", metavar="T", help=f"the bag's {kind} topic (default: found by type)")
+    rp.set_defaults(func=_cmd_replay)
+
     plot = sub.add_parser("plot", help="draw Fig. 12/13-style panels from a companion loop log (CSV)")
     plot.add_argument("log", help="the companion-*.csv written by `companion run --log DIR`")
     plot.add_argument("-o", "--out", help="PNG to write (default: next to the log)")
     plot.set_defaults(func=_cmd_plot)
     return parser
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def _finite(text: str) -> float:
+    """An argparse type: a finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+BAG_GOAL_AHEAD_M = 1000.0  # a bag without --mission: one waypoint this far ahead of the start
+
+
+def _bag_plan(rec: Any, geo: Any, params: CompanionParams) -> tuple[Any, Any]:
+    """The (mission in the local frame, frame) a bag is replayed with.
+
+    With ``--mission``, its home is the frame's origin (an odometry position is taken as
+    already about it).  Without, the frame's origin is the first fix and the mission one
+    waypoint BAG_GOAL_AHEAD_M along the first heading from the start: the planner then
+    shows what it makes of the obstacles on the way the boat was going.
+    """
+    from companion.frames import LocalNedFrame
+    from companion.io.mission_io import mission_in_frame
+    from companion.planning.guidance import Mission, Waypoint
+
+    projection = params.guidance.projection
+    if geo is not None:
+        home = geo.home if geo.home is not None else geo.waypoints[0]
+        frame = LocalNedFrame(home.lat_deg, home.lon_deg, projection)
+        return mission_in_frame(geo, frame.to_ned), frame
+    frame = None
+    start = rec.first_position_ned_m
+    if rec.first_fix_deg is not None:
+        frame = LocalNedFrame(rec.first_fix_deg[0], rec.first_fix_deg[1], projection)
+        start = (0.0, 0.0)
+    if start is None or rec.first_heading_rad is None:
+        raise ValueError("the bag has no position or no heading to start from")
+    h = rec.first_heading_rad
+    goal = Waypoint(start[0] + BAG_GOAL_AHEAD_M * math.cos(h), start[1] + BAG_GOAL_AHEAD_M * math.sin(h))
+    return Mission((goal,)), frame
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from companion.autopilot import AutopilotInputError
+    from companion.io.mission_io import MissionFileError, load_mission_file
+    from companion.io.replay_log import ReplayLogError, load_run
+    from companion.io.ros_bag import BagError, is_bag, read_bag, topic_summary
+    from companion.perception.obstacles import ScanError
+    from companion.replay import ReplayError, replay_records, result_dict, result_text
+
+    def fail(text: str) -> int:
+        print(f"companion replay: error: {text}", file=sys.stderr)
+        return EXIT_USAGE
+
+    topics = {"scan": args.topic_scan, "fix": args.topic_fix, "imu": args.topic_imu, "odom": args.topic_odom}
+    path = Path(args.log)
+    if not path.exists():
+        return fail(f"{path}: no such file")
+    bag = is_bag(path)
+    if not bag and any(topics.values()):
+        return fail(f"{path}: --topic-* name the topics of a ROS bag; this is a companion log")
+    if not bag and args.mission:
+        return fail(f"{path}: --mission is for a ROS bag; a companion log holds its missions")
+    if args.at is not None and not args.plot:
+        return fail("--at T picks the moment drawn by --plot OUT.png")
+    view = None
+    try:
+        params = load_params(args.params) if args.params else None
+        if args.view:
+            from companion.view.server import ViewServer, parse_view_address
+
+            host, port = parse_view_address(args.view)
+            view = ViewServer(host, port)
+        if bag:
+            rec = read_bag(path, topics["scan"], topics["fix"], topics["imu"], topics["odom"])
+            params = params if params is not None else load_params(None)
+            geo = load_mission_file(args.mission) if args.mission else None
+            mission, frame = _bag_plan(rec, geo, params)
+            records, truncated, source = rec.records, False, "bag"
+            logging.getLogger(__name__).info("read %s", topic_summary(rec))
+        else:
+            records, truncated = load_run(path)
+            mission = frame = None
+            source = "log"
+    except (ParamsError, MissionFileError, ReplayLogError, BagError, ValueError) as exc:
+        return fail(str(exc))
+
+    started = [0.0, 0.0]  # wall clock and recording time of the first step (pacing)
+
+    def on_step(step: Any, replayer: Any) -> None:
+        t = step.inputs.t_s
+        if args.speed is not None:
+            now = time.monotonic()
+            if step.index == 0:
+                started[0], started[1] = now, t
+            wait = started[0] + (t - started[1]) / args.speed - now
+            if wait > 0.0:
+                time.sleep(wait)
+        if view is not None:
+            p = replayer.params
+            view.publish(t_s=t, out=step.out, north_m=step.inputs.north_m, east_m=step.inputs.east_m,
+                         heading_deg=step.inputs.heading_deg, scan=step.inputs.scan, mission=replayer.mission,
+                         tracks=replayer.state.tracks, tracking=p.tracking, engagement=None, latency_ms=None,
+                         speed_m_s=step.inputs.speed_m_s, detection_range_m=p.safety_zone.detection_range_m,
+                         boat_length_m=p.boat.length_m, boat_width_m=p.boat.width_m)
+
+    wall = time.perf_counter()
+    try:
+        if view is not None:
+            view.start()
+            print(f"live view: {view.url}", file=sys.stderr, flush=True)
+        result = replay_records(records, params, mission, frame, True, args.at, on_step)
+    except (ReplayError, ScanError, AutopilotInputError, ParamsError, MissionFileError) as exc:
+        return fail(f"{path}: {exc}")
+    except ValueError as exc:  # a view that cannot bind
+        return fail(str(exc))
+    finally:
+        if view is not None:
+            view.stop()
+    wall = time.perf_counter() - wall
+    result.truncated = truncated
+    d = result_dict(result, source)
+    d["file"] = str(path)
+    d["replay_steps_per_s"] = round(result.steps / wall, 1) if wall > 0 else None
+    if result.steps == 0:
+        return fail(f"{path}: no step to replay (no heading, no mission or no scan in the recording)")
+    if args.decisions:
+        try:
+            _write_decisions(args.decisions, result.decisions)
+        except OSError as exc:
+            return fail(f"cannot write {args.decisions}: {exc.strerror or exc}")
+        d["decisions"] = args.decisions
+    if args.plot:
+        kept = result.kept
+        if kept is None:
+            return fail(f"{path}: no step with a scan to draw")
+        from companion.viz import plot_replay_step
+
+        out, inputs = kept.out, kept.inputs
+        assert out.plan is not None and inputs.scan is not None and result.params is not None
+        trail = [(n, e) for t, n, e in result.trail if t <= inputs.t_s]
+        waypoints = [(w.north_m, w.east_m) for w in result.mission.waypoints] if result.mission else []
+        try:
+            plot_replay_step(out.plan, inputs.scan[0], inputs.scan[1], inputs.t_s, inputs.north_m or 0.0,
+                             inputs.east_m or 0.0, inputs.heading_deg, out.desired_heading_deg, trail, waypoints,
+                             args.plot, f"{path.name}: replayed step at t = {inputs.t_s:.1f} s",
+                             result.params.safety_zone.detection_range_m, out.mode)
+        except OSError as exc:
+            return fail(f"cannot write the plot {args.plot}: {exc.strerror or exc}")
+        d["plot"] = {"file": args.plot, "t_s": round(inputs.t_s, 3),
+                     "nearest_obstacle_m": None if out.nearest_obstacle_m is None else round(out.nearest_obstacle_m, 3)}
+    if args.json:
+        print(json.dumps(d))
+    else:
+        print(result_text(d, path.name))
+        print(f"replay speed: {d['replay_steps_per_s']} steps/s")
+        if args.plot:
+            print(f"plot: {args.plot} (t = {d['plot']['t_s']:.1f} s)")
+    return 0
+
+
+def _write_decisions(path: str, rows: list[tuple[Any, ...]]) -> None:
+    import csv
+
+    from companion.replay import DECISION_COLUMNS
+
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(DECISION_COLUMNS)
+        w.writerows(rows)
 
 
 def _cmd_mission(args: argparse.Namespace) -> int:

@@ -105,6 +105,53 @@ def ned_to_scan(north_m: np.ndarray, east_m: np.ndarray, boat_north_m: float, bo
     return (heading_deg - bearing_deg) % 360.0, np.hypot(dn, de)
 
 
+# -- ROS (REP 103 / REP 105): body FLU (x forward, y left, z up), world ENU ----------------
+def ros_scan_angles_ccw_deg(angle_min_rad: float, angle_increment_rad: float, n_beams: int) -> np.ndarray:
+    """The beam angles of a ROS ``sensor_msgs/LaserScan`` in the paper's LiDAR convention.
+
+    REP 103 measures a scan's angles counter-clockwise from the scanner's +x (forward)
+    seen from above, in radians: the paper's convention (counter-clockwise from the bow)
+    in other units.  Beam ``i`` is at ``angle_min + i * angle_increment``; returned in
+    degrees, unwrapped (ascending when the increment is positive).
+    """
+    return np.degrees(angle_min_rad + angle_increment_rad * np.arange(n_beams, dtype=float))
+
+
+def enu_quaternion_to_ned_attitude_rad(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
+    """(roll, pitch, heading) of a ROS orientation, as MAVLink's ATTITUDE gives them, rad.
+
+    The quaternion turns the body frame FLU into the world frame ENU (REP 103/105).  Its
+    ZYX Euler angles are yaw ψ_ENU (counter-clockwise from east), pitch θ_ENU (about the
+    left axis: positive is bow *down*) and roll φ (about the bow: positive is starboard
+    down).  In NED/FRD the same attitude is heading = π/2 − ψ_ENU (clockwise from north),
+    pitch = −θ_ENU (bow up positive) and the same roll.  The heading is in [-π, π).
+
+    Raises
+    ------
+    ValueError
+        A quaternion that is not finite or has no length.
+    """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(norm) and norm > 1e-9):
+        raise ValueError(f"orientation quaternion must be finite and non-zero, got ({x}, {y}, {z}, {w})")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    yaw_enu = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    sin_pitch = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    pitch_enu = math.asin(sin_pitch)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    return roll, -pitch_enu, float(wrap_pi(0.5 * math.pi - yaw_enu))
+
+
+def flu_to_frd(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """A body vector (acceleration, angular rate) from ROS's FLU to MAVLink's FRD."""
+    return x, -y, -z
+
+
+def enu_to_ned(east: float, north: float, up: float = 0.0) -> tuple[float, float, float]:
+    """A world vector from ENU (ROS's x east, y north) to NED."""
+    return north, east, -up
+
+
 class GeodesyError(ValueError):
     """A position outside the domain of the chosen projection, or a bad coordinate."""
 

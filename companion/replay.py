@@ -35,6 +35,9 @@ from companion.sensor_intake import SensorIntake
 THRUST_TOLERANCE_PCT = 0.01  # per side, percentage points
 HEADING_TOLERANCE_DEG = 0.01
 FIRST_DIFFERENCES = 5  # differing steps kept for the report
+DECISION_COLUMNS = ("t_s", "mode", "north_m", "east_m", "heading_deg", "desired_heading_deg", "zone_bearing_deg",
+                    "n_zones", "nearest_obstacle_m", "waypoint", "port_pct", "stbd_pct", "recorded_mode",
+                    "recorded_port_pct", "recorded_stbd_pct", "same_command")
 
 
 class ReplayError(ValueError):
@@ -88,6 +91,7 @@ class ReplayResult:
     differing: int = 0
     kept: ReplayStep | None = None
     trail: list[tuple[float, float, float]] = field(default_factory=list)  # (t_s, north_m, east_m)
+    decisions: list[tuple[Any, ...]] = field(default_factory=list)  # one row of DECISION_COLUMNS a step
     mission: Mission | None = None
     params: CompanionParams | None = None
     truncated: bool = False
@@ -104,6 +108,10 @@ class ReplayResult:
 
 def _float(value: Any) -> float | None:
     return None if value is None else float(value)
+
+
+def _r(value: float | None, nd: int = 3) -> float | str:
+    return "" if value is None else round(value, nd)
 
 
 def _decision(out: AutopilotOutput | RecordedStep) -> dict[str, Any]:
@@ -273,6 +281,13 @@ class _Replayer:
             r.arrivals.append({"t_s": round(t, 3), "waypoint": self._seq(out.arrived_at)})
         if inputs.north_m is not None and inputs.east_m is not None:
             r.trail.append((t, inputs.north_m, inputs.east_m))
+        plan = out.plan
+        r.decisions.append((
+            round(t, 3), out.mode, _r(inputs.north_m), _r(inputs.east_m), _r(inputs.heading_deg, 2),
+            _r(out.desired_heading_deg, 2), _r(out.zone_bearing_deg, 2), "" if plan is None else len(plan.zones),
+            _r(out.nearest_obstacle_m), out.waypoint_index, _r(out.thrust.port_pct, 2), _r(out.thrust.stbd_pct, 2),
+            "" if rec is None else rec.mode, "" if rec is None else _r(rec.port_pct, 2),
+            "" if rec is None else _r(rec.stbd_pct, 2), "" if matches is None else int(matches)))
         step = ReplayStep(r.steps, inputs, out, rec, matches, diff)
         r.steps += 1
         if self._keep(step):
@@ -359,6 +374,45 @@ def result_dict(result: ReplayResult, source: str) -> dict[str, Any]:
     }
 
 
-__all__ = ["HEADING_TOLERANCE_DEG", "THRUST_TOLERANCE_PCT", "RecordedStep", "ReplayError", "ReplayResult",
-           "ReplayStep", "compare_step", "replay_records", "result_dict"]
+__all__ = ["DECISION_COLUMNS", "HEADING_TOLERANCE_DEG", "THRUST_TOLERANCE_PCT", "RecordedStep", "ReplayError", "ReplayResult",
+           "ReplayStep", "compare_step", "replay_records", "result_dict", "result_text"]
 
+
+
+def result_text(d: dict[str, Any], name: str) -> str:
+    """The human summary of ``companion replay``: a few lines and the first differing steps."""
+    out = [f"replay of {name} ({d['source']}): {d['steps']} steps over {d['duration_s']:.1f} s of recording"]
+    rate = d["same_command_rate"]
+    if rate is None:
+        out.append("open loop: a bag holds no commands; the decisions below are computed on its sensor stream")
+    else:
+        tol = d["tolerance"]
+        same = d["steps"] - (d["differing_steps"] or 0)
+        heading = d["max_heading_diff_deg"]
+        out.append(f"same command as recorded: {same} of {d['steps']} steps ({100.0 * rate:.1f} %; mode equal, "
+                   f"thrust within {tol['thrust_pct']:g} % per side, desired heading within {tol['heading_deg']:g} deg)")
+        out.append("largest desired-heading difference: " + ("none compared" if heading is None else f"{heading:.3f} deg"))
+    changes = d["mode_changes"]
+    shown = " -> ".join(f"{c['mode']} {c['t_s']:.1f} s" for c in changes[:12])
+    out.append(f"modes ({len(changes)} changes): {shown}" + (" ..." if len(changes) > 12 else ""))
+
+    def arrivals(items: list[dict[str, Any]]) -> str:
+        return ", ".join(f"{a['waypoint']} at {a['t_s']:.1f} s" for a in items) or "none"
+
+    line = f"waypoints reached: {arrivals(d['arrivals'])}"
+    if d.get("recorded_arrivals") is not None:
+        line += f" (recorded: {arrivals(d['recorded_arrivals'])})"
+    out.append(line)
+    if d["first_differences"]:
+        out.append("first differing steps (recorded -> replayed):")
+        for diff in d["first_differences"]:
+            a, b = diff["recorded"], diff["replayed"]
+
+            def fmt(x: dict[str, Any]) -> str:
+                hdg = "-" if x["desired_heading_deg"] is None else f"{x['desired_heading_deg']:.1f}"
+                return f"{x['mode']} {x['port_pct']:+.1f}/{x['stbd_pct']:+.1f} % hdg {hdg}"
+
+            out.append(f"  t = {diff['t_s']:8.2f} s  {fmt(a)}  ->  {fmt(b)}")
+    if d.get("truncated"):
+        out.append("warning: the recording ends early (the run was stopped abruptly): replayed up to there")
+    return "\n".join(out)

@@ -28,6 +28,26 @@ def plot_scan(plan: ScanPlan, angles_ccw_deg, ranges_m, out_path: str | Path, ti
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 7.5))
+    draw_scan(ax, plan, angles_ccw_deg, ranges_m, title, detection_range_m)
+    return _save(fig, out_path)
+
+
+def _save(fig, out_path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def draw_scan(ax, plan: ScanPlan, angles_ccw_deg, ranges_m, title: str = "", detection_range_m: float = 5.0) -> None:
+    """The picture of Fig. 9 on the axes ``ax``: the boat at the centre, its bow up."""
+    import matplotlib.pyplot as plt
     from matplotlib.patches import Wedge
 
     angles = np.asarray(angles_ccw_deg, dtype=float)
@@ -36,7 +56,6 @@ def plot_scan(plan: ScanPlan, angles_ccw_deg, ranges_m, out_path: str | Path, ti
     r_show = float(np.nanmax(ranges[finite])) if finite.any() else detection_range_m
     extent = max(detection_range_m, min(r_show, 3.0 * detection_range_m)) * 1.08
 
-    fig, ax = plt.subplots(figsize=(7.5, 7.5))
     rec = plan.recognition
     if not rec.full_circle:
         a_first, a_last = float(angles[0]), float(angles[-1])
@@ -74,12 +93,57 @@ def plot_scan(plan: ScanPlan, angles_ccw_deg, ranges_m, out_path: str | Path, ti
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower left", fontsize=8, framealpha=0.85)
     ax.set_title(title or "Safety-zone planner")
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+
+
+def plot_replay_step(plan: ScanPlan, angles_ccw_deg, ranges_m, t_s: float, north_m: float, east_m: float,
+                     heading_deg: float, desired_heading_deg: float | None, trail_ned_m, waypoints_ned_m,
+                     out_path: str | Path, title: str = "", detection_range_m: float = 5.0, mode: str = "") -> Path:
+    """One replayed step: the scan with its safety zones (Fig. 9) beside the trajectory up to it.
+
+    ``trail_ned_m`` is the boat's (north, east) positions up to ``t_s``, ``waypoints_ned_m``
+    the mission's; the right panel has north up and east to the right, the scan's returns
+    put in the world (:func:`companion.frames.scan_to_ned`), the heading (green) and the
+    desired heading (red) drawn from the boat.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from companion.frames import scan_to_ned
+
+    fig, (ax_scan, ax_map) = plt.subplots(1, 2, figsize=(14.5, 7.2))
+    draw_scan(ax_scan, plan, angles_ccw_deg, ranges_m, f"t = {t_s:.1f} s: scan, obstacles and safety zones"
+              + (f" ({mode})" if mode else ""), detection_range_m)
+    trail = np.asarray(trail_ned_m, dtype=float).reshape(-1, 2)
+    if trail.size:
+        ax_map.plot(trail[:, 1], trail[:, 0], color="tab:blue", linewidth=1.5, label="trajectory up to t")
+    wps = np.asarray(waypoints_ned_m, dtype=float).reshape(-1, 2)
+    if wps.size:
+        ax_map.plot(wps[:, 1], wps[:, 0], "o--", color="0.45", markersize=6, linewidth=0.8, label="mission")
+        for k, (n, e) in enumerate(wps, start=1):
+            ax_map.annotate(str(k), (e, n), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ranges = np.asarray(ranges_m, dtype=float)
+    finite = np.isfinite(ranges) & (ranges > 0)
+    pn, pe = scan_to_ned(np.asarray(angles_ccw_deg, dtype=float)[finite], ranges[finite], north_m, east_m, heading_deg)
+    ax_map.scatter(pe, pn, s=4, c="tab:red", label="LiDAR returns at t", zorder=3)
+    arrow = max(1.0, 0.4 * detection_range_m)
+    for hdg, colour, label in ((heading_deg, "tab:green", "heading"), (desired_heading_deg, "tab:red", "desired heading")):
+        if hdg is None:
+            continue
+        h = math.radians(hdg)
+        ax_map.plot([east_m, east_m + arrow * math.sin(h)], [north_m, north_m + arrow * math.cos(h)], color=colour,
+                    linewidth=2.2, label=label)
+    ax_map.plot([east_m], [north_m], "ks", markersize=5, label="boat at t")
+    ax_map.set_aspect("equal", adjustable="datalim")
+    ax_map.set_xlabel("east (m)")
+    ax_map.set_ylabel("north (m)")
+    ax_map.grid(True, alpha=0.3)
+    ax_map.legend(loc="best", fontsize=8, framealpha=0.85)
+    ax_map.set_title("trajectory (local NED about home)")
+    if title:
+        fig.suptitle(title)
+    return _save(fig, out_path)
 
 
 #: Columns of the companion's loop log (``companion.io.telemetry.LOG_COLUMNS``) that the panels of
