@@ -472,7 +472,6 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             geo = load_mission_file(args.mission) if args.mission else None
             mission, frame = _bag_plan(rec, geo, params)
             records, truncated, source = rec.records, False, "bag"
-            logging.getLogger(__name__).info("read %s", topic_summary(rec))
         else:
             records, truncated = load_run(path)
             mission = frame = None
@@ -516,6 +515,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     result.truncated = truncated
     d = result_dict(result, source)
     d["file"] = str(path)
+    if bag:
+        d["topics"] = rec.topics
     d["replay_steps_per_s"] = round(result.steps / wall, 1) if wall > 0 else None
     if result.steps == 0:
         return fail(f"{path}: no step to replay (no heading, no mission or no scan in the recording)")
@@ -548,6 +549,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(json.dumps(d))
     else:
         print(result_text(d, path.name))
+        if bag:
+            print(f"topics: {topic_summary(rec)}")
         print(f"replay speed: {d['replay_steps_per_s']} steps/s")
         if args.plot:
             print(f"plot: {args.plot} (t = {d['plot']['t_s']:.1f} s)")

@@ -9,6 +9,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -80,3 +82,17 @@ def test_aiohttp_only_in_the_view_server() -> None:
     ]
     assert offenders == []
     assert "aiohttp" in _top(_imports(ROOT / "companion" / "view" / "server.py"))
+
+
+def test_rosbags_only_in_the_bag_reader() -> None:
+    """ROS bags are read in one place (companion/io/ros_bag.py, for ``companion replay``); the runtime never loads rosbags."""
+    offenders = [
+        p.relative_to(ROOT).as_posix()
+        for pkg in ("companion", "drivers", "sitl")
+        for p in _py_files(pkg)
+        if "rosbags" in _top(_imports(p)) and p.relative_to(ROOT).as_posix() != "companion/io/ros_bag.py"
+    ]
+    assert offenders == []
+    done = subprocess.run([sys.executable, "-c", "import sys, companion.app, companion.replay, companion.cli; "
+                           "print('rosbags' in sys.modules)"], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert done.stdout.strip() == "False"

@@ -114,16 +114,18 @@ def imu_sample(msg: Any) -> tuple[tuple[float, float, float] | None, float, tupl
     return attitude, yaw_rate, (fwd, stbd)
 
 
-def odometry_sample(msg: Any) -> tuple[tuple[float, float], tuple[float, float, float], float, float]:
-    """An Odometry's ((north, east) m, (roll, pitch, heading) rad, speed m/s, yaw rate clockwise rad/s).
+def odometry_sample(msg: Any) -> tuple[tuple[float, float], tuple[float, float, float] | None, float, float]:
+    """An Odometry's ((north, east) m, (roll, pitch, heading) rad or None, speed m/s, yaw rate clockwise rad/s).
 
     The pose is ENU in the odometry frame (REP 105); the twist is in the child (body)
-    frame, FLU.
+    frame, FLU.  The attitude is None when the orientation is all zeros (not filled in).
     """
     p = msg.pose.pose.position
     north, east, _ = enu_to_ned(float(p.x), float(p.y), float(p.z))
     q = msg.pose.pose.orientation
-    attitude = enu_quaternion_to_ned_attitude_rad(float(q.x), float(q.y), float(q.z), float(q.w))
+    attitude = None
+    if any((q.x, q.y, q.z, q.w)):
+        attitude = enu_quaternion_to_ned_attitude_rad(float(q.x), float(q.y), float(q.z), float(q.w))
     v = msg.twist.twist.linear
     speed = math.hypot(float(v.x), float(v.y))
     yaw_rate = flu_to_frd(0.0, 0.0, float(msg.twist.twist.angular.z))[2]
@@ -217,8 +219,9 @@ def read_bag(path: str | Path, topic_scan: str | None = None, topic_fix: str | N
                         records.append(["att", t, heading, yaw_rate, roll, pitch])
                     records.append(["accel", t, accel[0], accel[1]])
                 else:
-                    pos, (roll, pitch, heading), speed, yaw_rate = odometry_sample(msg)
-                    if heading_from_odom:
+                    pos, attitude, speed, yaw_rate = odometry_sample(msg)
+                    if heading_from_odom and attitude is not None:
+                        roll, pitch, heading = attitude
                         if rec.first_heading_rad is None:
                             rec.first_heading_rad = heading
                         records.append(["att", t, heading, yaw_rate, roll, pitch])
