@@ -140,7 +140,7 @@ class _Replayer:
     """The state of a replay in progress (one object per replay; see :func:`replay_records`)."""
 
     def __init__(self, params: CompanionParams | None, mission: Mission | None, frame: LocalNedFrame | None,
-                 use_lidar: bool, at_t_s: float | None, on_step: Callable[[ReplayStep, "_Replayer"], None] | None) -> None:
+                 use_lidar: bool, at_t_s: float | None, on_step: Callable[[ReplayStep, _Replayer], None] | None) -> None:
         self.override = params is not None
         self.params = params
         self.fixed_mission = mission

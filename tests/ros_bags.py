@@ -129,7 +129,7 @@ def write_bag(path: Path, records: list[list[Any]], kind: str, with_odom: bool =
             kind_, t = rec[0], rec[1] if len(rec) > 1 else None
             if not isinstance(t, float):
                 continue
-            ns = int(round((1000.0 + t) * 1e9))
+            ns = round((1000.0 + t) * 1e9)
             out: list[tuple[str, Any]] = []
             if kind_ == "accel":
                 accel = (rec[2], rec[3])

@@ -40,6 +40,7 @@ from companion.io.mission_io import GeoItem, GeoMission, GeoWaypoint
 FORMAT = "replay-log"
 VERSION = 1
 SUFFIX = ".replay.jsonl.gz"
+_BIG = float("inf")
 KINDS = ("start", "params", "mission", "reset", "alpha", "att", "ahrs", "accel", "gps", "ned", "scan", "step")
 
 
@@ -71,18 +72,43 @@ def mission_from_dict(d: dict[str, Any]) -> GeoMission:
 
 
 class ReplayLogWriter:
-    """Appends records to a ``.replay.jsonl.gz`` file (fast compression, one line a record)."""
+    """Appends records to a ``.replay.jsonl.gz`` file (fast compression, one line a record).
+
+    Lines are handed to the compressor BATCH at a time (one call per record costs more
+    than the record), and the rest at :meth:`close`.
+    """
+
+    BATCH = 64
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._fh: Any = gzip.open(self.path, "wb", compresslevel=1)  # noqa: SIM115 - closed in close()
+        self._lines: list[str] = []
         self.write(FORMAT, VERSION)
 
     def write(self, kind: str, *values: Any) -> None:
-        self._fh.write((json.dumps([kind, *values], separators=(",", ":")) + "\n").encode("ascii"))
+        """One record; a sample of finite floats (the common case, 100 a second) skips the JSON encoder."""
+        try:
+            if all(type(v) is float and -_BIG < v < _BIG for v in values):  # finite: repr is its JSON
+                line = f'["{kind}",{",".join(map(float.__repr__, values))}]\n'
+            else:
+                line = json.dumps([kind, *values], separators=(",", ":")) + "\n"
+        except TypeError:  # pragma: no cover - a comparison a value does not support
+            line = json.dumps([kind, *values], separators=(",", ":")) + "\n"
+        lines = self._lines
+        lines.append(line)
+        if len(lines) >= self.BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the lines held to the compressor (they reach the file as it fills its blocks)."""
+        if self._lines and self._fh is not None:
+            self._fh.write("".join(self._lines).encode("ascii"))
+            self._lines.clear()
 
     def close(self) -> None:
         if self._fh is not None:
+            self.flush()
             self._fh.close()
             self._fh = None
 
@@ -103,7 +129,7 @@ def read_replay_log(path: str | Path) -> tuple[list[list[Any]], bool]:
     records: list[list[Any]] = []
     truncated = False
     try:
-        fh = gzip.open(path, "rt", encoding="utf-8")
+        fh = gzip.open(path, "rt", encoding="utf-8")  # noqa: SIM115 - closed by the with below
     except FileNotFoundError:
         raise ReplayLogError(name, None, "no such file") from None
     except OSError as exc:

@@ -20,7 +20,6 @@ import csv
 import json
 import math
 import subprocess
-import sys
 import time
 import urllib.request
 from pathlib import Path
@@ -31,9 +30,7 @@ import pytest
 from companion.frames import LocalNedFrame
 from companion.io.replay_log import load_run, log_paths, mission_from_dict
 from e2e_harness import BIN, MANUAL, Processes, Rig, copy_params, free_port, read_csv
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_bags import write_bag  # noqa: E402
+from tests.ros_bags import write_bag
 
 pytestmark = pytest.mark.slow
 
@@ -43,7 +40,8 @@ ARRIVAL_RADIUS_M = 2.5  # params/boat.toml, guidance.arrival_radius_m
 
 
 def _replay(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(BIN / "companion"), "replay", *args], capture_output=True, text=True, timeout=timeout_s)
+    return subprocess.run([str(BIN / "companion"), "replay", *args], capture_output=True, text=True,
+                          timeout=timeout_s, check=False)
 
 
 def _replay_json(*args: str) -> dict[str, Any]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import gzip
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +26,8 @@ from companion.io.ros_bag import read_bag
 from companion.io.scan_log import ScanLogWriter
 from companion.replay import replay_records
 from companion.sensor_intake import SensorIntake
+from tests.ros_bags import write_bag
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_bags import write_bag  # noqa: E402
 
 HOME = (35.1, 129.1)
 FRAME = LocalNedFrame(*HOME)
