@@ -95,6 +95,9 @@ def draw_scan(ax, plan: ScanPlan, angles_ccw_deg, ranges_m, title: str = "", det
     ax.set_title(title or "Safety-zone planner")
 
 
+MAP_REACH_M = 100.0  # waypoints farther than this from the boat stay out of the replay picture's frame
+
+
 def plot_replay_step(plan: ScanPlan, angles_ccw_deg, ranges_m, t_s: float, north_m: float, east_m: float,
                      heading_deg: float, desired_heading_deg: float | None, trail_ned_m, waypoints_ned_m,
                      out_path: str | Path, title: str = "", detection_range_m: float = 5.0, mode: str = "") -> Path:
@@ -135,6 +138,14 @@ def plot_replay_step(plan: ScanPlan, angles_ccw_deg, ranges_m, t_s: float, north
         ax_map.plot([east_m, east_m + arrow * math.sin(h)], [north_m, north_m + arrow * math.cos(h)], color=colour,
                     linewidth=2.2, label=label)
     ax_map.plot([east_m], [north_m], "ks", markersize=5, label="boat at t")
+    # the view: the trail, the returns and the waypoints near them (a far goal is left out of frame)
+    pts = [np.array([[north_m, east_m]]), trail, np.column_stack([pn, pe])]
+    if wps.size:
+        pts.append(wps[np.hypot(wps[:, 0] - north_m, wps[:, 1] - east_m) <= MAP_REACH_M])
+    box = np.concatenate([p.reshape(-1, 2) for p in pts])
+    lo, hi = box.min(axis=0) - 2.0, box.max(axis=0) + 2.0
+    ax_map.set_xlim(lo[1], hi[1])
+    ax_map.set_ylim(lo[0], hi[0])
     ax_map.set_aspect("equal", adjustable="datalim")
     ax_map.set_xlabel("east (m)")
     ax_map.set_ylabel("north (m)")
