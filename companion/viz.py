@@ -39,7 +39,8 @@ def _save(fig, out_path: str | Path) -> Path:
 
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
@@ -115,7 +116,7 @@ def plot_replay_step(plan: ScanPlan, angles_ccw_deg, ranges_m, t_s: float, north
 
     from companion.frames import scan_to_ned
 
-    fig, (ax_scan, ax_map) = plt.subplots(1, 2, figsize=(14.5, 7.2))
+    fig, (ax_scan, ax_map) = plt.subplots(1, 2, figsize=(14.5, 7.6), layout="constrained")
     draw_scan(ax_scan, plan, angles_ccw_deg, ranges_m, f"t = {t_s:.1f} s: scan, obstacles and safety zones"
               + (f" ({mode})" if mode else ""), detection_range_m)
     trail = np.asarray(trail_ned_m, dtype=float).reshape(-1, 2)
@@ -143,10 +144,11 @@ def plot_replay_step(plan: ScanPlan, angles_ccw_deg, ranges_m, t_s: float, north
     if wps.size:
         pts.append(wps[np.hypot(wps[:, 0] - north_m, wps[:, 1] - east_m) <= MAP_REACH_M])
     box = np.concatenate([p.reshape(-1, 2) for p in pts])
-    lo, hi = box.min(axis=0) - 2.0, box.max(axis=0) + 2.0
-    ax_map.set_xlim(lo[1], hi[1])
-    ax_map.set_ylim(lo[0], hi[0])
-    ax_map.set_aspect("equal", adjustable="datalim")
+    centre = 0.5 * (box.min(axis=0) + box.max(axis=0))
+    half = 0.5 * float((box.max(axis=0) - box.min(axis=0)).max()) + 2.0  # a square, north up
+    ax_map.set_xlim(centre[1] - half, centre[1] + half)
+    ax_map.set_ylim(centre[0] - half, centre[0] + half)
+    ax_map.set_aspect("equal", adjustable="box")
     ax_map.set_xlabel("east (m)")
     ax_map.set_ylabel("north (m)")
     ax_map.grid(True, alpha=0.3)
