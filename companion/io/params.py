@@ -136,4 +136,17 @@ def save_to_file(path: Path, section: str, key: str, value: Any) -> None:
                     encoding="utf-8")
 
 
-__all__ = ["dump_params", "load_params", "params_from_mapping", "save_to_file", "toml_literal"]
+def _plain(value: Any) -> Any:
+    return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
+
+
+def params_to_mapping(params: CompanionParams) -> dict[str, dict[str, Any]]:
+    """Every declared key of ``params`` as a mapping of sections, as a params file holds it.
+
+    The inverse of :func:`params_from_mapping` (tuples become lists): the replay log keeps
+    the parameters a run used this way, and ``params_from_mapping`` rebuilds them.
+    """
+    return {section: {key: _plain(entry.value(params)) for key, entry in keys.items()} for section, keys in SCHEMA.items()}
+
+
+__all__ = ["dump_params", "load_params", "params_from_mapping", "params_to_mapping", "save_to_file", "toml_literal"]
