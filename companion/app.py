@@ -56,6 +56,7 @@ from companion.io.actuator import Actuator
 from companion.io.clocks import DualClockTimer, FcClock
 from companion.io.fc_session import NEEDED_HZ, FcSession, StartupError
 from companion.io.mavlink_codec import (
+    decode_ais_vessel,
     decode_attitude,
     decode_gps_raw_int,
     decode_mission_current,
@@ -66,7 +67,9 @@ from companion.io.mission_io import GeoMission, MissionFileError, download_missi
 from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
-from companion.io.telemetry import Telemetry
+from companion.io.telemetry import Telemetry, contact_callsign
+from companion.perception.ais_tracks import (AisReport, AisTrackSet, ContactTable, Threat, ais_moving_tracks,
+                                            most_dangerous, update_contacts)
 from companion.perception.tilt import attitude_at
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan
@@ -209,6 +212,12 @@ class Companion:
         self.scan_host_s: float | None = None  # host clock when the newest scan was taken, until it is logged
         self.ap_state = AutopilotState(progress=self.ap_state.progress)
         self.last_out: AutopilotOutput | None = None
+        # Vessels heard on AIS, the numbered contacts a ground station sees, and the
+        # AIS-only ones the planner sweeps (companion.perception.ais_tracks).
+        self.ais = AisTrackSet()
+        self.contacts = ContactTable()
+        self.ais_planned: tuple[Any, ...] = ()
+        self.threat: Threat | None = None
 
     @property
     def heading_deg(self) -> float | None:
@@ -526,6 +535,8 @@ class Companion:
                 fix = decode_gps_raw_int(msg, t)
                 if fix is not None and fix.has_fix:
                     self._on_gps(t, fix.lat_deg, fix.lon_deg, fix.speed_m_s, fix.course_deg)
+        elif kind == "AIS_VESSEL":
+            self._on_ais(msg)
         elif kind == "RC_CHANNELS":
             self.rc_channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 19)]
         elif kind == "MISSION_CURRENT":
@@ -568,6 +579,49 @@ class Companion:
             kf.update_gps(t_s, n, e)
             if sensors.heading_rad is not None and not kf.initialised:
                 kf.update_heading(t_s, sensors.heading_rad)
+
+    def _on_ais(self, msg: Any) -> None:
+        """A vessel's AIS report, relayed by the flight controller: into the AIS tracks."""
+        t = self.clock.t_s
+        if t is None or self.frame is None or not self.params.ais.enabled:
+            return
+        sample = decode_ais_vessel(msg)
+        if sample is None:
+            return
+        n, e = self.frame.to_ned(sample.lat_deg, sample.lon_deg)
+        n, e = float(n), float(e)
+        if not (math.isfinite(n) and math.isfinite(e)) or math.hypot(n, e) > MAX_FIX_FROM_HOME_M:
+            return
+        vn = ve = None
+        if sample.sog_m_s is not None:
+            course = sample.cog_deg if sample.cog_deg is not None else sample.heading_deg
+            if course is not None or sample.sog_m_s == 0.0:
+                c = math.radians(course or 0.0)
+                vn, ve = sample.sog_m_s * math.cos(c), sample.sog_m_s * math.sin(c)
+        self.ais = self.ais.update(AisReport(sample.mmsi, t - sample.age_s, n, e, vn, ve, sample.length_m,
+                                             sample.beam_m, sample.name, sample.callsign))
+        self._update_contacts(t)
+
+    def _update_contacts(self, t_s: float) -> None:
+        """The contacts at ``t_s`` from the LiDAR's and the AIS tracks; a confirmation is said
+        (STATUSTEXT with its flight-controller time) and sent to the ground station at once."""
+        p = self.params.ais
+        if not p.enabled:
+            return
+        self.ais = self.ais.expire(t_s, p)
+        self.contacts, new = update_contacts(self.contacts, t_s, self.ap_state.tracks.tracks, self.ais,
+                                             self.params.tracking.min_hits, p)
+        self.ais_planned = ais_moving_tracks(self.contacts, self.ais, t_s) if p.plan else ()
+        kf = self.estimate()
+        pos = self.position()
+        if pos is not None:
+            vn, ve = (kf.vel_north_m_s, kf.vel_east_m_s) if kf is not None else (0.0, 0.0)
+            self.threat = most_dangerous(self.contacts.contacts, pos[0], pos[1], vn, ve, p)
+        for c in new:
+            what = f"AIS {c.mmsi}" if c.mmsi is not None else "LiDAR"
+            self._say(f"{contact_callsign(c.contact_id)} confirmed t={t_s:.2f} s {what}"[:50])
+        if new and self.frame is not None:
+            self.telemetry.send_contacts(new, self.frame.to_geodetic, t_s)
 
     def _check_mission_change(self, msg: Any) -> None:
         """A new upload shows in MISSION_CURRENT: its ``mission_id`` (MAVLink 2 extension) or its ``total``.
@@ -644,7 +698,7 @@ class Companion:
             return
         host_s = time.time()  # for the log: the .tlog's clock, which places the step among the messages
         kf = self.estimate()
-        inputs = autopilot_inputs(t, self.sensors, kf, self.params.estimation.position_source)
+        inputs = autopilot_inputs(t, self.sensors, kf, self.params.estimation.position_source, self.ais_planned)
         if inputs is None:
             return
         before = self.ap_state.progress
@@ -659,6 +713,7 @@ class Companion:
         # Everything below is for people and logs: after the command is out.
         if out.plan is not None:
             self.plan = out.plan
+        self._update_contacts(t)
         prev_mode = self.last_out.mode if self.last_out is not None else None
         self.last_out = out
         self.stats.steps += 1
@@ -754,6 +809,9 @@ class Companion:
                 self._say("No fresh command: thrusters released", mavlink.MAV_SEVERITY_WARNING)
         p = self.params.obstacles
         self.telemetry.publish(self.last_out, self.sensors.scan, p.range_min_m, p.range_max_m, now, t)
+        if self.frame is not None and t is not None and (self.contacts.contacts or self.threat) \
+                and self.telemetry.contacts_due(now):
+            self.telemetry.send_contacts(self.contacts.contacts, self.frame.to_geodetic, t, self.threat)
 
     def _log_scan(self) -> None:
         """The scan just taken, to the scan log (after the step: its command goes first)."""

@@ -42,7 +42,7 @@ from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.io.params import CompanionParams
 from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
-from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
+from companion.perception.tracking import (Track, TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, los_bearing_deg
 from companion.planning.mission_run import MissionValues, mission_values
@@ -64,7 +64,9 @@ class AutopilotInputs:
     ``scan`` is the newest LiDAR scan as (angles counter-clockwise from the bow in
     degrees, ranges in metres), None without a LiDAR or before the first scan;
     ``lidar_age_s``/``gps_age_s`` are the ages of the newest scan and fix at ``t_s``
-    (None: never received).
+    (None: never received).  ``ais_tracks`` are vessels heard on AIS and not seen by the
+    LiDAR, in the LiDAR tracks' form (:func:`companion.perception.ais_tracks.ais_moving_tracks`):
+    their predicted paths are swept as the moving tracks' are.
     """
 
     t_s: float
@@ -79,6 +81,7 @@ class AutopilotInputs:
     surge_m_s: float | None = None  # signed speed along the bow (ahead > 0), when known
     roll_deg: float | None = None  # attitude (starboard down, bow up positive), for the LiDAR's tilt
     pitch_deg: float | None = None
+    ais_tracks: tuple[Track, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,6 +215,8 @@ def autopilot_step(
                                      obstacles.range_min_m, obstacles.range_max_m, tp)
             tracks = track_step(tracks, clusters, t_s, tp)
             moving = moving_tracks(tracks, tp)
+            if inputs.ais_tracks:  # vessels beyond the LiDAR's sight, heard on AIS
+                moving = (*moving, *inputs.ais_tracks)
             n_moving = len(moving)
             unseen = remembered_tracks(tracks, t_s, moving, tp) if tilted else ()
             if unseen:  # out of view where the tilt may hide it: perhaps passed over or taken as water, not gone

@@ -93,7 +93,7 @@ def position_ned_m(state: SensorState, estimate: NavEstimate | None, source: str
 
 
 def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | None,
-                     position_source: str) -> AutopilotInputs | None:
+                     position_source: str, ais_tracks: tuple[Any, ...] = ()) -> AutopilotInputs | None:
     """The autopilot's inputs at ``t_s`` from the newest samples (None: no heading yet).
 
     Parameters
@@ -106,6 +106,8 @@ def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | Non
         The navigation filter's estimate, None while it has none.
     position_source : str
         ``"kf"``, ``"lpf"`` or ``"raw"`` (:func:`position_ned_m`).
+    ais_tracks : tuple of Track
+        Vessels heard on AIS only, for the planner (``AutopilotInputs.ais_tracks``).
 
     The ages of the fix and the scan are never negative (a sample stamped a little after
     ``t_s`` is fresh).  The speed is the filter's, else the GPS's; the signed surge (for
@@ -128,4 +130,4 @@ def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | Non
     roll_deg, pitch_deg = attitude if attitude is not None else (None, None)
     return AutopilotInputs(t_s, pos[0] if pos is not None else None, pos[1] if pos is not None else None,
                            math.degrees(heading_rad) % 360.0, yaw_rate, state.scan, lidar_age_s, gps_age_s,
-                           speed_m_s, surge_m_s, roll_deg, pitch_deg)
+                           speed_m_s, surge_m_s, roll_deg, pitch_deg, tuple(ais_tracks))

@@ -201,6 +201,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-interval-us", type=_min_interval, default=MIN_INTERVAL_US, metavar="US",
                    help="refuse SET_MESSAGE_INTERVAL shorter than US with DENIED, as ArduPilot does under 25000 "
                         "(default); larger values act as a slow telemetry link")
+    p.add_argument("--ais-period", type=_positive_float, default=None, metavar="S",
+                   help="seconds between AIS_VESSEL reports of a vessel whose scenario sets no ais_period_s "
+                        "(default: the class A interval for its speed, 10 s below 14 knots)")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     return p
 
@@ -232,6 +235,7 @@ def _config(args: argparse.Namespace) -> SimConfig:
         lockstep_timeout_s=args.lockstep_timeout,
         start_speedup=args.start_speedup,
         min_interval_us=args.min_interval_us,
+        ais_period_s=args.ais_period,
     )
 
 

@@ -65,6 +65,7 @@ from sitl.fc import (
     StatusText,
 )
 from sitl.fc_params import ALIASES, ParamError, UnknownParamError
+from sitl.vessels import AisReport
 
 __all__ = [
     "DEFAULT_STREAMS",
@@ -857,6 +858,20 @@ class MavlinkServer:
         """Queue a STATUSTEXT on every link (sent at the next flush: the end of this poll or update)."""
         for link in self._links:
             link.mav.statustext_send(text.severity, text.text.encode("ascii", "replace")[:50])
+
+    def send_ais(self, report: AisReport) -> None:
+        """Queue one AIS_VESSEL (id 301) on every link, from the vehicle (sent at the next flush).
+
+        ArduPilot's AP_AIS sends each vessel's report to every ground-station link when its
+        receiver has decoded a new one; there is no stream rate to set.
+        """
+        r = report
+        for link in self._links:
+            link.mav.ais_vessel_send(
+                r.MMSI, r.lat, r.lon, r.COG, r.heading, r.velocity, r.turn_rate, r.navigational_status, r.type,
+                r.dimension_bow, r.dimension_stern, r.dimension_port, r.dimension_starboard,
+                r.callsign.encode("ascii"), r.name.encode("ascii"), r.tslc, r.flags,
+            )
 
     def _send_one(self, link: _Link, msg_id: int, tm: Telemetry | None) -> bool:
         """Send message ``msg_id`` now on ``link``; False if it cannot be sent (yet)."""

@@ -15,7 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from sitl.clearance import hull_clearance_m
+from sitl.fc import EARTH_RADIUS_M
 from sitl.geometry import Circle, Point, Polygon, World, WorldError, _finite, _point, _positive, wrap_pi
+from sitl.vessels import AT_END, Vessel, hull_polygon
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -123,6 +125,9 @@ class Scenario:
         empty when there is none.  It is not seen by the LiDAR.
     gps : ScenarioGps
         The scenario's GPS error model, where it differs from the default receiver.
+    vessels : tuple of Vessel
+        Other vessels under way (:mod:`sitl.vessels`): seen by the LiDAR and, with AIS,
+        reported by the flight controller.
     """
 
     name: str
@@ -138,8 +143,13 @@ class Scenario:
     arrival_radius_m: float = 2.5
     keep_in_ned_m: tuple[tuple[float, float], ...] = ()
     gps: ScenarioGps = ScenarioGps()
+    vessels: tuple[Vessel, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "vessels", tuple(self.vessels))
+        for v in self.vessels:
+            if not isinstance(v, Vessel):
+                raise WorldError(f"vessels must hold Vessel values, got {v!r}")
         if not isinstance(self.gps, ScenarioGps):
             raise WorldError(f"gps must be a ScenarioGps, got {self.gps!r}")
         lat = _finite("home_lat_deg", self.home_lat_deg)
@@ -360,7 +370,12 @@ class _Reader:
         return value
 
 
-_TOP_KEYS = {"name", "description", "home", "start", "mission", "gps", "walls", "circles", "polygons"}
+_TOP_KEYS = {"name", "description", "home", "start", "mission", "gps", "walls", "circles", "polygons", "vessels"}
+_VESSEL_KEYS = {
+    "name", "length_m", "beam_m", "height_m", "north_m", "east_m", "lat_deg", "lon_deg", "course_deg", "speed_m_s",
+    "waypoints_ned_m", "at_end", "ais", "mmsi", "callsign", "ais_period_s", "behaviour",
+}
+BEHAVIOURS = ("stand-on",)
 _GPS_KEYS = {"white_sigma_m", "bias_sigma_m", "bias_tau_s"}
 
 
@@ -469,7 +484,10 @@ def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
         world = World(walls=tuple(walls), circles=tuple(circles), polygons=tuple(polygons))
     except WorldError as exc:
         raise rd.fail(None, "walls", str(exc)) from None
-    clearance = hull_clearance_m(world, 0.0, start_n, start_e, math.radians(heading))
+    vessels = _parse_vessels(rd, data, lat, lon)
+    seen = World(walls=world.walls, circles=world.circles,
+                 polygons=world.polygons + tuple(hull_polygon(v, v.initial_state()) for v in vessels))
+    clearance = hull_clearance_m(seen, 0.0, start_n, start_e, math.radians(heading))
     if clearance <= 0.0:
         raise rd.fail(
             ("start", None),
@@ -490,7 +508,81 @@ def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
         arrival_radius_m=arrival,
         keep_in_ned_m=keep_in,
         gps=gps,
+        vessels=vessels,
     )
+
+
+def _parse_vessels(rd: _Reader, data: dict[str, Any], home_lat_deg: float, home_lon_deg: float) -> tuple[Vessel, ...]:
+    """The ``[[vessels]]`` tables (docs/scenarios.md, "Vessels")."""
+    vessels: list[Vessel] = []
+    names: set[str] = set()
+    mmsis: set[int] = set()
+    for i, vt in enumerate(rd.array_of_tables(data, "vessels")):
+        sec: Section = ("vessels", i)
+        rd.table(vt, sec, _VESSEL_KEYS, {"length_m", "beam_m", "speed_m_s"})
+        name = rd.string(vt, sec, "name", f"vessel-{i + 1}")
+        if name in names:
+            raise rd.fail(sec, "name", f"{rd.label(sec, 'name')} {name!r} is used by another vessel")
+        names.add(name)
+        length = rd.number(vt, sec, "length_m", positive=True, hi=500.0)
+        beam = rd.number(vt, sec, "beam_m", positive=True, hi=100.0)
+        height = rd.number(vt, sec, "height_m", default=1.0, positive=True, hi=100.0)
+        by_ned, by_geo = ("north_m" in vt or "east_m" in vt), ("lat_deg" in vt or "lon_deg" in vt)
+        if by_ned == by_geo:
+            raise rd.fail(sec, None, f"{rd.label(sec, None)} needs its start as north_m and east_m, "
+                                     "or as lat_deg and lon_deg (one of the two)")
+        if by_ned:
+            start = (rd.number(vt, sec, "north_m"), rd.number(vt, sec, "east_m"))
+        else:
+            v_lat = rd.number(vt, sec, "lat_deg", lo=-90.0, hi=90.0)
+            v_lon = rd.number(vt, sec, "lon_deg", lo=-180.0, hi=180.0)
+            start = _geodetic_to_ned(v_lat, v_lon, home_lat_deg, home_lon_deg)
+        speed = rd.number(vt, sec, "speed_m_s", lo=0.0, hi=30.0)
+        course = _optional(rd, vt, sec, "course_deg", -360.0, 360.0)
+        waypoints = rd.points(vt, sec, "waypoints_ned_m", 1, default=[])
+        if course is None and not waypoints:
+            raise rd.fail(sec, None, f"{rd.label(sec, None)} needs course_deg or waypoints_ned_m")
+        at_end = rd.string(vt, sec, "at_end", "stop")
+        if at_end not in AT_END:
+            raise rd.fail(sec, "at_end", f"{rd.label(sec, 'at_end')} must be one of {list(AT_END)}, got {at_end!r}")
+        if at_end == "loop" and len(waypoints) < 2:
+            raise rd.fail(sec, "at_end", f"{rd.label(sec, 'at_end')} = 'loop' needs at least 2 waypoints_ned_m")
+        behaviour = rd.string(vt, sec, "behaviour", "stand-on")
+        if behaviour not in BEHAVIOURS:
+            raise rd.fail(sec, "behaviour",
+                          f"{rd.label(sec, 'behaviour')} must be one of {list(BEHAVIOURS)}, got {behaviour!r}")
+        ais = vt.get("ais", False)
+        if not isinstance(ais, bool):
+            raise rd.fail(sec, "ais", f"{rd.label(sec, 'ais')} must be true or false, got {ais!r}")
+        mmsi = vt.get("mmsi", 0)
+        if isinstance(mmsi, bool) or not isinstance(mmsi, int) or not 0 <= mmsi <= 999_999_999:
+            raise rd.fail(sec, "mmsi", f"{rd.label(sec, 'mmsi')} must be an integer of at most 9 digits, got {mmsi!r}")
+        if ais and mmsi == 0:
+            raise rd.fail(sec, "mmsi" if "mmsi" in vt else None,
+                          f"{rd.label(sec, 'mmsi')} is needed (1..999999999) with ais = true")
+        if ais and mmsi in mmsis:
+            raise rd.fail(sec, "mmsi", f"{rd.label(sec, 'mmsi')} {mmsi} is used by another vessel")
+        mmsis.add(mmsi)
+        callsign = rd.string(vt, sec, "callsign", "")
+        for key, text, most in (("name", name, 20), ("callsign", callsign, 7)):
+            if len(text) > most or not text.isascii():
+                raise rd.fail(sec, key, f"{rd.label(sec, key)} must be at most {most} ASCII characters, got {text!r}")
+        period = _optional(rd, vt, sec, "ais_period_s", 0.0, 360.0, positive=True)
+        try:
+            vessels.append(Vessel(name=name, length_m=length, beam_m=beam, start_ned_m=start, speed_m_s=speed,
+                                  course_deg=course, waypoints_ned_m=waypoints, at_end=at_end, ais=ais, mmsi=mmsi,
+                                  callsign=callsign, ais_period_s=period, height_m=height))
+        except WorldError as exc:  # pragma: no cover - every value was checked above
+            raise rd.fail(sec, None, str(exc)) from None
+    return tuple(vessels)
+
+
+def _geodetic_to_ned(lat_deg: float, lon_deg: float, home_lat_deg: float, home_lon_deg: float) -> tuple[float, float]:
+    """(lat, lon) -> local NED about home, m: the inverse of the simulation's flat-earth
+    ``Simulation.ned_to_geodetic`` (ArduPilot's ``Location::get_distance_NE``)."""
+    north = math.radians(lat_deg - home_lat_deg) * EARTH_RADIUS_M
+    east = math.radians(lon_deg - home_lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(home_lat_deg))
+    return (north, east)
 
 
 def _optional(

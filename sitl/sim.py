@@ -8,7 +8,8 @@ One fixed physics step ``dt_s`` (0.02 s) at a time, on a simulated clock ``t_s``
     sensors due at t_s (fixed order):       GPS 10 Hz -> fc + NMEA pty
                                             IMU 50 Hz -> fc + WT901 pty
                                             LiDAR 10 Hz -> RPLidar pty
-    server.update(t_s, telemetry)           streams out;  log row (10 Hz)
+    vessels advance to t_s                  (their hulls join the world the LiDAR sees)
+    server.update(t_s, telemetry)           streams out, AIS_VESSEL of vessels due;  log row (10 Hz)
 
 Pacing: ``speedup`` N keeps simulated time N times faster than the wall clock (sleeping
 when ahead, never trying to catch up more than half a second); N = 0 runs as fast as
@@ -35,6 +36,13 @@ Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
 split (``spawn``) into one stream per sensor, each drawn in a fixed order, so the same
 seed gives the same run whatever devices are enabled and however fast it runs (MAVLink
 input, of course, arrives when it arrives).
+
+Vessels (the scenario's ``[[vessels]]``, :mod:`sitl.vessels`) advance every step by their
+behaviour; the LiDAR and the hull clearance see the world with their hulls in it.  Each
+vessel with AIS is reported as AIS_VESSEL from the flight controller on every link, as
+ArduPilot's AP_AIS forwards what its receiver hears: the first report after the GPS fix,
+then every ``ais_period_s`` of simulated time (the vessel's own, else ``SimConfig
+.ais_period_s``, else the class A interval for its speed, 10 s below 14 knots).
 
 Home is set by the flight controller from the first GPS fix, ``gps_fix_delay_s`` after
 boot (the controller reports INITIALISING until then).  The scenario's mission is in the
@@ -92,8 +100,10 @@ from sitl.sensors import (
     lidar_scan,
     lidar_skip_scan,
 )
+from sitl.geometry import World
 from sitl.serial_devices import DEVICE_NAMES
 from sitl.serial_devices.ptys import SerialDevices
+from sitl.vessels import OwnShip, VesselState, ais_interval_s, ais_report, hull_polygon
 
 __all__ = [
     "LOCKSTEP_IDLE_SPEEDUP",
@@ -261,6 +271,9 @@ class SimConfig:
     min_interval_us : int
         ``SET_MESSAGE_INTERVAL`` shorter than this is refused with DENIED and the message
         keeps its rate; 25 000 (40 Hz) as ArduPilot, larger for a slow telemetry link.
+    ais_period_s : float or None
+        Seconds between AIS reports of a vessel whose scenario gives no ``ais_period_s``;
+        None: the class A interval for its speed (:func:`sitl.vessels.ais_interval_s`).
     """
 
     scenario: str = "towing-tank-1"
@@ -293,6 +306,7 @@ class SimConfig:
     lockstep_timeout_s: float = 0.5
     start_speedup: float | None = None
     min_interval_us: int = MIN_INTERVAL_US  # SET_MESSAGE_INTERVAL shorter than this is DENIED (ArduPilot: 25 ms)
+    ais_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
@@ -324,6 +338,8 @@ class SimConfig:
             raise SimError(f"min_interval_us must be in 1..10000000, got {self.min_interval_us}")
         if self.lockstep and not self.endpoints:
             raise SimError("lockstep needs a MAVLink endpoint (the companion's commands end each step)")
+        if self.ais_period_s is not None and not (math.isfinite(self.ais_period_s) and 0 < self.ais_period_s <= 360):
+            raise SimError(f"ais_period_s must be in (0, 360] s, got {self.ais_period_s}")
         if self.lidar_outages and "lidar" not in self.serial:
             raise SimError(f"a LiDAR outage needs the lidar serial device, got serial = {list(self.serial)}")
 
@@ -407,6 +423,11 @@ class Simulation:
         self._telemetry: Telemetry | None = None
         self._in_contact = False
         self._vel_ne = (0.0, 0.0)
+        #: The vessels' states now, in the scenario's order.
+        self.vessel_states: tuple[VesselState, ...] = tuple(v.initial_state() for v in self.scenario.vessels)
+        self._ais_due_s: list[float | None] = [None] * len(self.scenario.vessels)  # None: not reported yet
+        self._world_t_s: float | None = None
+        self._world: World = self.scenario.world
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         self._lockstep_engaged = False
@@ -521,9 +542,13 @@ class Simulation:
         self.boat = boat_step(self.boat, port_pct, stbd_pct, cfg.boat, cfg.dt_s)
         self._step_count += 1
         self.t_s = self._step_count * cfg.dt_s
+        if self.vessel_states:
+            self._advance_vessels(t0, cfg.dt_s)
         self._scan_written = False
         self._sensors(self._step_count, self.t_s)
         if self.server is not None:
+            if self.vessel_states:
+                self._send_ais(self.t_s)
             self.server.update(self.t_s, self._telemetry)
         if self._held_scan is not None and self.devices is not None:
             self.devices.publish_scan(*self._held_scan)
@@ -534,6 +559,44 @@ class Simulation:
             self._write_log()
         if cfg.lockstep and self._scan_written:
             self._lockstep_hold()
+
+    # ------------------------------------------------------------------ vessels
+    def world_at(self, t_s: float) -> World:
+        """The scenario's world with the vessels' hulls where they are at ``t_s`` (the
+        time of the vessels' current states; the same object until they move on)."""
+        if not self.vessel_states:
+            return self.scenario.world
+        if self._world_t_s != t_s:
+            base = self.scenario.world
+            hulls = tuple(hull_polygon(v, s) for v, s in zip(self.scenario.vessels, self.vessel_states, strict=True))
+            self._world = World(walls=base.walls, circles=base.circles, polygons=base.polygons + hulls)
+            self._world_t_s = t_s
+        return self._world
+
+    def _advance_vessels(self, t0_s: float, dt_s: float) -> None:
+        b = self.boat
+        c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
+        vn, ve = b.surge_m_s * c - b.sway_m_s * s, b.surge_m_s * s + b.sway_m_s * c
+        own = OwnShip(b.north_m, b.east_m, math.degrees(math.atan2(ve, vn)) % 360.0, math.hypot(vn, ve))
+        self.vessel_states = tuple(
+            v.behaviour.advance(v, st, t0_s, dt_s, own)
+            for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True)
+        )
+
+    def _send_ais(self, t_s: float) -> None:
+        """AIS_VESSEL of each vessel with AIS whose report is due (module docstring)."""
+        if self.server is None or self._last_good_fix is None:
+            return  # the flight controller forwards AIS once it runs with a fix
+        for i, (v, st) in enumerate(zip(self.scenario.vessels, self.vessel_states, strict=True)):
+            if not v.ais:
+                continue
+            due = self._ais_due_s[i]
+            if due is not None and t_s + 1e-9 < due:
+                continue
+            period = v.ais_period_s or self.config.ais_period_s or ais_interval_s(st.speed_m_s)
+            self._ais_due_s[i] = t_s + period if due is None else max(due + period, t_s)
+            lat, lon = self.ned_to_geodetic(st.north_m, st.east_m)
+            self.server.send_ais(ais_report(v, st, lat, lon))
 
     def _lockstep_hold(self) -> None:
         """Hold simulated time at this scan until a command answers it (module docstring).
@@ -613,7 +676,7 @@ class Simulation:
                 self.devices.set_lidar_outage(out)
             if self._lidar_every.due(step):
                 if self.devices.lidar_wants_scan():
-                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
+                    angles, ranges = lidar_scan(self.world_at(t_s), t_s, b.north_m, b.east_m, b.heading_rad, self._lidar, self._rng_lidar, roll, pitch)
                     if cfg.lockstep:
                         self._held_scan = (t_s, angles, ranges)  # written after this instant's MAVLink
                     else:
@@ -677,7 +740,7 @@ class Simulation:
 
     def clearances_m(self) -> tuple[float, float]:
         """(hull clearance, distance from the boat's centre to the nearest obstacle), m."""
-        b, world = self.boat, self.scenario.world
+        b, world = self.boat, self.world_at(self.t_s)
         hull = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, self.config.boat.length_m, self.config.boat.width_m)
         return hull, point_clearance_m(world, self.t_s, b.north_m, b.east_m)
 

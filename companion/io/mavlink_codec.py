@@ -175,3 +175,59 @@ def param_id_text(raw: Any) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return str(raw).rstrip("\x00")
+
+
+# AIS_FLAGS (MAVLink common.xml) that the decoder reads.
+AIS_FLAGS_VALID_COG = 2
+AIS_FLAGS_VALID_VELOCITY = 4
+AIS_FLAGS_HIGH_VELOCITY = 8
+AIS_FLAGS_VALID_DIMENSIONS = 64
+AIS_FLAGS_VALID_CALLSIGN = 2048
+AIS_FLAGS_VALID_NAME = 4096
+
+
+@dataclass(frozen=True, slots=True)
+class AisVesselSample:
+    """AIS_VESSEL (id 301) in SI units.  ``cog_deg``/``sog_m_s`` None where the flags say
+    they are not valid; ``length_m``/``beam_m`` None without valid dimensions; ``age_s``
+    the message's time since last contact."""
+
+    mmsi: int
+    lat_deg: float
+    lon_deg: float
+    cog_deg: float | None
+    sog_m_s: float | None
+    heading_deg: float | None
+    length_m: float | None
+    beam_m: float | None
+    name: str
+    callsign: str
+    age_s: float
+
+
+def _text(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].rstrip("@ ").strip()
+
+
+def decode_ais_vessel(msg) -> AisVesselSample | None:
+    """AIS_VESSEL: lat/lon degE7, COG and heading cdeg (36000 or more: unknown), velocity
+    cm/s, dimensions m from the reference point.  None: an impossible position, exactly
+    0°, 0°, or no MMSI.  A high velocity (over 102.2 knots, a code rather than a speed)
+    counts as unknown."""
+    lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or (msg.lat == 0 and msg.lon == 0) or msg.MMSI == 0:
+        return None
+    flags = int(msg.flags)
+    cog = msg.COG / 100.0 if flags & AIS_FLAGS_VALID_COG and msg.COG < 36000 else None
+    sog = (msg.velocity / 100.0 if flags & AIS_FLAGS_VALID_VELOCITY and not flags & AIS_FLAGS_HIGH_VELOCITY
+           else None)
+    heading = msg.heading / 100.0 if msg.heading < 36000 else None
+    length = beam = None
+    if flags & AIS_FLAGS_VALID_DIMENSIONS and msg.dimension_bow + msg.dimension_stern > 0:
+        length = float(msg.dimension_bow + msg.dimension_stern)
+        beam = float(msg.dimension_port + msg.dimension_starboard)
+    return AisVesselSample(int(msg.MMSI), lat, lon, cog, sog, heading, length, beam or None,
+                           _text(msg.name) if flags & AIS_FLAGS_VALID_NAME else "",
+                           _text(msg.callsign) if flags & AIS_FLAGS_VALID_CALLSIGN else "", float(msg.tslc))

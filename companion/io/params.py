@@ -24,6 +24,7 @@ from companion.control.engagement import MODE_NUMBERS, EngageParams
 from companion.control.mixer import BaseThrustSchedule, SpeedTable, ThrustLimits
 from companion.control.pid import HeadingGains
 from companion.estimation.lpf import GpsFilterParams
+from companion.perception.ais_tracks import AisParams
 from companion.perception.obstacles import ObstacleParams
 from companion.perception.tilt import TiltParams
 from companion.perception.tracking import TrackingParams
@@ -76,6 +77,7 @@ class CompanionParams:
     obstacles: ObstacleParams = ObstacleParams()
     safety_zone: ZoneParams = ZoneParams()
     tracking: TrackingParams = TrackingParams()
+    ais: AisParams = AisParams()
     lidar_tilt: TiltParams = TiltParams()
     thrust: ThrustParams = ThrustParams()
     speed_table: SpeedTable = SpeedTable()
@@ -177,6 +179,15 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "margin_m": Spec("float", 0.0, 5.0, gcs_name="TRK_MARGIN_M"),
         "clear_of_boat_m": Spec("float", 0.0, 10.0),
         "remember_hits": Spec("int", 0, 100),
+    },
+    "ais": {
+        "enabled": Spec("bool", gcs_name="AIS_ENABLE"),
+        "timeout_s": Spec("float", 1.0, 600.0, gcs_name="AIS_TIMEOUT_S"),
+        "fuse_gate_m": Spec("float", 0.1, 50.0, gcs_name="AIS_FUSE_GATE_M"),
+        "plan": Spec("bool", gcs_name="AIS_PLAN"),
+        "collision_radius_m": Spec("float", 0.1, 500.0, gcs_name="AIS_CPA_M"),
+        "collision_horizon_s": Spec("float", 1.0, 600.0, gcs_name="AIS_CPA_HOR_S"),
+        "high_threat_s": Spec("float", 1.0, 600.0),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

@@ -4,6 +4,11 @@
 - NAMED_VALUE_FLOAT at 5 Hz of the host clock: ``DES_HDG``, ``HDG_ERR``, ``N0``,
   ``ZONE_BRG``, ``MOVING``, ``WATER``;
 - OBSTACLE_DISTANCE at 10 Hz of the host clock: the newest scan in 72 sectors;
+- ADSB_VEHICLE at 2 Hz of the host clock, and at once when it is confirmed, for each
+  contact (a confirmed LiDAR track, a vessel heard on AIS, or both fused): ICAO address
+  ``0xF00000`` + its number, callsign ``TRKnnn``, emitter type 18 (surface vehicle), so
+  that a ground station draws it on its map as traffic; and COLLISION for the most
+  dangerous contact (closest point of approach within the ``[ais]`` limits);
 - with ``--log DIR``: the loop CSV (one row per step), the obstacles seen
   (``.obstacles.csv``) and the scans taken (``.scans.csv.gz``,
   :mod:`companion.io.scan_log`); the ``.tlog`` is written by the link itself.
@@ -33,6 +38,21 @@ logger = logging.getLogger(__name__)
 
 NAMED_PERIOD_S = 0.2
 OBSTACLE_PERIOD_S = 0.1
+CONTACT_PERIOD_S = 0.5
+ICAO_BASE = 0xF00000  # contacts' ICAO addresses: 0xF00000 + number (a block no aircraft is given here)
+ADSB_EMITTER_SERVICE_SURFACE = 18
+CONTACT_FLAGS = (mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_HEADING | mavlink.ADSB_FLAGS_VALID_VELOCITY
+                 | mavlink.ADSB_FLAGS_VALID_CALLSIGN)
+
+
+def contact_callsign(contact_id: int) -> str:
+    """A contact's callsign: ``TRK`` and its number in three digits (``TRK007``; ``TRK1234`` past 999)."""
+    return f"TRK{contact_id:03d}"
+
+
+def contact_icao(contact_id: int) -> int:
+    """A contact's ICAO address: ``0xF00000`` + its number (24 bits)."""
+    return (ICAO_BASE + contact_id) & 0xFFFFFF
 LOG_COLUMNS = (
     "t_s", "engaged", "mode", "lat_deg", "lon_deg", "north_raw_m", "east_raw_m", "north_lpf_m", "east_lpf_m",
     "north_kf_m", "east_kf_m", "north_m", "east_m", "speed_m_s", "heading_deg", "desired_heading_deg",
@@ -62,6 +82,7 @@ class Telemetry:
         self.statustexts = statustexts if statustexts is not None else []
         self.named = DualClockTimer()
         self.obstacles = DualClockTimer()
+        self.contacts_timer = DualClockTimer()
         self.tlog_path: Path | None = None
         self.csv_path: Path | None = None
         self._csv_file: Any = None
@@ -100,6 +121,40 @@ class Telemetry:
             link.send(link.master.mav.obstacle_distance_encode(
                 int((fc_s or 0.0) * 1e6), mavlink.MAV_DISTANCE_SENSOR_LASER, od.distances_cm, 0,
                 od.min_distance_cm, od.max_distance_cm, od.increment_deg, od.angle_offset_deg, mavlink.MAV_FRAME_BODY_FRD))
+
+    def contacts_due(self, wall_s: float) -> bool:
+        """Whether the periodic contacts are due on the host clock (and if so, marks them sent)."""
+        if not self.contacts_timer.due(CONTACT_PERIOD_S, wall_s, None):
+            return False
+        self.contacts_timer.mark(wall_s, None)
+        return True
+
+    def send_contacts(self, contacts: Any, to_geodetic: Any, t_s: float, threat: Any = None) -> None:
+        """ADSB_VEHICLE for each of ``contacts`` (:class:`companion.perception.ais_tracks.Contact`),
+        their local NED placed on the Earth by ``to_geodetic(north_m, east_m)``, ``tslc`` the
+        seconds since each was last measured at flight-controller time ``t_s``; then
+        COLLISION for ``threat`` (a :class:`~companion.perception.ais_tracks.Threat`) when given."""
+        link = self.link
+        if link is None:
+            return
+        mav = link.master.mav
+        try:
+            for c in contacts:
+                lat, lon = to_geodetic(c.north_m, c.east_m)
+                tslc = int(min(255, max(0, round(t_s - c.last_seen_t_s))))
+                link.send(mav.adsb_vehicle_encode(
+                    contact_icao(c.contact_id), round(lat * 1e7), round(lon * 1e7),
+                    mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC, 0, round(c.course_deg * 100.0) % 36000,
+                    min(65534, round(c.speed_m_s * 100.0)), 0, contact_callsign(c.contact_id).encode("ascii"),
+                    ADSB_EMITTER_SERVICE_SURFACE, tslc, CONTACT_FLAGS, 0))
+            if threat is not None:
+                link.send(mav.collision_encode(
+                    mavlink.MAV_COLLISION_SRC_ADSB, contact_icao(threat.contact.contact_id),
+                    mavlink.MAV_COLLISION_ACTION_REPORT,
+                    mavlink.MAV_COLLISION_THREAT_LEVEL_HIGH if threat.high else mavlink.MAV_COLLISION_THREAT_LEVEL_LOW,
+                    threat.tcpa_s, 0.0, threat.dcpa_m))
+        except OSError:
+            pass
 
     # -- logs ------------------------------------------------------------------------
     def open_logs(self, log_dir: Path, scans: bool) -> None:
