@@ -485,9 +485,14 @@ def _parse_scenario(path: str, text: str, stem: str) -> Scenario:
     except WorldError as exc:
         raise rd.fail(None, "walls", str(exc)) from None
     vessels = _parse_vessels(rd, data, lat, lon)
-    seen = World(walls=world.walls, circles=world.circles,
-                 polygons=world.polygons + tuple(hull_polygon(v, v.initial_state()) for v in vessels))
-    clearance = hull_clearance_m(seen, 0.0, start_n, start_e, math.radians(heading))
+    for i, v in enumerate(vessels):
+        alone = World(polygons=(hull_polygon(v, v.initial_state()),))
+        clearance = hull_clearance_m(alone, 0.0, start_n, start_e, math.radians(heading))
+        if clearance <= 0.0:
+            sec = ("vessels", i)
+            raise rd.fail(sec, "north_m" if "north_m" in data["vessels"][i] else "lat_deg",
+                          f"{rd.label(sec, None)} starts touching the boat (clearance {clearance:.3f} m)")
+    clearance = hull_clearance_m(world, 0.0, start_n, start_e, math.radians(heading))
     if clearance <= 0.0:
         raise rd.fail(
             ("start", None),

@@ -200,8 +200,8 @@ def route_state_at(vessel: Vessel, t_s: float) -> VesselState:
 
     Without waypoints: a straight line on ``course_deg``.  With waypoints: the polyline
     start → waypoint 1 → … at ``speed_m_s``; after the last waypoint it stops there
-    (speed 0, the course of the last leg) or, with ``at_end = "loop"``, goes on to
-    waypoint 1, 2, … again.  Legs of zero length are skipped.
+    (speed 0, the course of the last leg) or, with ``at_end = "loop"``, goes on from the
+    last waypoint to waypoint 1, 2, … again.  Legs of zero length are skipped.
     """
     t = _finite("t_s", t_s)
     n0, e0 = vessel.start_ned_m
@@ -216,7 +216,7 @@ def route_state_at(vessel: Vessel, t_s: float) -> VesselState:
     legs = [(a, b, math.dist(a, b)) for a, b in first if math.dist(a, b) > 0.0]
     loop: list[tuple[tuple[float, float], tuple[float, float], float]] = []
     if vessel.at_end == "loop":
-        cycle = list(zip(wps, wps[1:] + wps[:1], strict=True))
+        cycle = [(wps[-1], wps[0]), *zip(wps[:-1], wps[1:], strict=True)]  # from the last waypoint on
         loop = [(a, b, math.dist(a, b)) for a, b in cycle if math.dist(a, b) > 0.0]
     if not legs and not loop:  # every waypoint at the start: it stays
         c = vessel.course_deg if vessel.course_deg is not None else 0.0

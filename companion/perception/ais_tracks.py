@@ -13,7 +13,8 @@ With no clock and no I/O, like the other cores:
    track whose dead-reckoned position lies within ``fuse_gate_m`` of a LiDAR track is the
    same vessel (greedy nearest pairs, pairs already fused first).  Each contact has a
    number that it keeps: a fused contact keeps the number the first of its two tracks
-   had.  A fused contact takes its position from the LiDAR (centimetres, in the boat's
+   had.  Further LiDAR tracks within the gate of a fused AIS track (a hull seen as two
+   clusters) belong to that contact too.  A fused contact takes its position from the LiDAR (centimetres, in the boat's
    own frame) and its velocity from AIS (the vessel's own GPS, better than a LiDAR
    track's first seconds).  Contacts new at this step are returned: their confirmation.
 3. :func:`cpa` is the closest point of approach of a contact and the boat, each at
@@ -257,6 +258,17 @@ def update_contacts(table: ContactTable, t_s: float, lidar_tracks: tuple[Track, 
     pairs = _pairs(ais_now, confirmed_lidar, set(table.pairs), params.fuse_gate_m)
     lidar_of = {mmsi: lid for mmsi, lid in pairs}
     fused_lidar = set(lidar_of.values())
+    # A vessel the LiDAR sees as two tracks (its outline seen from a new side, a long hull
+    # in pieces): the tracks beyond its pair within the gate are the same vessel too.
+    absorbed: dict[int, int] = {}
+    for tr in confirmed_lidar:
+        if tr.track_id in fused_lidar:
+            continue
+        near = [(math.hypot(an - tr.north_m, ae - tr.east_m), a.mmsi) for a, (an, ae) in ais_now
+                if a.mmsi in lidar_of]
+        near = [x for x in near if x[0] <= params.fuse_gate_m]
+        if near:
+            absorbed[tr.track_id] = min(near)[1]
     old_lidar, old_ais = dict(table.lidar_ids), dict(table.ais_ids)
     old_contacts = {c.contact_id: c for c in table.contacts}
     next_id = table.next_id
@@ -296,8 +308,10 @@ def update_contacts(table: ContactTable, t_s: float, lidar_tracks: tuple[Track, 
         contacts.append(c)
         if is_new:
             new.append(c)
+    for lid, mmsi in absorbed.items():
+        lidar_ids[lid] = ais_ids[mmsi]
     for tr in confirmed_lidar:
-        if tr.track_id in fused_lidar:
+        if tr.track_id in fused_lidar or tr.track_id in absorbed:
             continue
         cid, is_new = number(old_lidar.get(tr.track_id))  # a number taken by an AIS track this step: a new one
         lidar_ids[tr.track_id] = cid
