@@ -218,6 +218,7 @@ class Companion:
         self.contacts = ContactTable()
         self.ais_planned: tuple[Any, ...] = ()
         self.threat: Threat | None = None
+        self.contact_mmsi: dict[int, int] = {}  # the MMSI each contact number was last fused with
 
     @property
     def heading_deg(self) -> float | None:
@@ -620,6 +621,11 @@ class Companion:
         for c in new:
             what = f"AIS {c.mmsi}" if c.mmsi is not None else "LiDAR"
             self._say(f"{contact_callsign(c.contact_id)} confirmed t={t_s:.2f} s {what}"[:50])
+        for c in self.contacts.contacts:  # a LiDAR contact now heard on AIS too: which vessel it is
+            if c.mmsi is not None and self.contact_mmsi.get(c.contact_id) != c.mmsi and c not in new:
+                self._say(f"{contact_callsign(c.contact_id)} fused t={t_s:.2f} s AIS {c.mmsi}"[:50])
+            if c.mmsi is not None:
+                self.contact_mmsi[c.contact_id] = c.mmsi
         if new and self.frame is not None:
             self.telemetry.send_contacts(new, self.frame.to_geodetic, t_s)
 
