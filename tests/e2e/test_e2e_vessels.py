@@ -148,10 +148,11 @@ def test_collision_names_the_vessel_on_a_collision_course(rig: Rig) -> None:
         assert c.src == mavlink2.MAV_COLLISION_SRC_ADSB
         assert c.action == mavlink2.MAV_COLLISION_ACTION_REPORT
         assert c.horizontal_minimum_delta < 3.0
-    # BRAVO 45 m out at 1 m/s at t = 0: the closest approach about 45 - t s away
+    # BRAVO 45 m out at 1 m/s at t = 0: the closest approach 45 - t m away, closing at 1 m/s
+    # plus the boat's own speed as its filter estimates it (at rest it reads up to 0.1-0.2 m/s)
     heard = _heard_with_fc_time(rig)
     for fc_s, m in heard:
         if m.get_type() == "COLLISION":
-            assert m.time_to_minimum_delta == pytest.approx(45.0 - fc_s, abs=4.0)
+            assert (45.0 - fc_s) / 1.3 - 1.0 <= m.time_to_minimum_delta <= (45.0 - fc_s) / 0.7 + 1.0
             assert m.threat_level == (mavlink2.MAV_COLLISION_THREAT_LEVEL_HIGH if m.time_to_minimum_delta <= 20.0
                                       else mavlink2.MAV_COLLISION_THREAT_LEVEL_LOW)
