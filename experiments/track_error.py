@@ -2,8 +2,7 @@
 
 ``boat-sitl experiment track-error [--json] [--seeds N]``
 
-A boat at rest at the origin (its pose known exactly: the tracker's own error, not the
-GPS's) scans at 10 Hz with the SITL's LiDAR model (360 beams, 2 cm range noise, 1 %
+A boat at rest at the origin scans at 10 Hz with the SITL's LiDAR model (360 beams, 2 cm range noise, 1 %
 dropouts) while a vessel of 1.6 m × 0.6 m (:class:`sitl.vessels.Vessel`, its hull a
 rectangle for the ray caster) goes by.  Cases: speed 0.5 / 1.0 / 1.5 m/s; first seen at
 3 / 6 / 9 / 11.5 m (inside the 12 m range, so that it stays in view); at a bearing of
@@ -13,6 +12,12 @@ tracker (:func:`companion.perception.tracking.scan_clusters`, :func:`~companion.
 .tracking.track_step`, the shipped ``[tracking]`` parameters); the vessel's track is the
 one started nearest it.  At ``window_s`` (2 s) after that track's first scan, its speed
 and course are compared with the truth.
+
+The boat places the scan by its position: with ``--pose true`` (the default) the true one,
+so the figures are the tracker's own; with ``--pose gps`` the SITL's calibrated GPS error
+model (a wandering bias plus white noise, 10 Hz) through the paper's low-pass filter
+(α = 0.8), as the companion does without its Kalman filter: the apparent motion of the
+boat's own position then adds to the vessel's.
 
 Figures: speed RMSE, m/s, and course error (RMS, 95th percentile, worst), deg, over all
 cases, and per speed and per range; the goal is ≤ 0.15 m/s and ≤ 15°.
@@ -27,11 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from companion.estimation.lpf import PositionLpf
 from companion.frames import wrap_180_deg
 from companion.io.params import load_params
 from companion.perception.tracking import TrackSet, scan_clusters, track_step
 from sitl.geometry import World
-from sitl.sensors import LidarParams, lidar_scan
+from sitl.sensors import GpsNoiseParams, LidarParams, gps_error_step, gps_stationary_state, lidar_scan
 from sitl.vessels import Vessel, hull_polygon, route_state_at
 
 SPEEDS_M_S = (0.5, 1.0, 1.5)
@@ -46,10 +52,16 @@ GOAL_SPEED_RMSE_M_S = 0.15
 GOAL_COURSE_DEG = 15.0
 
 
+POSES = ("true", "gps")
+
+
 def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: float, side: float,
-             seed: int, window_s: float = WINDOW_S) -> dict[str, Any] | None:
+             seed: int, window_s: float = WINDOW_S, pose: str = "true") -> dict[str, Any] | None:
     """One encounter: the track's speed and course errors ``window_s`` after its first scan
-    (None: the vessel was never tracked for that long)."""
+    (None: the vessel was never tracked for that long).  ``pose``: ``"true"`` or ``"gps"``
+    (module docstring)."""
+    if pose not in POSES:
+        raise ValueError(f"pose must be one of {POSES}, got {pose!r}")
     params = load_params().tracking
     lidar = LidarParams()
     b = math.radians(bearing_deg)
@@ -57,7 +69,13 @@ def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: f
     toward_deg = (bearing_deg + 180.0) % 360.0  # from the vessel to the boat
     course_deg = (toward_deg + side * aspect_deg) % 360.0
     vessel = Vessel("TARGET", LENGTH_M, BEAM_M, start, speed_m_s, course_deg=course_deg)
-    rng = np.random.default_rng(seed)
+    rng, rng_gps = np.random.default_rng(seed).spawn(2)
+    gps = GpsNoiseParams()
+    gps_state = gps_stationary_state(gps, rng_gps)
+    lpf = PositionLpf(load_params().gps_filter.alpha)
+    for _ in range(50):  # the filter settled over 5 s of fixes at rest
+        gps_state, (en, ee) = gps_error_step(gps_state, gps, gps.period_s, rng_gps)
+        lpf.update(en, ee)
     tracks = TrackSet()
     target: int | None = None
     born_t: float | None = None
@@ -68,7 +86,9 @@ def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: f
         state = route_state_at(vessel, t)
         world = World(polygons=(hull_polygon(vessel, state),))
         angles, ranges = lidar_scan(world, t, 0.0, 0.0, 0.0, lidar, rng)
-        clusters = scan_clusters(angles, ranges, 0.0, 0.0, 0.0, lidar.range_min_m, lidar.range_max_m, params)
+        gps_state, (en, ee) = gps_error_step(gps_state, gps, SCAN_PERIOD_S, rng_gps)
+        bn, be = lpf.update(en, ee) if pose == "gps" else (0.0, 0.0)
+        clusters = scan_clusters(angles, ranges, bn, be, 0.0, lidar.range_min_m, lidar.range_max_m, params)
         tracks = track_step(tracks, clusters, t, params)
         if target is None and tracks.tracks:
             near = min(tracks.tracks, key=lambda tr: math.hypot(tr.north_m - state.north_m, tr.east_m - state.east_m))
@@ -113,13 +133,14 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
     lost = 0
     cases = list(itertools.product(SPEEDS_M_S, RANGES_M, BEARINGS_DEG, ASPECTS_DEG, SIDES, range(args.seeds)))
     for i, (v, r, b, a, side, k) in enumerate(cases):
-        row = one_case(v, r, b, a, side, args.seed * 1_000_003 + i, window)
+        row = one_case(v, r, b, a, side, args.seed * 1_000_003 + i, window, args.pose)
         if row is None:
             lost += 1
         else:
             rows.append(row)
     return {
         "window_s": window,
+        "pose": args.pose,
         "goal": {"speed_rmse_m_s": GOAL_SPEED_RMSE_M_S, "course_deg": GOAL_COURSE_DEG},
         "all": _figures(rows),
         "by_speed": {f"{v:g} m/s": _figures([r for r in rows if r["speed_m_s"] == v]) for v in SPEEDS_M_S},
@@ -134,8 +155,8 @@ def _run(args: argparse.Namespace) -> dict[str, Any]:
 
 def _print(result: dict[str, Any]) -> None:
     g = result["goal"]
-    print(f"LiDAR track of a 1.6 m x 0.6 m vessel, {result['window_s']:g} s after first detection "
-          f"({result['cases']} encounters, {result['lost']} not tracked that long)")
+    print(f"LiDAR track of a 1.6 m x 0.6 m vessel, {result['window_s']:g} s after first detection, "
+          f"{result['pose']} pose ({result['cases']} encounters, {result['lost']} not tracked that long)")
     print(f"  {'':14s} {'n':>4s} {'speed RMSE':>11s} {'bias':>7s} {'course RMS':>11s} {'p95':>6s} {'max':>6s}"
           f" {'pos RMS':>8s}")
 
@@ -162,6 +183,8 @@ def _print(result: dict[str, Any]) -> None:
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=2, help="noise seeds per geometry (default 2)")
+    parser.add_argument("--pose", choices=POSES, default="true",
+                        help="the boat's position: true, or the GPS error model through the LPF (default true)")
     parser.add_argument("--window", type=float, default=WINDOW_S,
                         help=f"seconds after first detection at which the track is judged (default {WINDOW_S:g})")
 
