@@ -29,6 +29,8 @@ import numpy as np
 from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
 from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
+from companion.perception.ais_tracks import AisReport, AisTrackSet, ContactTable, ais_moving_tracks, update_contacts
+from companion.perception.tracking import moving_tracks
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams
@@ -36,6 +38,7 @@ from sitl import _sensor_kernels
 from sitl.boat_model import BoatParams, BoatState, WaveParams, boat_steps, wave_attitude
 from sitl.clearance import HullClearanceTracker
 from sitl.scenario import Scenario, load_scenario
+from sitl.vessels import ais_interval_s, constant_velocity_world, route_state_at
 from sitl.sensors import (
     GPS_NORMALS_PER_FIX,
     IMU_NORMALS_PER_SAMPLE,
@@ -122,6 +125,10 @@ def run_scenario(
     boat state, the autopilot's inputs and its output (with the plan), for diagnosis.
     """
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    world = constant_velocity_world(sc.world, sc.vessels)
+    if world is None:
+        raise ValueError(f"scenario {sc.name}: in-process runs take vessels that keep one course (no waypoints); "
+                         "run it in the SITL")
     params = params if params is not None else load_params()
     gps = gps if gps is not None else replace(GpsNoiseParams(), **sc.gps.overrides())  # the scenario's positioning
     lidar = lidar if lidar is not None else LidarParams(range_max_m=params.obstacles.range_max_m)
@@ -140,7 +147,13 @@ def run_scenario(
         kf = None
     ap = AutopilotState()
     failsafe = FailsafeParams()
-    clearance = HullClearanceTracker(sc.world, windows=record)
+    clearance = HullClearanceTracker(world, windows=record)
+    # Vessels with AIS: their reports (the truth in the local frame, every ais_period_s),
+    # the AIS tracks and contacts, and the AIS-only ones for the planner, as on the boat.
+    ais_vessels = [v for v in sc.vessels if v.ais] if params.ais.enabled else []
+    ais_due_s = [0.0] * len(ais_vessels)
+    ais, contacts = AisTrackSet(), ContactTable()
+    ais_planned: tuple = ()
     n_beams = lidar.n_beams
     imu_dt_s = IMU_EVERY * PHYSICS_DT_S
     gps_dt_s = GPS_EVERY * PHYSICS_DT_S
@@ -204,7 +217,7 @@ def run_scenario(
             if not kf.initialised and heading_meas is not None:
                 kf.update_heading(t, heading_meas)
         uniforms = rng.random(2 * n_beams)
-        scan = lidar_scan_from_variates(sc.world, t, state.north_m, state.east_m, state.heading_rad, lidar,
+        scan = lidar_scan_from_variates(world, t, state.north_m, state.east_m, state.heading_rad, lidar,
                                         normals[o + GPS_NORMALS_PER_FIX :], uniforms[:n_beams], uniforms[n_beams:],
                                         roll, pitch)
         if n_imu:
@@ -212,10 +225,23 @@ def run_scenario(
         scan_t = t
         attitude = (math.degrees(roll_meas), math.degrees(pitch_meas))  # the scan is taken at the block's end
         sensors = SensorState(heading_meas, yaw_rate_meas, attitude, attitude, pos_raw, pos_lpf, gps_t, None, scan, scan_t)
-        inputs = autopilot_inputs(t, sensors, kf.estimate() if kf is not None and kf.initialised else None, src)
+        for i, v in enumerate(ais_vessels):
+            if t + 1e-9 >= ais_due_s[i]:
+                vs = route_state_at(v, t)
+                ais = ais.update(AisReport(v.mmsi, t, vs.north_m, vs.east_m, vs.vel_north_m_s, vs.vel_east_m_s,
+                                           v.length_m, v.beam_m, v.name, v.callsign))
+                ais_due_s[i] = t + (v.ais_period_s or ais_interval_s(vs.speed_m_s))
+        inputs = autopilot_inputs(t, sensors, kf.estimate() if kf is not None and kf.initialised else None, src,
+                                  ais_planned)
         if inputs is None or pos_raw is None:
             continue
         ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
+        if ais_vessels:
+            ais = ais.expire(t, params.ais)
+            contacts, _ = update_contacts(contacts, t, ap.tracks.tracks, ais, params.tracking.min_hits, params.ais)
+            if params.ais.plan:
+                moving = {tr.track_id for tr in moving_tracks(ap.tracks, params.tracking)}
+                ais_planned = ais_moving_tracks(contacts, ais, t, moving)
         cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
         if observer is not None:
             observer(t, state, inputs, out)

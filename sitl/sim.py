@@ -103,7 +103,7 @@ from sitl.sensors import (
 from sitl.geometry import World
 from sitl.serial_devices import DEVICE_NAMES
 from sitl.serial_devices.ptys import SerialDevices
-from sitl.vessels import OwnShip, VesselState, ais_interval_s, ais_report, hull_polygon
+from sitl.vessels import OwnShip, VesselState, ais_interval_s, ais_report, constant_velocity_world, hull_polygon
 
 __all__ = [
     "LOCKSTEP_IDLE_SPEEDUP",
@@ -427,6 +427,8 @@ class Simulation:
         self.vessel_states: tuple[VesselState, ...] = tuple(v.initial_state() for v in self.scenario.vessels)
         self._ais_due_s: list[float | None] = [None] * len(self.scenario.vessels)  # None: not reported yet
         self._world_t_s: float | None = None
+        #: The world with the vessels' hulls once and for all when they all keep one course.
+        self._fixed_world: World | None = constant_velocity_world(self.scenario.world, self.scenario.vessels)
         self._world: World = self.scenario.world
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
@@ -564,8 +566,8 @@ class Simulation:
     def world_at(self, t_s: float) -> World:
         """The scenario's world with the vessels' hulls where they are at ``t_s`` (the
         time of the vessels' current states; the same object until they move on)."""
-        if not self.vessel_states:
-            return self.scenario.world
+        if self._fixed_world is not None:  # no vessels, or all on one course: hulls at constant velocity
+            return self._fixed_world
         if self._world_t_s != t_s:
             base = self.scenario.world
             hulls = tuple(hull_polygon(v, s) for v, s in zip(self.scenario.vessels, self.vessel_states, strict=True))

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from sitl.geometry import Polygon, WorldError, _finite, _point, _positive, hull_corners_ned_m
+from sitl.geometry import Polygon, World, WorldError, _finite, _point, _positive, hull_corners_ned_m
 
 __all__ = [
     "AT_END",
@@ -38,6 +38,7 @@ __all__ = [
     "VesselState",
     "ais_interval_s",
     "ais_report",
+    "constant_velocity_world",
     "hull_polygon",
     "route_state_at",
 ]
@@ -261,6 +262,26 @@ def hull_polygon(vessel: Vessel, state: VesselState) -> Polygon:
         velocity_ned_m_s=(vn, ve),
         height_m=vessel.height_m,
     )
+
+
+def keeps_one_course(vessel: Vessel) -> bool:
+    """Whether the vessel goes on one course at one speed from ``t = 0`` for ever (a stand-on
+    vessel without waypoints): its hull is then a prism at constant velocity."""
+    return isinstance(vessel.behaviour, StandOn) and not vessel.waypoints_ned_m
+
+
+def constant_velocity_world(world: World, vessels: tuple[Vessel, ...]) -> World | None:
+    """``world`` with every vessel's hull as a prism moving at constant velocity from ``t = 0``
+    (:meth:`sitl.geometry.Polygon.vertices_at` is then exact at every time), when every
+    vessel keeps one course (:func:`keeps_one_course`); None when one does not (it turns at
+    a waypoint, or its behaviour may change its course): the world must then be rebuilt as
+    it moves.  Without vessels, ``world`` itself."""
+    if not vessels:
+        return world
+    if not all(keeps_one_course(v) for v in vessels):
+        return None
+    hulls = tuple(hull_polygon(v, route_state_at(v, 0.0)) for v in vessels)
+    return World(walls=world.walls, circles=world.circles, polygons=world.polygons + hulls)
 
 
 def ais_interval_s(speed_m_s: float, turning: bool = False) -> float:

@@ -20,8 +20,9 @@ With no clock and no I/O, like the other cores:
 3. :func:`cpa` is the closest point of approach of a contact and the boat, each at
    constant velocity; :func:`most_dangerous` the contact that comes within
    ``collision_radius_m`` soonest, inside ``collision_horizon_s``.
-4. :func:`ais_moving_tracks` gives the AIS-only contacts in the LiDAR tracks' form, so
-   that the planner sweeps their predicted paths as it does a moving buoy's
+4. :func:`ais_moving_tracks` gives the contacts heard on AIS in the LiDAR tracks' form
+   (but not those whose LiDAR track already counts as moving), so that the planner sweeps
+   their predicted paths as it does a moving buoy's
    (:func:`companion.perception.tracking.inject_predicted`).
 """
 from __future__ import annotations
@@ -370,20 +371,30 @@ def most_dangerous(contacts: tuple[Contact, ...], north_m: float, east_m: float,
     return best
 
 
-def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float) -> tuple[Track, ...]:
-    """The AIS-only contacts as LiDAR tracks (:class:`Track`), for the planner's sweep.
+def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float,
+                      moving_lidar_ids: frozenset[int] | set[int] = frozenset()) -> tuple[Track, ...]:
+    """The contacts heard on AIS as LiDAR tracks (:class:`Track`), for the planner's sweep.
 
-    Each is the AIS track dead-reckoned to ``t_s``, with its hull's half diagonal as the
-    radius; contacts fused with a LiDAR track are left out (the LiDAR's own track of the
-    vessel is already swept).
+    An AIS-only contact is its AIS track dead-reckoned to ``t_s``; a fused one is its
+    contact state (the LiDAR's position, AIS's velocity), unless its LiDAR track is among
+    ``moving_lidar_ids`` (the tracks :func:`companion.perception.tracking.moving_tracks`
+    takes as moving, which the planner already sweeps): a vessel the LiDAR has only just
+    picked up is not lost from the plan while its track is too young to count as moving.
+    The radius is the hull's half diagonal (the larger of the two for a fused contact).
     """
     out = []
     by_mmsi = {a.mmsi: a for a in ais.tracks}
     for c in table.contacts:
-        if c.source != "ais" or c.mmsi is None or c.mmsi not in by_mmsi:
+        if c.mmsi is None or c.mmsi not in by_mmsi:
             continue
         a = by_mmsi[c.mmsi]
-        n, e = a.position_at(t_s)
+        if c.source == "ais":
+            n, e = a.position_at(t_s)
+        elif c.source == "fused" and c.lidar_id not in moving_lidar_ids:
+            dt = max(0.0, t_s - c.t_s)
+            n, e = c.north_m + c.vel_north_m_s * dt, c.east_m + c.vel_east_m_s * dt
+        else:
+            continue
         out.append(Track(-c.contact_id, t_s, n, e, a.vel_north_m_s, a.vel_east_m_s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                         a.radius_m, a.reports, a.north_m, a.east_m))
+                         c.radius_m, a.reports, a.north_m, a.east_m))
     return tuple(out)

@@ -264,3 +264,20 @@ def test_boat_sitl_refuses_a_bad_vessel_with_one_line(tmp_path: Path) -> None:
     assert len(lines) == 1, out.stderr
     assert f"{path}:15" in lines[0] and "length_m must be > 0" in lines[0]
     assert "Traceback" not in out.stderr
+
+
+def test_constant_velocity_world_only_for_vessels_on_one_course() -> None:
+    from sitl.vessels import constant_velocity_world
+
+    base = World(walls=(((0.0, -5.0), (0.0, 5.0)),))
+    straight = Vessel("A", 2.0, 1.0, (10.0, 0.0), 1.0, course_deg=90.0)
+    world = constant_velocity_world(base, (straight,))
+    assert world is not None and world.walls == base.walls and len(world.polygons) == 1
+    # at any time the one prism is where the vessel is
+    for t in (0.0, 7.5, 40.0):
+        s = route_state_at(straight, t)
+        assert_allclose(world.polygons[0].vertices_at(t),
+                        hull_corners_ned_m(s.north_m, s.east_m, math.pi / 2, 2.0, 1.0), atol=1e-9)
+    routed = Vessel("B", 2.0, 1.0, (0.0, 0.0), 1.0, waypoints_ned_m=((5.0, 0.0), (5.0, 5.0)))
+    assert constant_velocity_world(base, (straight, routed)) is None
+    assert constant_velocity_world(base, ()) is base
