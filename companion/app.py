@@ -620,7 +620,8 @@ class Companion:
             self.ais_planned = ()
         kf = self.estimate()
         pos = self.position()
-        if pos is not None:
+        self.threat = None
+        if pos is not None:  # the boat's velocity from its filter (at rest until it has one)
             vn, ve = (kf.vel_north_m_s, kf.vel_east_m_s) if kf is not None else (0.0, 0.0)
             self.threat = most_dangerous(self.contacts.contacts, pos[0], pos[1], vn, ve, p)
         for c in new:
