@@ -624,6 +624,7 @@ class Companion:
         if pos is not None:  # the boat's velocity from its filter (at rest until it has one)
             vn, ve = (kf.vel_north_m_s, kf.vel_east_m_s) if kf is not None else (0.0, 0.0)
             self.threat = most_dangerous(self.contacts.contacts, pos[0], pos[1], vn, ve, p)
+        self.telemetry.log_contacts(t_s, self.contacts.contacts)
         for c in new:
             what = f"AIS {c.mmsi}" if c.mmsi is not None else "LiDAR"
             self._say(f"{contact_callsign(c.contact_id)} confirmed t={t_s:.2f} s {what}"[:50])

@@ -10,7 +10,8 @@
   that a ground station draws it on its map as traffic; and COLLISION for the most
   dangerous contact (closest point of approach within the ``[ais]`` limits);
 - with ``--log DIR``: the loop CSV (one row per step), the obstacles seen
-  (``.obstacles.csv``) and the scans taken (``.scans.csv.gz``,
+  (``.obstacles.csv``), the contacts (``.contacts.csv``, one row per contact and step) and
+  the scans taken (``.scans.csv.gz``,
   :mod:`companion.io.scan_log`); the ``.tlog`` is written by the link itself.
 
 The telemetry rates are the host's: they are for people, and a ``--speedup`` SITL
@@ -43,6 +44,10 @@ ICAO_BASE = 0xF00000  # contacts' ICAO addresses: 0xF00000 + number (a block no 
 ADSB_EMITTER_SERVICE_SURFACE = 18
 CONTACT_FLAGS = (mavlink.ADSB_FLAGS_VALID_COORDS | mavlink.ADSB_FLAGS_VALID_HEADING | mavlink.ADSB_FLAGS_VALID_VELOCITY
                  | mavlink.ADSB_FLAGS_VALID_CALLSIGN)
+
+
+CONTACT_COLUMNS = ("t_s", "callsign", "source", "north_m", "east_m", "vel_north_m_s", "vel_east_m_s", "radius_m",
+                   "last_seen_t_s", "lidar_id", "mmsi")
 
 
 def contact_callsign(contact_id: int) -> str:
@@ -89,6 +94,8 @@ class Telemetry:
         self._csv: Any = None
         self._obstacle_file: Any = None
         self._obstacle_csv: Any = None
+        self._contact_file: Any = None
+        self._contact_csv: Any = None
         self.scan_log: ScanLogWriter | None = None
 
     # -- words -----------------------------------------------------------------------
@@ -177,6 +184,9 @@ class Telemetry:
         self._csv.writerow(LOG_COLUMNS)
         self._obstacle_csv = csv.writer(self._obstacle_file)
         self._obstacle_csv.writerow(("t_s", "north_m", "east_m", "range_m"))
+        self._contact_file = open(csv_path.with_suffix(".contacts.csv"), "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._contact_csv = csv.writer(self._contact_file)
+        self._contact_csv.writerow(CONTACT_COLUMNS)
 
     def log_step(self, inputs: AutopilotInputs, out: AutopilotOutput, engaged: bool, latency_ms: float | None,
                  estimate: Any, host_s: float, plan: Any, fix_lat_lon_deg: tuple[float, float] | None,
@@ -213,6 +223,16 @@ class Telemetry:
                 self._obstacle_csv.writerow((f"{t:.3f}", f"{pos[0] + o.min_range_m * math.cos(b):.3f}",
                                              f"{pos[1] + o.min_range_m * math.sin(b):.3f}", f"{o.min_range_m:.3f}"))
 
+    def log_contacts(self, t_s: float, contacts: Any) -> None:
+        """The contacts at flight-controller time ``t_s`` to ``.contacts.csv`` (with ``--log``)."""
+        if self._contact_csv is None:
+            return
+        for c in contacts:
+            self._contact_csv.writerow((
+                f"{t_s:.3f}", contact_callsign(c.contact_id), c.source, f"{c.north_m:.3f}", f"{c.east_m:.3f}",
+                f"{c.vel_north_m_s:.3f}", f"{c.vel_east_m_s:.3f}", f"{c.radius_m:.3f}", f"{c.last_seen_t_s:.3f}",
+                "" if c.lidar_id is None else c.lidar_id, "" if c.mmsi is None else c.mmsi))
+
     def log_scan(self, t_s: float, host_s: float, scan: tuple[Any, Any]) -> None:
         """A scan the loop took at flight-controller time ``t_s`` (host clock ``host_s``)."""
         if self.scan_log is None:
@@ -224,8 +244,8 @@ class Telemetry:
             self.scan_log = None
 
     def close(self) -> None:
-        for fh in (self._csv_file, self._obstacle_file, self.scan_log):
+        for fh in (self._csv_file, self._obstacle_file, self._contact_file, self.scan_log):
             if fh is not None:
                 fh.close()
-        self._csv_file = self._obstacle_file = self.scan_log = None
-        self._csv = self._obstacle_csv = None
+        self._csv_file = self._obstacle_file = self._contact_file = self.scan_log = None
+        self._csv = self._obstacle_csv = self._contact_csv = None

@@ -406,7 +406,7 @@ class CompanionProcess:
         return self.stderr_path.read_text(encoding="utf-8", errors="replace")
 
     def csv_path(self) -> Path:
-        logs = sorted(p for p in self.log_dir.glob("companion-*.csv") if not p.name.endswith(".obstacles.csv"))
+        logs = sorted(p for p in self.log_dir.glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
         assert logs, f"no companion CSV in {self.log_dir}"
         return logs[-1]
 

@@ -10,6 +10,7 @@ controller's time as messages arrive.
 """
 from __future__ import annotations
 
+import csv
 import math
 import re
 import time
@@ -156,3 +157,19 @@ def test_collision_names_the_vessel_on_a_collision_course(rig: Rig) -> None:
             assert (45.0 - fc_s) / 1.3 - 1.0 <= m.time_to_minimum_delta <= (45.0 - fc_s) / 0.7 + 1.0
             assert m.threat_level == (mavlink2.MAV_COLLISION_THREAT_LEVEL_HIGH if m.time_to_minimum_delta <= 20.0
                                       else mavlink2.MAV_COLLISION_THREAT_LEVEL_LOW)
+
+
+def test_the_contacts_are_logged(rig: Rig) -> None:
+    logs = sorted(rig.companion.log_dir.glob("companion-*.contacts.csv"))
+    assert len(logs) == 1
+    with open(logs[0], newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows and set(rows[0]) == {"t_s", "callsign", "source", "north_m", "east_m", "vel_north_m_s",
+                                     "vel_east_m_s", "radius_m", "last_seen_t_s", "lidar_id", "mmsi"}
+    sources = {(r["callsign"], r["source"]) for r in rows}
+    # ALPHA is fused at some point (seen by the LiDAR and heard on AIS), BRAVO only heard
+    assert any(src == "fused" for _, src in sources)
+    bravo = {r["callsign"] for r in rows if r["mmsi"] == "440000002"}
+    assert len(bravo) == 1 and {src for cs, src in sources if cs in bravo} == {"ais"}
+    # the loop's own CSV is still the one the harness reads
+    assert rig.companion.csv_path().name.endswith(".csv") and ".contacts" not in rig.companion.csv_path().name
