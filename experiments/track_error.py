@@ -16,8 +16,10 @@ and course are compared with the truth.
 The boat places the scan by its position: with ``--pose true`` (the default) the true one,
 so the figures are the tracker's own; with ``--pose gps`` the SITL's calibrated GPS error
 model (a wandering bias plus white noise, 10 Hz) through the paper's low-pass filter
-(α = 0.8), as the companion does without its Kalman filter: the apparent motion of the
-boat's own position then adds to the vessel's.
+(α = 0.8); with ``--pose kf`` those fixes and the SITL's IMU model (50 Hz) through the
+companion's navigation filter (:class:`companion.estimation.kf.NavFilter`, its default
+position source), settled for 20 s first.  The apparent motion of the boat's own
+position then adds to the vessel's.
 
 Figures: speed RMSE, m/s, and course error (RMS, 95th percentile, worst), deg, over all
 cases, and per speed and per range; the goal is ≤ 0.15 m/s and ≤ 15°.
@@ -37,7 +39,8 @@ from companion.frames import wrap_180_deg
 from companion.io.params import load_params
 from companion.perception.tracking import TrackSet, scan_clusters, track_step
 from sitl.geometry import World
-from sitl.sensors import GpsNoiseParams, LidarParams, gps_error_step, gps_stationary_state, lidar_scan
+from sitl.sensors import (GpsNoiseParams, ImuNoiseParams, ImuState, LidarParams, gps_error_step, gps_stationary_state,
+                          imu_measure, lidar_scan)
 from sitl.vessels import Vessel, hull_polygon, route_state_at
 
 SPEEDS_M_S = (0.5, 1.0, 1.5)
@@ -52,7 +55,9 @@ GOAL_SPEED_RMSE_M_S = 0.15
 GOAL_COURSE_DEG = 15.0
 
 
-POSES = ("true", "gps")
+POSES = ("true", "gps", "kf")
+IMU_DT_S = 0.02
+SETTLE_S = 20.0
 
 
 def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: float, side: float,
@@ -69,13 +74,10 @@ def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: f
     toward_deg = (bearing_deg + 180.0) % 360.0  # from the vessel to the boat
     course_deg = (toward_deg + side * aspect_deg) % 360.0
     vessel = Vessel("TARGET", LENGTH_M, BEAM_M, start, speed_m_s, course_deg=course_deg)
-    rng, rng_gps = np.random.default_rng(seed).spawn(2)
-    gps = GpsNoiseParams()
-    gps_state = gps_stationary_state(gps, rng_gps)
-    lpf = PositionLpf(load_params().gps_filter.alpha)
-    for _ in range(50):  # the filter settled over 5 s of fixes at rest
-        gps_state, (en, ee) = gps_error_step(gps_state, gps, gps.period_s, rng_gps)
-        lpf.update(en, ee)
+    rng, rng_gps, rng_imu = np.random.default_rng(seed).spawn(3)
+    pose_of = _BoatPose(pose, rng_gps, rng_imu)
+    for k in range(int(round(SETTLE_S / SCAN_PERIOD_S))):  # the filters settled at rest
+        pose_of.advance(k * SCAN_PERIOD_S - SETTLE_S)
     tracks = TrackSet()
     target: int | None = None
     born_t: float | None = None
@@ -86,8 +88,7 @@ def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: f
         state = route_state_at(vessel, t)
         world = World(polygons=(hull_polygon(vessel, state),))
         angles, ranges = lidar_scan(world, t, 0.0, 0.0, 0.0, lidar, rng)
-        gps_state, (en, ee) = gps_error_step(gps_state, gps, SCAN_PERIOD_S, rng_gps)
-        bn, be = lpf.update(en, ee) if pose == "gps" else (0.0, 0.0)
+        bn, be = pose_of.advance(t)
         clusters = scan_clusters(angles, ranges, bn, be, 0.0, lidar.range_min_m, lidar.range_max_m, params)
         tracks = track_step(tracks, clusters, t, params)
         if target is None and tracks.tracks:
@@ -107,6 +108,49 @@ def one_case(speed_m_s: float, range_m: float, bearing_deg: float, aspect_deg: f
                 "first_seen_s": born_t, "hits": tr.hits,
             }
     return None
+
+
+class _BoatPose:
+    """Where the boat at rest at the origin believes it is, scan by scan (``pose``)."""
+
+    def __init__(self, pose: str, rng_gps: np.random.Generator, rng_imu: np.random.Generator) -> None:
+        from companion.estimation.kf import NavFilter
+
+        self.pose = pose
+        self.rng_gps, self.rng_imu = rng_gps, rng_imu
+        self.gps = GpsNoiseParams()
+        self.gps_state = gps_stationary_state(self.gps, rng_gps)
+        self.lpf = PositionLpf(load_params().gps_filter.alpha)
+        self.imu_params, self.imu_state = ImuNoiseParams(), ImuState()
+        self.kf = NavFilter()
+        self.t_imu: float | None = None
+
+    def advance(self, t_s: float) -> tuple[float, float]:
+        """One GPS fix at ``t_s`` (and the IMU samples up to it); the position believed."""
+        self.gps_state, (en, ee) = gps_error_step(self.gps_state, self.gps, SCAN_PERIOD_S, self.rng_gps)
+        lpf = self.lpf.update(en, ee)
+        if self.pose == "true":
+            return 0.0, 0.0
+        if self.pose == "gps":
+            return lpf
+        kf = self.kf
+        t = self.t_imu if self.t_imu is not None else t_s - SCAN_PERIOD_S
+        while t + IMU_DT_S <= t_s + 1e-9:
+            t += IMU_DT_S
+            self.imu_state, r = imu_measure(self.imu_state, self.imu_params, IMU_DT_S, self.rng_imu, 0.0, 0.0, 0.0,
+                                            0.0, 0.0, 0.0)
+            if kf.initialised:
+                kf.predict_to(max(t, kf.t_s or t), r.accel_frd_m_s2[:2])
+                kf.update_heading(t, r.compass_heading_rad)
+                kf.update_yaw_rate(t, r.gyro_frd_rad_s[2])
+        self.t_imu = t
+        kf.update_gps(t_s, en, ee)
+        if not kf.initialised:
+            kf.update_heading(t_s, 0.0)
+        if not kf.initialised:
+            return lpf
+        est = kf.estimate()
+        return est.north_m, est.east_m
 
 
 def _figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -184,7 +228,8 @@ def _print(result: dict[str, Any]) -> None:
 def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=2, help="noise seeds per geometry (default 2)")
     parser.add_argument("--pose", choices=POSES, default="true",
-                        help="the boat's position: true, or the GPS error model through the LPF (default true)")
+                        help="the boat's position: true, the GPS error model through the LPF, or GPS and IMU through the "
+                             "navigation filter (default true)")
     parser.add_argument("--window", type=float, default=WINDOW_S,
                         help=f"seconds after first detection at which the track is judged (default {WINDOW_S:g})")
 
