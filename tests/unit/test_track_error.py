@@ -20,3 +20,13 @@ def test_a_crossing_vessel_is_tracked_within_the_goal_with_the_true_pose() -> No
 def test_a_bad_pose_option_is_refused() -> None:
     with pytest.raises(ValueError, match="pose must be one of"):
         one_case(1.0, 6.0, 0.0, 90.0, 1.0, seed=0, pose="lidar")
+
+
+def test_the_boats_own_position_estimate_adds_to_the_error() -> None:
+    # the same encounter placed by the navigation filter: the hull middle is off by the
+    # filter's error (of the order of the GPS's metre), the velocity still near the truth
+    exact = one_case(1.0, 6.0, 0.0, 90.0, 1.0, seed=3)
+    filtered = one_case(1.0, 6.0, 0.0, 90.0, 1.0, seed=3, pose="kf")
+    assert exact is not None and filtered is not None
+    assert filtered["position_error_m"] > exact["position_error_m"]
+    assert abs(filtered["speed_error_m_s"]) < 0.5 and abs(filtered["course_error_deg"]) < 45.0
