@@ -68,10 +68,9 @@ from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.io.telemetry import Telemetry, contact_callsign
-from companion.perception.ais_tracks import (AisReport, AisTrackSet, ContactTable, Threat, ais_moving_tracks,
-                                            most_dangerous, update_contacts)
+from companion.perception.ais_tracks import (AisReport, AisTrackSet, ContactTable, Threat, contacts_step,
+                                            most_dangerous)
 from companion.perception.tilt import attitude_at
-from companion.perception.tracking import moving_tracks
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan
 from companion.sensor_state import SensorState, autopilot_inputs, position_ned_m
@@ -610,14 +609,8 @@ class Companion:
         p = self.params.ais
         if not p.enabled:
             return
-        self.ais = self.ais.expire(t_s, p)
-        self.contacts, new = update_contacts(self.contacts, t_s, self.ap_state.tracks.tracks, self.ais,
-                                             self.params.tracking.min_hits, p)
-        if p.plan:
-            moving = {tr.track_id for tr in moving_tracks(self.ap_state.tracks, self.params.tracking)}
-            self.ais_planned = ais_moving_tracks(self.contacts, self.ais, t_s, moving)
-        else:
-            self.ais_planned = ()
+        self.contacts, self.ais, self.ais_planned, new = contacts_step(self.contacts, self.ais, t_s,
+                                                                        self.ap_state.tracks, self.params.tracking, p)
         kf = self.estimate()
         pos = self.position()
         self.threat = None

@@ -29,8 +29,7 @@ import numpy as np
 from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
 from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
-from companion.perception.ais_tracks import AisReport, AisTrackSet, ContactTable, ais_moving_tracks, update_contacts
-from companion.perception.tracking import moving_tracks
+from companion.perception.ais_tracks import AisReport, AisTrackSet, ContactTable, contacts_step
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams
@@ -237,11 +236,7 @@ def run_scenario(
             continue
         ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
         if ais_vessels:
-            ais = ais.expire(t, params.ais)
-            contacts, _ = update_contacts(contacts, t, ap.tracks.tracks, ais, params.tracking.min_hits, params.ais)
-            if params.ais.plan:
-                moving = {tr.track_id for tr in moving_tracks(ap.tracks, params.tracking)}
-                ais_planned = ais_moving_tracks(contacts, ais, t, moving)
+            contacts, ais, ais_planned, _ = contacts_step(contacts, ais, t, ap.tracks, params.tracking, params.ais)
         cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
         if observer is not None:
             observer(t, state, inputs, out)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.perception.tracking import Track
+from companion.perception.tracking import Track, TrackingParams, TrackSet, moving_tracks
 
 __all__ = [
     "AisParams",
@@ -42,6 +42,7 @@ __all__ = [
     "ContactTable",
     "Threat",
     "ais_moving_tracks",
+    "contacts_step",
     "cpa",
     "most_dangerous",
     "update_contacts",
@@ -398,3 +399,18 @@ def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float,
         out.append(Track(-c.contact_id, t_s, n, e, a.vel_north_m_s, a.vel_east_m_s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                          c.radius_m, a.reports, a.north_m, a.east_m))
     return tuple(out)
+
+
+def contacts_step(table: ContactTable, ais: AisTrackSet, t_s: float, lidar: TrackSet, tracking: TrackingParams,
+                  params: AisParams = AisParams()) -> tuple[ContactTable, AisTrackSet, tuple[Track, ...],
+                                                            tuple[Contact, ...]]:
+    """One update of everything above at ``t_s``, as the runtime and the in-process harness
+    make it: the AIS tracks expired, the contacts from them and the LiDAR's tracks
+    (confirmed at ``tracking.min_hits``), and the tracks for the planner (none unless
+    ``params.plan``).  Returns (contacts, AIS tracks, planner's tracks, contacts new now)."""
+    ais = ais.expire(t_s, params)
+    table, new = update_contacts(table, t_s, lidar.tracks, ais, tracking.min_hits, params)
+    planned: tuple[Track, ...] = ()
+    if params.plan:
+        planned = ais_moving_tracks(table, ais, t_s, {tr.track_id for tr in moving_tracks(lidar, tracking)})
+    return table, ais, planned, new
