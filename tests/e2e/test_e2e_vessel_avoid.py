@@ -1,0 +1,58 @@
+"""End to end: the boat under way meets a vessel with AIS coming head-on, over MAVLink.
+
+``tests/data/scenarios/vessel-head-on.toml``: goal 60 m north, a 1.6 m launch coming south
+down the same line at 0.6 m/s.  The SITL paces at real time until the first command and
+then ten times faster in lockstep with the companion; the ground station uploads the
+mission, sets MANUAL and arms.  Ground truth says whether the hulls ever touched.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from e2e_harness import COMPANION_COMPID, Processes, Rig, armed_rows, fnum, start_mission
+from sitl.vessels import route_state_at
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = ROOT / "tests" / "data" / "scenarios" / "vessel-head-on.toml"
+
+
+@pytest.fixture(scope="module")
+def head_on(processes: Processes) -> Rig:
+    sitl = processes.sitl("head-on", str(SCENARIO), 10.0, extra=("--start-speedup", "1", "--lockstep"))
+    gcs = processes.gcs(sitl.gcs_port)
+    sitl.wait_for_lidar()
+    start_mission(gcs, sitl)
+    companion = processes.companion("companion", sitl.fc_url, "--lidar", str(sitl.lidar_link), "--exit-when-done",
+                                    "--max-runtime", "60")
+    status = companion.wait(90.0)
+    sitl.stop()
+    gcs.close()
+    return Rig(processes.workdir, sitl, gcs, companion, {"status": status})
+
+
+def test_the_boat_gets_out_of_the_way_and_reaches_the_goal(head_on: Rig) -> None:
+    assert head_on.notes["status"] == 0, head_on.companion.stderr[-2000:]
+    rows = armed_rows(head_on.sitl.truth())
+    assert rows
+    # the simulation's own hull clearance (walls, buoys and the vessels' hulls) never reached 0
+    assert min(fnum(r, "min_hull_clearance_m") for r in rows) > 0.0
+    vessel = head_on.sitl.scenario.vessels[0]
+    gaps = []
+    for r in rows:
+        v = route_state_at(vessel, fnum(r, "t_s"))
+        gaps.append(math.hypot(fnum(r, "north_m") - v.north_m, fnum(r, "east_m") - v.east_m))
+    closest = min(gaps)
+    print(f"head-on: closest centre-to-centre distance {closest:.2f} m")
+    # side by side the hulls would touch at 0.32 + 0.30 = 0.62 m between centres; the planner
+    # keeps a margin (in process, seeds 0-2: 1.4-1.6 m of hull clearance)
+    assert closest > 1.0
+    assert gaps[-1] > closest  # they met on the way: passed, then apart
+    texts = head_on.gcs.statustexts((1, COMPANION_COMPID))
+    assert "Waypoint 1 of 1 reached" in texts
+    assert any(t.startswith("TRK") and "AIS 440000003" in t for t in texts)
+    assert head_on.gcs.messages("COLLISION", src=(1, COMPANION_COMPID))  # it was seen coming
