@@ -115,6 +115,7 @@ __all__ = [
     "SimSummary",
     "Simulation",
     "boat_parm_path",
+    "vessel_log_path",
 ]
 
 logger = logging.getLogger(__name__)
@@ -134,6 +135,8 @@ LOG_COLUMNS: tuple[str, ...] = (
     "min_hull_clearance_m",
     "nearest_obstacle_m",
 )
+#: Columns of the vessels' ground truth (:func:`vessel_log_path`), one row per vessel and log instant.
+VESSEL_LOG_COLUMNS: tuple[str, ...] = ("t_s", "name", "north_m", "east_m", "course_deg", "speed_m_s")
 _MAX_LAG_S = 0.5
 #: Lockstep, until a command engages it (or after a timeout): the fastest pace, simulated s
 #: per wall s, so that a companion that is starting up keeps up with its streams.
@@ -213,6 +216,12 @@ def _any_active(outages: tuple[Outage, ...], t_s: float) -> bool:
     return any(o.active(t_s) for o in outages)
 
 
+def vessel_log_path(log_path: str | Path) -> Path:
+    """Where the vessels' ground truth goes beside the log ``log_path``: ``NAME.vessels.csv``."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".vessels.csv")
+
+
 def boat_parm_path() -> Path:
     """The shipped ``params/ardupilot/pass-mk1.parm`` (the boat's flight-controller defaults)."""
     return Path(str(importlib.resources.files("params").joinpath("ardupilot", "pass-mk1.parm")))
@@ -239,7 +248,8 @@ class SimConfig:
     gps_fix_delay_s : float
         Simulated time before the first GPS fix (and home), s.
     log_path : str or None
-        CSV file of ground truth at ``log_rate_hz``.
+        CSV file of ground truth at ``log_rate_hz``; with vessels in the scenario, theirs
+        goes beside it (:func:`vessel_log_path`).
     params_path : str or None
         ``.parm`` applied over the boat's shipped defaults.
     param_save_path : str or None
@@ -443,6 +453,8 @@ class Simulation:
         self.devices: SerialDevices | None = None
         self._log_file: IO[str] | None = None
         self._log: Any = None
+        self._vessel_log_file: IO[str] | None = None
+        self._vessel_log: Any = None
         try:
             if config.endpoints:
                 self.server = MavlinkServer(
@@ -467,6 +479,11 @@ class Simulation:
                 self._log_file = open(config.log_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
                 self._log = csv.writer(self._log_file)
                 self._log.writerow(LOG_COLUMNS)
+                if self.scenario.vessels:
+                    self._vessel_log_file = open(vessel_log_path(config.log_path), "w", newline="",  # noqa: SIM115
+                                                 encoding="utf-8")
+                    self._vessel_log = csv.writer(self._vessel_log_file)
+                    self._vessel_log.writerow(VESSEL_LOG_COLUMNS)
         except BaseException:
             self.close()
             raise
@@ -492,6 +509,9 @@ class Simulation:
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None
+        if self._vessel_log_file is not None:
+            self._vessel_log_file.close()
+            self._vessel_log_file = None
 
     def request_stop(self) -> None:
         """Make :meth:`run` return after the current step (thread- and signal-safe)."""
@@ -559,6 +579,8 @@ class Simulation:
             self.devices.poll()
         if self._log is not None and self._log_every.due(self._step_count):
             self._write_log()
+            if self._vessel_log is not None:
+                self._write_vessel_log()
         if cfg.lockstep and self._scan_written:
             self._lockstep_hold()
 
@@ -745,6 +767,11 @@ class Simulation:
         b, world = self.boat, self.world_at(self.t_s)
         hull = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, self.config.boat.length_m, self.config.boat.width_m)
         return hull, point_clearance_m(world, self.t_s, b.north_m, b.east_m)
+
+    def _write_vessel_log(self) -> None:
+        for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True):
+            self._vessel_log.writerow((f"{self.t_s:.3f}", v.name, f"{st.north_m:.4f}", f"{st.east_m:.4f}",
+                                       f"{st.course_deg:.3f}", f"{st.speed_m_s:.4f}"))
 
     def _write_log(self) -> None:
         b = self.boat

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from e2e_harness import COMPANION_COMPID, Processes, Rig, armed_rows, fnum, start_mission
+from e2e_harness import COMPANION_COMPID, Processes, Rig, armed_rows, fnum, read_csv, start_mission
+from sitl.sim import vessel_log_path
 from sitl.vessels import route_state_at
 
 pytestmark = pytest.mark.slow
@@ -56,3 +57,11 @@ def test_the_boat_gets_out_of_the_way_and_reaches_the_goal(head_on: Rig) -> None
     assert "Waypoint 1 of 1 reached" in texts
     assert any(t.startswith("TRK") and "AIS 440000003" in t for t in texts)
     assert head_on.gcs.messages("COLLISION", src=(1, COMPANION_COMPID))  # it was seen coming
+
+
+def test_the_sitl_logs_the_vessels_ground_truth(head_on: Rig) -> None:
+    rows = read_csv(vessel_log_path(head_on.sitl.truth_path))
+    assert rows and {r["name"] for r in rows} == {"LAUNCH TWO"}
+    for r in rows[:: max(1, len(rows) // 20)]:  # stand-on: 75 m north at t = 0, south at 0.6 m/s
+        assert fnum(r, "north_m") == pytest.approx(75.0 - 0.6 * fnum(r, "t_s"), abs=1e-3)
+        assert (fnum(r, "east_m"), fnum(r, "course_deg"), fnum(r, "speed_m_s")) == (0.0, 180.0, 0.6)
