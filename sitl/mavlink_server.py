@@ -208,13 +208,19 @@ class Telemetry:
 
 
 class _Batch:
-    """The file a link's MAVLink encoder writes to: bytes wait here until :meth:`flush`."""
+    """The file a link's MAVLink encoder writes to: bytes wait here until :meth:`flush`.
 
-    __slots__ = ("conn", "buf")
+    ``drop`` discards them instead (a link blacked out); ``corrupt`` passes them through a
+    noisy line first (:meth:`MavlinkServer.set_corruption`).
+    """
+
+    __slots__ = ("conn", "buf", "drop", "corrupt")
 
     def __init__(self, conn: Any) -> None:
         self.conn = conn
         self.buf = bytearray()
+        self.drop = False
+        self.corrupt: Callable[[bytes], bytes] | None = None
 
     def write(self, data: bytes) -> None:
         self.buf += data
@@ -223,6 +229,10 @@ class _Batch:
         if self.buf:
             data = bytes(self.buf)
             self.buf.clear()
+            if self.drop:
+                return
+            if self.corrupt is not None:
+                data = self.corrupt(data)
             self.conn.write(data)
 
 
@@ -254,7 +264,7 @@ class _Upload:
     last_request_wall_s: float
 
 
-class _MissionCurrentExt(MSG.MAVLink_mission_current_message):
+class _MissionCurrentExt(mavlink2.MAVLink_mission_current_message):
     """MISSION_CURRENT with its MAVLink 2 extensions ``mission_id``, ``fence_id`` and
     ``rally_points_id`` (common.xml since 2023; the pymavlink dialect here stops at
     ``mission_mode``).  Extensions follow the base fields in declaration order and are
@@ -275,7 +285,7 @@ class _MissionCurrentExt(MSG.MAVLink_mission_current_message):
         return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
-class _MissionCountExt(MSG.MAVLink_mission_count_message):
+class _MissionCountExt(mavlink2.MAVLink_mission_count_message):
     """MISSION_COUNT with its MAVLink 2 extension ``opaque_id`` (the plan's id on download)."""
 
     def __init__(self, target_system: int, target_component: int, count: int, mission_type: int, opaque_id: int) -> None:
@@ -289,7 +299,7 @@ class _MissionCountExt(MSG.MAVLink_mission_count_message):
         return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
-class _MissionAckExt(MSG.MAVLink_mission_ack_message):
+class _MissionAckExt(mavlink2.MAVLink_mission_ack_message):
     """MISSION_ACK with its MAVLink 2 extension ``opaque_id`` (the new plan's id on upload)."""
 
     def __init__(self, target_system: int, target_component: int, type: int, mission_type: int, opaque_id: int) -> None:  # noqa: A002
@@ -368,6 +378,7 @@ class MavlinkServer:
         #: Commands that drive the outputs received so far (RC_CHANNELS_OVERRIDE, and
         #: DO_SET_SERVO in COMMAND_LONG / COMMAND_INT): what a lockstep simulation waits for.
         self.drive_commands = 0
+        self._blackout = False
         try:
             for i, endpoint in enumerate(checked):
                 self._links.append(self._open(i, endpoint))
@@ -397,6 +408,47 @@ class MavlinkServer:
             )
         logger.info("MAVLink link %d on %s", index, endpoint)
         return _Link(index, endpoint, conn, set(), {m: 1.0 for m in DEFAULT_STREAMS}, {}, deque(), out)
+
+    # ------------------------------------------------------------------ faults
+    @property
+    def blackout(self) -> bool:
+        """While True every link is silent both ways: what arrives is read and dropped,
+        nothing is sent (a telemetry radio out of range, or the flight controller off)."""
+        return self._blackout
+
+    @blackout.setter
+    def blackout(self, on: bool) -> None:
+        on = bool(on)
+        if on != self._blackout:
+            self._blackout = on
+            for link in self._links:
+                link.out.drop = on
+                link.out.buf.clear()
+
+    def set_corruption(self, corrupt_in: Callable[[bytes], bytes] | None,
+                       corrupt_out: Callable[[bytes], bytes] | None) -> None:
+        """Pass the bytes each link receives through ``corrupt_in`` before the parser, and
+        those it sends through ``corrupt_out`` (None: clean), as a noisy radio does."""
+        for link in self._links:
+            link.out.corrupt = corrupt_out
+            conn = link.conn
+            if corrupt_in is None:
+                conn.__dict__.pop("recv", None)  # the class's own recv again
+            else:
+                clean = type(conn).recv.__get__(conn)
+                conn.recv = lambda n=None, _clean=clean, _c=corrupt_in: _c(_clean(n))
+
+    def rebooted(self, fc: FlightController) -> None:
+        """The flight controller rebooted: serve ``fc`` from now on, with the links' stream
+        rates back to their defaults, no parameter stream and no upload in progress (what
+        a companion set before the reboot is gone, as on ArduPilot)."""
+        self.fc = fc
+        self._upload = None
+        for link in self._links:
+            link.intervals_s = {m: 1.0 for m in DEFAULT_STREAMS}
+            link.next_due_s = {}
+            link.param_queue.clear()
+            link.earliest_due_s = -math.inf
 
     @staticmethod
     def _accept_unsigned(mav: Any, msg_id: int) -> bool:
@@ -449,6 +501,8 @@ class MavlinkServer:
                     break
                 if msg is None:
                     break
+                if self._blackout:
+                    continue
                 if msg.get_type() == "BAD_DATA":
                     if "signature" in str(getattr(msg, "reason", "")).lower():
                         self.rejected_count += 1
@@ -951,7 +1005,8 @@ class MavlinkServer:
             home_alt = fc.home.alt_m if fc.home is not None else tm.alt_m
             origin = fc.ekf_origin_set  # before the EKF's origin: lat = lon = 0, as ArduPilot
             mav.global_position_int_send(
-                boot_ms, _deg_e7(tm.lat_deg) if origin else 0, _deg_e7(tm.lon_deg) if origin else 0, int(tm.alt_m * 1000), int((tm.alt_m - home_alt) * 1000),
+                boot_ms, _deg_e7(tm.lat_deg) if origin else 0, _deg_e7(tm.lon_deg) if origin else 0,
+                int(tm.alt_m * 1000), int((tm.alt_m - home_alt) * 1000),
                 _clamp_int(tm.vel_north_m_s * 100, -32768, 32767), _clamp_int(tm.vel_east_m_s * 100, -32768, 32767), 0,
                 _cdeg_360(tm.heading_rad),
             )

@@ -30,11 +30,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.param_schema import ParamSet, param
 from companion.perception.tracking import Track, TrackingParams, TrackSet, moving_tracks
 
 __all__ = [
     "AisParams",
-    "AisParamsError",
     "AisReport",
     "AisTrack",
     "AisTrackSet",
@@ -49,27 +49,23 @@ __all__ = [
 ]
 
 
-class AisParamsError(ValueError):
-    """An AIS or contact parameter out of its range."""
-
-
 @dataclass(frozen=True, slots=True)
-class AisParams:
-    """Parameters of AIS tracks, their fusion with the LiDAR's and the collision warning (ours)."""
+class AisParams(ParamSet):
+    """The ``[ais]`` section: AIS tracks, their fusion with the LiDAR's and the collision warning (ours)."""
 
-    enabled: bool = True
-    timeout_s: float = 30.0
-    fuse_gate_m: float = 3.0
-    plan: bool = True
-    collision_radius_m: float = 3.0
-    collision_horizon_s: float = 60.0
-    high_threat_s: float = 20.0
-
-    def __post_init__(self) -> None:
-        for name in ("timeout_s", "fuse_gate_m", "collision_radius_m", "collision_horizon_s", "high_threat_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0.0):
-                raise AisParamsError(f"{name} must be > 0, got {v!r}")
+    enabled: bool = param(True, gcs="AIS_ENABLE", cite="ours (the paper has no AIS)",
+                          doc="keep AIS tracks, fuse them with the LiDAR's, send contacts as ADSB_VEHICLE and COLLISION")
+    timeout_s: float = param(30.0, lo=1.0, hi=600.0, unit="s", gcs="AIS_TIMEOUT_S",
+                             doc="an AIS track not heard from this long is deleted (three class A reports at 10 s)")
+    fuse_gate_m: float = param(3.0, lo=0.1, hi=50.0, unit="m", gcs="AIS_FUSE_GATE_M",
+                               doc="an AIS track this near a confirmed LiDAR track is the same vessel (AIS positions: GPS, a few m)")
+    plan: bool = param(True, gcs="AIS_PLAN",
+                       doc="the planner sweeps the predicted paths of vessels heard on AIS, as it does a moving buoy's")
+    collision_radius_m: float = param(3.0, lo=0.1, hi=500.0, unit="m", gcs="AIS_CPA_M",
+                                      doc="a contact whose closest approach is nearer than this is a collision threat (COLLISION) ...")
+    collision_horizon_s: float = param(60.0, lo=1.0, hi=600.0, unit="s", gcs="AIS_CPA_HOR_S",
+                                       doc="... if it comes within this time ...")
+    high_threat_s: float = param(20.0, lo=1.0, hi=600.0, unit="s", doc="... and a high one within this time")
 
 
 @dataclass(frozen=True, slots=True)
@@ -294,16 +290,16 @@ def update_contacts(table: ContactTable, t_s: float, lidar_tracks: tuple[Track, 
 
     for a, (an, ae) in ais_now:
         lid = lidar_of.get(a.mmsi)
-        tr = next((x for x in confirmed_lidar if x.track_id == lid), None) if lid is not None else None
+        paired = next((x for x in confirmed_lidar if x.track_id == lid), None) if lid is not None else None
         cid, is_new = number(old_ais.get(a.mmsi), old_lidar.get(lid) if lid is not None else None)
         ais_ids[a.mmsi] = cid
         prev = old_contacts.get(cid)
-        if tr is not None:
-            lidar_ids[tr.track_id] = cid
-            age = max(0.0, t_s - tr.t_s)
-            c = Contact(cid, "fused", t_s, tr.north_m + tr.vel_north_m_s * age, tr.east_m + tr.vel_east_m_s * age,
-                        a.vel_north_m_s, a.vel_east_m_s, max(a.radius_m, tr.radius_m), max(a.t_s, tr.t_s),
-                        prev.confirmed_t_s if prev else t_s, tr.track_id, a.mmsi, a.name)
+        if paired is not None:
+            lidar_ids[paired.track_id] = cid
+            age = max(0.0, t_s - paired.t_s)
+            c = Contact(cid, "fused", t_s, paired.north_m + paired.vel_north_m_s * age, paired.east_m + paired.vel_east_m_s * age,
+                        a.vel_north_m_s, a.vel_east_m_s, max(a.radius_m, paired.radius_m), max(a.t_s, paired.t_s),
+                        prev.confirmed_t_s if prev else t_s, paired.track_id, a.mmsi, a.name)
         else:
             c = Contact(cid, "ais", t_s, an, ae, a.vel_north_m_s, a.vel_east_m_s, a.radius_m, a.t_s,
                         prev.confirmed_t_s if prev else t_s, None, a.mmsi, a.name)

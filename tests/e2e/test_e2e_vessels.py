@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import math
 import re
-import time
 from pathlib import Path
 
 import pytest

@@ -14,10 +14,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.autopilot import AutopilotInputs, AutopilotState, autopilot_step
 from companion.io.mavlink_codec import decode_ais_vessel
-from companion.io.params import CompanionParams, ParamsError, load_params
+from companion.io.params import load_params
+from companion.param_schema import ParamError
+from companion.params import CompanionParams
 from companion.perception.ais_tracks import (
     AisParams,
-    AisParamsError,
     AisReport,
     AisTrackSet,
     ContactTable,
@@ -231,9 +232,10 @@ def test_ais_parameters_load_and_bad_ones_name_the_line(tmp_path: Path) -> None:
     assert load_params().ais == AisParams()
     path = tmp_path / "p.toml"
     path.write_text("[ais]\ntimeout_s = 10.0\nfuse_gate_m = 0.0\n", encoding="utf-8")
-    with pytest.raises(ParamsError, match=r"p.toml:3: ais.fuse_gate_m = 0.0 is outside \[0.1, 50.0\]"):
+    with pytest.raises(ParamError) as err:
         load_params(path)
+    assert (err.value.line, err.value.name) == (3, "ais.fuse_gate_m") and "outside [0.1, 50.0]" in err.value.reason
     path.write_text("[ais]\ntimeout_s = 10.0\n", encoding="utf-8")
     assert load_params(path).ais.timeout_s == 10.0
-    with pytest.raises(AisParamsError, match="timeout_s must be > 0"):
+    with pytest.raises(ParamError, match="timeout_s"):
         AisParams(timeout_s=0.0)

@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from companion.param_schema import ParamError
 from companion.perception.obstacles import ObstacleParams, ScanError, recognise_obstacles, sort_beams
 from companion.planning.mode import select_heading
 from companion.planning.reference_loop import plan_scan_loop
 from companion.planning.hull_planner import free_headings, grid_levels
 from companion.planning.safety_zone import plan_scan
-from companion.planning.zones import SafetyZone, ZoneParams, ZoneParamsError, zone_heading_ccw_deg
+from companion.planning.zones import SafetyZone, ZoneParams, zone_heading_ccw_deg
 from tests.numpy_reference import rasterise_free, swept_hull_blocked_deg
 
 
@@ -147,11 +148,11 @@ def test_bad_scans_raise(angles, ranges, match):
 
 
 def test_bad_params_raise():
-    with pytest.raises(ScanError):
+    with pytest.raises(ParamError, match=r"ObstacleParams.eta2_m: 0.0 is outside \[0.001, 10.0\]"):
         ObstacleParams(eta2_m=0.0)
-    with pytest.raises(ScanError):
+    with pytest.raises(ParamError, match="range_max_m: must exceed range_min_m"):
         ObstacleParams(range_min_m=5.0, range_max_m=1.0)
-    with pytest.raises(ZoneParamsError):
+    with pytest.raises(ParamError, match="heading_weighting"):
         ZoneParams(heading_weighting="sideways")  # type: ignore[arg-type]
 
 
@@ -316,8 +317,10 @@ def test_vectorised_planner_matches_the_beam_by_beam_reference():
         assert len(plan.zones) == len(zones)
         for g, e in zip(plan.zones, zones):
             assert_allclose(
-                [g.start_ccw_deg, g.end_ccw_deg, np.nan if g.start_range_m is None else g.start_range_m, np.nan if g.end_range_m is None else g.end_range_m],
-                [e.start_ccw_deg, e.end_ccw_deg, np.nan if e.start_range_m is None else e.start_range_m, np.nan if e.end_range_m is None else e.end_range_m],
+                [g.start_ccw_deg, g.end_ccw_deg, np.nan if g.start_range_m is None else g.start_range_m,
+                 np.nan if g.end_range_m is None else g.end_range_m],
+                [e.start_ccw_deg, e.end_ccw_deg, np.nan if e.start_range_m is None else e.start_range_m,
+                 np.nan if e.end_range_m is None else e.end_range_m],
                 rtol=1e-12, atol=1e-9)
         assert plan.chosen_zone == chosen
         assert plan.nearest_obstacle_m == nearest
@@ -430,8 +433,8 @@ def test_the_chosen_heading_keeps_its_margin(n_beams):
             continue
         rec = plan.recognition
         on = np.zeros(rec.n_beams, dtype=bool)
-        for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):  # a loop over obstacles
-            on[f : l + 1] = True
+        for first, last in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):  # a loop over obstacles
+            on[first : last + 1] = True
         th = np.radians(rec.angles_deg[on])
         pts = np.column_stack((rec.ranges_m[on] * np.cos(th), rec.ranges_m[on] * np.sin(th)))
         margin, look = zp.levels[plan.level]
@@ -467,11 +470,11 @@ def test_ours_goes_straight_for_a_free_goal_and_slows_near_things():
 
 
 def test_ours_bad_params_raise():
-    with pytest.raises(ZoneParamsError, match="margin"):
+    with pytest.raises(ParamError, match="margin"):
         ZoneParams(margin_m=0.1, min_margin_m=0.2)
-    with pytest.raises(ZoneParamsError, match="heading_step_deg"):
+    with pytest.raises(ParamError, match="heading_step_deg: must divide 360"):
         ZoneParams(heading_step_deg=7.0)
-    with pytest.raises(ZoneParamsError, match="stop_clearance_m"):
+    with pytest.raises(ParamError, match="stop_clearance_m"):
         ZoneParams(stop_clearance_m=0.7)
     assert ZoneParams().levels[0] == (0.05, 1.0) and ZoneParams().levels[-1] == pytest.approx((0.40, 6.0))
 
@@ -531,7 +534,11 @@ def test_scan_geometry_is_cached_on_the_angles_values() -> None:
 
 @pytest.mark.parametrize("n", [360, 1440])
 def test_obstacle_beams_points_and_corridor_from_the_tables(n: int) -> None:
-    from companion.perception.obstacles import corridor_clearance_m, obstacle_beam_mask, obstacle_points
+    from companion.perception.obstacles import (
+        corridor_clearance_m,
+        obstacle_beam_mask,
+        obstacle_points,
+    )
 
     rng = np.random.default_rng(n)
     a = np.arange(n) * 360.0 / n
@@ -540,8 +547,8 @@ def test_obstacle_beams_points_and_corridor_from_the_tables(n: int) -> None:
     rec = recognise_obstacles(a, r)
     assert rec.shift > 0
     mask = np.zeros(n, dtype=bool)
-    for f, l in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):
-        mask[f:l + 1] = True
+    for first, last in zip(rec.first_pos.tolist(), rec.last_pos.tolist()):
+        mask[first:last + 1] = True
     assert np.array_equal(obstacle_beam_mask(rec), mask)
     pos = np.flatnonzero(mask)
     ang, rng_m = rec.angles_deg[pos], rec.ranges_m[pos]
