@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
 from companion.view.snapshot import build_snapshot
 from experiments.truth_view import moving_objects, truth_snapshot, world_shapes
 from sitl.geometry import Circle, Polygon, World
+from sitl.sim import SimConfig, Simulation
 
 WORLD = World(
     walls=(((0.0, -2.0), (40.0, -2.0)),),
@@ -71,3 +73,19 @@ def test_everything_is_drawn_about_the_flight_controllers_home() -> None:
     assert snap["world"]["circles"][0] == {"north_m": 7.0, "east_m": -1.0, "radius_m": 0.3}
     assert snap["world"]["walls"][0][0] == [2.0, -3.0]
     assert snap["tracks"][0]["north_m"] == 12.0 and snap["tracks"][1]["east_m"] == 0.0
+
+
+def test_scenario_vessels_are_drawn_and_tracked_where_they_are() -> None:
+    # vessels-e2e: C (1.4 m x 0.6 m) starts at (-6, -9) going east at 0.5 m/s; after 2 s at (-6, -8)
+    scenario = Path(__file__).resolve().parents[1] / "data" / "scenarios" / "vessels-e2e.toml"
+    with Simulation(SimConfig(scenario=str(scenario), serial=(), speedup=0.0)) as sim:
+        for _ in range(100):
+            sim.step()
+        world = sim.world_at(sim.t_s)
+        tracks = moving_objects(world, sim.t_s)
+    assert len(tracks) == 3  # the three vessels, all under way
+    c = tracks[2]
+    assert (c["north_m"], c["east_m"]) == pytest.approx((-6.0, -8.0))
+    assert (c["vel_north_m_s"], c["vel_east_m_s"]) == pytest.approx((0.0, 0.5))
+    hull = world_shapes(world, sim.t_s)["polygons"][2]
+    assert sorted(hull) == sorted([[-6.3, -8.7], [-6.3, -7.3], [-5.7, -7.3], [-5.7, -8.7]])
