@@ -34,6 +34,7 @@ from companion.param_schema import (
     section,
     subsection,
 )
+from companion.perception.ais_tracks import AisParams
 from companion.perception.obstacles import ObstacleParams
 from companion.perception.tilt import TiltParams
 from companion.perception.tracking import TrackingParams
@@ -127,6 +128,7 @@ class CompanionParams(ParamSet):
     engage: EngageParams = subsection(EngageParams())
     failsafe: FailsafeParams = subsection(FailsafeParams())
     autopilot: AutopilotParams = subsection(AutopilotParams())
+    ais: AisParams = subsection(AisParams())
 
     def _check(self) -> None:
         detect, reach = self.safety_zone.detection_range_m, self.obstacles.range_max_m

@@ -46,7 +46,7 @@ PROG = "boat-sitl experiment"
 
 #: Modules whose ``EXPERIMENTS`` dict is merged into :data:`EXPERIMENTS`, in this order.
 EXPERIMENT_MODULES: list[str] = ["experiments.turning", "experiments.gps", "experiments.navigation", "experiments.moving",
-                                  "experiments.tilt", "experiments.soak"]
+                                  "experiments.tilt", "experiments.soak", "experiments.track_error"]
 
 #: Name -> :class:`~experiments.common.Experiment`; filled by :func:`load_experiments`.
 EXPERIMENTS: dict[str, Experiment] = {}

@@ -193,7 +193,7 @@ class TruthViewer:
         self.server.publish(
             t_s=sim.t_s, north_m=b.north_m, east_m=b.east_m, heading_deg=math.degrees(b.heading_rad),
             speed_m_s=math.hypot(b.surge_m_s, b.sway_m_s), port_pct=port, stbd_pct=stbd, mode=sim.fc.mode.name,
-            armed=sim.fc.armed, failsafe=sim.fc.failsafe_active, world=sim.scenario.world,
+            armed=sim.fc.armed, failsafe=sim.fc.failsafe_active, world=sim.world_at(sim.t_s),
             scan=(scan[1].tolist(), scan[2].tolist()) if scan is not None else None,
             mission_ned_m=mission, current_seq=sim.fc.mission_current, hull_clearance_m=hull,
             boat_length_m=sim.config.boat.length_m, boat_width_m=sim.config.boat.width_m, origin_ned_m=home,

@@ -8,7 +8,8 @@ One fixed physics step ``dt_s`` (0.02 s) at a time, on a simulated clock ``t_s``
     sensors due at t_s (fixed order):       GPS 10 Hz -> fc + NMEA pty
                                             IMU 50 Hz -> fc + WT901 pty
                                             LiDAR 10 Hz -> RPLidar pty
-    server.update(t_s, telemetry)           streams out;  log row (10 Hz)
+    vessels advance to t_s                  (their hulls join the world the LiDAR sees)
+    server.update(t_s, telemetry)           streams out, AIS_VESSEL of vessels due;  log row (10 Hz)
 
 Pacing: ``speedup`` N keeps simulated time N times faster than the wall clock (sleeping
 when ahead, never trying to catch up more than half a second); N = 0 runs as fast as
@@ -35,6 +36,13 @@ Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
 split (``spawn``) into one stream per sensor, each drawn in a fixed order, so the same
 seed gives the same run whatever devices are enabled and however fast it runs (MAVLink
 input, of course, arrives when it arrives).
+
+Vessels (the scenario's ``[[vessels]]``, :mod:`sitl.vessels`) advance every step by their
+behaviour; the LiDAR and the hull clearance see the world with their hulls in it.  Each
+vessel with AIS is reported as AIS_VESSEL from the flight controller on every link, as
+ArduPilot's AP_AIS forwards what its receiver hears: the first report after the GPS fix,
+then every ``ais_period_s`` of simulated time (the vessel's own, else ``SimConfig
+.ais_period_s``, else the class A interval for its speed, 10 s below 14 knots).
 
 Home is set by the flight controller from the first GPS fix, ``gps_fix_delay_s`` after
 boot (the controller reports INITIALISING until then).  The scenario's mission is in the
@@ -92,8 +100,10 @@ from sitl.sensors import (
     lidar_scan,
     lidar_skip_scan,
 )
+from sitl.geometry import World
 from sitl.serial_devices import DEVICE_NAMES
 from sitl.serial_devices.ptys import SerialDevices
+from sitl.vessels import OwnShip, VesselState, ais_interval_s, ais_report, constant_velocity_world, hull_polygon
 
 __all__ = [
     "LOCKSTEP_IDLE_SPEEDUP",
@@ -105,6 +115,7 @@ __all__ = [
     "SimSummary",
     "Simulation",
     "boat_parm_path",
+    "vessel_log_path",
 ]
 
 logger = logging.getLogger(__name__)
@@ -124,6 +135,8 @@ LOG_COLUMNS: tuple[str, ...] = (
     "min_hull_clearance_m",
     "nearest_obstacle_m",
 )
+#: Columns of the vessels' ground truth (:func:`vessel_log_path`), one row per vessel and log instant.
+VESSEL_LOG_COLUMNS: tuple[str, ...] = ("t_s", "name", "north_m", "east_m", "course_deg", "speed_m_s")
 _MAX_LAG_S = 0.5
 #: Lockstep, until a command engages it (or after a timeout): the fastest pace, simulated s
 #: per wall s, so that a companion that is starting up keeps up with its streams.
@@ -203,6 +216,12 @@ def _any_active(outages: tuple[Outage, ...], t_s: float) -> bool:
     return any(o.active(t_s) for o in outages)
 
 
+def vessel_log_path(log_path: str | Path) -> Path:
+    """Where the vessels' ground truth goes beside the log ``log_path``: ``NAME.vessels.csv``."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".vessels.csv")
+
+
 def boat_parm_path() -> Path:
     """The shipped ``params/ardupilot/pass-mk1.parm`` (the boat's flight-controller defaults)."""
     return Path(str(importlib.resources.files("params").joinpath("ardupilot", "pass-mk1.parm")))
@@ -229,7 +248,8 @@ class SimConfig:
     gps_fix_delay_s : float
         Simulated time before the first GPS fix (and home), s.
     log_path : str or None
-        CSV file of ground truth at ``log_rate_hz``.
+        CSV file of ground truth at ``log_rate_hz``; with vessels in the scenario, theirs
+        goes beside it (:func:`vessel_log_path`).
     params_path : str or None
         ``.parm`` applied over the boat's shipped defaults.
     param_save_path : str or None
@@ -261,6 +281,9 @@ class SimConfig:
     min_interval_us : int
         ``SET_MESSAGE_INTERVAL`` shorter than this is refused with DENIED and the message
         keeps its rate; 25 000 (40 Hz) as ArduPilot, larger for a slow telemetry link.
+    ais_period_s : float or None
+        Seconds between AIS reports of a vessel whose scenario gives no ``ais_period_s``;
+        None: the class A interval for its speed (:func:`sitl.vessels.ais_interval_s`).
     """
 
     scenario: str = "towing-tank-1"
@@ -293,6 +316,7 @@ class SimConfig:
     lockstep_timeout_s: float = 0.5
     start_speedup: float | None = None
     min_interval_us: int = MIN_INTERVAL_US  # SET_MESSAGE_INTERVAL shorter than this is DENIED (ArduPilot: 25 ms)
+    ais_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
@@ -324,6 +348,8 @@ class SimConfig:
             raise SimError(f"min_interval_us must be in 1..10000000, got {self.min_interval_us}")
         if self.lockstep and not self.endpoints:
             raise SimError("lockstep needs a MAVLink endpoint (the companion's commands end each step)")
+        if self.ais_period_s is not None and not (math.isfinite(self.ais_period_s) and 0 < self.ais_period_s <= 360):
+            raise SimError(f"ais_period_s must be in (0, 360] s, got {self.ais_period_s}")
         if self.lidar_outages and "lidar" not in self.serial:
             raise SimError(f"a LiDAR outage needs the lidar serial device, got serial = {list(self.serial)}")
 
@@ -422,6 +448,13 @@ class Simulation:
         self._telemetry: Telemetry | None = None
         self._in_contact = False
         self._vel_ne = (0.0, 0.0)
+        #: The vessels' states now, in the scenario's order.
+        self.vessel_states: tuple[VesselState, ...] = tuple(v.initial_state() for v in self.scenario.vessels)
+        self._ais_due_s: list[float | None] = [None] * len(self.scenario.vessels)  # None: not reported yet
+        self._world_t_s: float | None = None
+        #: The world with the vessels' hulls once and for all when they all keep one course.
+        self._fixed_world: World | None = constant_velocity_world(self.scenario.world, self.scenario.vessels)
+        self._world: World = self.scenario.world
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         #: Faults injected while running (:class:`SimFaults`; :meth:`reboot_fc`).
@@ -441,6 +474,8 @@ class Simulation:
         self.devices: SerialDevices | None = None
         self._log_file: IO[str] | None = None
         self._log: Any = None
+        self._vessel_log_file: IO[str] | None = None
+        self._vessel_log: Any = None
         try:
             if config.endpoints:
                 self.server = MavlinkServer(
@@ -465,6 +500,11 @@ class Simulation:
                 self._log_file = open(config.log_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
                 self._log = csv.writer(self._log_file)
                 self._log.writerow(LOG_COLUMNS)
+                if self.scenario.vessels:
+                    self._vessel_log_file = open(vessel_log_path(config.log_path), "w", newline="",  # noqa: SIM115
+                                                 encoding="utf-8")
+                    self._vessel_log = csv.writer(self._vessel_log_file)
+                    self._vessel_log.writerow(VESSEL_LOG_COLUMNS)
         except BaseException:
             self.close()
             raise
@@ -490,6 +530,9 @@ class Simulation:
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None
+        if self._vessel_log_file is not None:
+            self._vessel_log_file.close()
+            self._vessel_log_file = None
 
     def request_stop(self) -> None:
         """Make :meth:`run` return after the current step (thread- and signal-safe)."""
@@ -578,9 +621,13 @@ class Simulation:
         self.boat = boat_step(self.boat, port_pct, stbd_pct, cfg.boat, cfg.dt_s)
         self._step_count += 1
         self.t_s = self._step_count * cfg.dt_s
+        if self.vessel_states:
+            self._advance_vessels(t0, cfg.dt_s)
         self._scan_written = False
         self._sensors(self._step_count, self.t_s)
         if self.server is not None and fc_up:
+            if self.vessel_states:
+                self._send_ais(self.t_s)
             self.server.update(self.t_s - self._fc_boot_t_s, self._telemetry)
         if self._held_scan is not None and self.devices is not None:
             self.devices.publish_scan(*self._held_scan)
@@ -589,8 +636,48 @@ class Simulation:
             self.devices.poll()
         if self._log is not None and self._log_every.due(self._step_count):
             self._write_log()
+            if self._vessel_log is not None:
+                self._write_vessel_log()
         if cfg.lockstep and self._scan_written:
             self._lockstep_hold()
+
+    # ------------------------------------------------------------------ vessels
+    def world_at(self, t_s: float) -> World:
+        """The scenario's world with the vessels' hulls where they are at ``t_s`` (the
+        time of the vessels' current states; the same object until they move on)."""
+        if self._fixed_world is not None:  # no vessels, or all on one course: hulls at constant velocity
+            return self._fixed_world
+        if self._world_t_s != t_s:
+            base = self.scenario.world
+            hulls = tuple(hull_polygon(v, s) for v, s in zip(self.scenario.vessels, self.vessel_states, strict=True))
+            self._world = World(walls=base.walls, circles=base.circles, polygons=base.polygons + hulls)
+            self._world_t_s = t_s
+        return self._world
+
+    def _advance_vessels(self, t0_s: float, dt_s: float) -> None:
+        b = self.boat
+        c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
+        vn, ve = b.surge_m_s * c - b.sway_m_s * s, b.surge_m_s * s + b.sway_m_s * c
+        own = OwnShip(b.north_m, b.east_m, math.degrees(math.atan2(ve, vn)) % 360.0, math.hypot(vn, ve))
+        self.vessel_states = tuple(
+            v.behaviour.advance(v, st, t0_s, dt_s, own)
+            for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True)
+        )
+
+    def _send_ais(self, t_s: float) -> None:
+        """AIS_VESSEL of each vessel with AIS whose report is due (module docstring)."""
+        if self.server is None or self._last_good_fix is None:
+            return  # the flight controller forwards AIS once it runs with a fix
+        for i, (v, st) in enumerate(zip(self.scenario.vessels, self.vessel_states, strict=True)):
+            if not v.ais:
+                continue
+            due = self._ais_due_s[i]
+            if due is not None and t_s + 1e-9 < due:
+                continue
+            period = v.ais_period_s or self.config.ais_period_s or ais_interval_s(st.speed_m_s)
+            self._ais_due_s[i] = t_s + period if due is None else max(due + period, t_s)
+            lat, lon = self.ned_to_geodetic(st.north_m, st.east_m)
+            self.server.send_ais(ais_report(v, st, lat, lon))
 
     def _lockstep_hold(self) -> None:
         """Hold simulated time at this scan until a command answers it (module docstring).
@@ -671,7 +758,7 @@ class Simulation:
                 self.devices.set_lidar_outage(out)
             if self._lidar_every.due(step):
                 if self.devices.lidar_wants_scan():
-                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
+                    angles, ranges = lidar_scan(self.world_at(t_s), t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
                                                 self._rng_lidar, roll, pitch)
                     self.last_scan = (t_s, angles, ranges)
                     if cfg.lockstep:
@@ -740,9 +827,14 @@ class Simulation:
 
     def clearances_m(self) -> tuple[float, float]:
         """(hull clearance, distance from the boat's centre to the nearest obstacle), m."""
-        b, world = self.boat, self.scenario.world
+        b, world = self.boat, self.world_at(self.t_s)
         hull = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, self.config.boat.length_m, self.config.boat.width_m)
         return hull, point_clearance_m(world, self.t_s, b.north_m, b.east_m)
+
+    def _write_vessel_log(self) -> None:
+        for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True):
+            self._vessel_log.writerow((f"{self.t_s:.3f}", v.name, f"{st.north_m:.4f}", f"{st.east_m:.4f}",
+                                       f"{st.course_deg:.3f}", f"{st.speed_m_s:.4f}"))
 
     def _write_log(self) -> None:
         b = self.boat
