@@ -36,6 +36,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import threading
 import time
 from array import array
@@ -64,6 +65,7 @@ from companion.io.mavlink_codec import (
 from companion.io.mavlink_link import CommandError, FcLink
 from companion.io.mission_io import GeoMission, MissionFileError, download_mission, mission_in_frame
 from companion.io.param_server import ParamServer
+from companion.io.sd_notify import Notifier
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.io.telemetry import Telemetry
 from companion.params import CompanionParams
@@ -83,6 +85,9 @@ MAX_FIX_FROM_HOME_M = 50_000.0  # a GPS fix farther than this from home is not t
 ENGAGE_PERIOD_S = 0.02  # engagement is evaluated at most this often (and on every autopilot heartbeat that changes it)
 STOPPED_M_S = 0.2  # --exit-when-done: the boat counts as stopped below this speed
 BRAKE_TIMEOUT_S = 10.0  # ... or this long after the mission completed
+#: Test hook: the loop stops for good this many host seconds after it started (a hung
+#: loop, for the systemd watchdog's test; docs/companion.md, "Starting at boot").
+HANG_HOOK_ENV = "COMPANION_TEST_HANG_LOOP_AFTER_S"
 
 
 def _waypoints(n: int) -> str:
@@ -153,6 +158,7 @@ class Companion:
         self._failsafe: FailsafeParams | None = None
         self._warned: set[str] = set()
         self.view: Any = None  # companion.view.server.ViewServer with --view
+        self.notifier = Notifier()  # systemd's READY / WATCHDOG / STATUS (companion.io.sd_notify)
 
     @property
     def link(self) -> FcLink | None:
@@ -484,6 +490,7 @@ class Companion:
     # -- messages ---------------------------------------------------------------------------------
     def _on_message(self, msg: Any) -> None:
         """Take one message from the flight controller's link (never raises on its content)."""
+        self.notifier.watchdog(time.monotonic())  # also while the loop's thread waits for an answer
         kind = msg.get_type()
         if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
             return
@@ -754,6 +761,7 @@ class Companion:
                 self.actuator.last_cmd = None  # with the link lost, nothing is sent until heartbeats return
         if event:
             self._say(event, mavlink.MAV_SEVERITY_NOTICE if new.engaged else mavlink.MAV_SEVERITY_WARNING)
+            self.notifier.status(event)
         if new.engaged and not was_engaged and self.mission is None:
             self._say("No mission: not driving", mavlink.MAV_SEVERITY_WARNING)
 
@@ -805,9 +813,17 @@ class Companion:
             gc.collect()
             gc.freeze()  # start-up objects never need collecting: shorter pauses in the loop
             self._running = True
+            hang_at = self._hang_hook(time.monotonic())
+            self.notifier.ready(f"connected to {self.opt.fc_url}, {self.actuation.method}")
             while not self.stop_event.is_set():
                 self._wait_for_data(0.002)
                 arrival = time.monotonic()
+                # the loop itself tells systemd it runs: a hung loop stops the WATCHDOG=1
+                self.notifier.watchdog(arrival)
+                if hang_at is not None and arrival >= hang_at:
+                    logger.warning("%s: the loop hangs now (test hook)", HANG_HOOK_ENV)
+                    while True:
+                        time.sleep(3600.0)
                 count = 0
                 msg = link.recv(0.0)
                 while msg is not None:
@@ -851,8 +867,22 @@ class Companion:
             self.shutdown()
         return self.stats
 
+    @staticmethod
+    def _hang_hook(now_s: float) -> float | None:
+        """Host time at which the test hook hangs the loop (None: never)."""
+        value = os.environ.get(HANG_HOOK_ENV)
+        if not value:
+            return None
+        try:
+            after_s = float(value)
+        except ValueError:
+            logger.warning("%s=%r is not a number of seconds: ignored", HANG_HOOK_ENV, value)
+            return None
+        return now_s + after_s if math.isfinite(after_s) and after_s >= 0.0 else None
+
     def shutdown(self) -> None:
         """Release first (servo: neutral, confirmed), then stop the threads and close the logs."""
+        self.notifier.stopping("stopping: releasing the thrusters")
         try:
             servo = self.actuation.method == "servo"
             if self.link is not None and (self.engagement is not None and self.engagement.engaged
@@ -874,3 +904,4 @@ class Companion:
                 self.view.stop()
                 self.view = None
             self.wake.close()
+            self.notifier.close()

@@ -356,8 +356,10 @@ class Gcs:
 class CompanionProcess:
     """``companion run`` as a subprocess, with its log directory, stdout and stderr."""
 
-    def __init__(self, workdir: Path, name: str, fc_url: str, args: tuple[str, ...] = ()) -> None:
+    def __init__(self, workdir: Path, name: str, fc_url: str, args: tuple[str, ...] = (),
+                 env: dict[str, str] | None = None) -> None:
         self.workdir = workdir / name
+        self.env = dict(env or {})
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.log_dir = self.workdir / "log"
         self.stdout_path = self.workdir / "stdout.txt"
@@ -369,7 +371,7 @@ class CompanionProcess:
     def start(self) -> CompanionProcess:
         self._out = open(self.stdout_path, "wb")  # noqa: SIM115 - closed in wait()
         self._err = open(self.stderr_path, "wb")  # noqa: SIM115
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **self.env)
         self.proc = subprocess.Popen(self.cmd, stdout=self._out, stderr=self._err, env=env)
         return self
 
@@ -462,8 +464,8 @@ class Processes:
         self.items.append(g)
         return g
 
-    def companion(self, name: str, fc_url: str, *args: str) -> CompanionProcess:
-        c = CompanionProcess(self.workdir, name, fc_url, tuple(args))
+    def companion(self, name: str, fc_url: str, *args: str, env: dict[str, str] | None = None) -> CompanionProcess:
+        c = CompanionProcess(self.workdir, name, fc_url, tuple(args), env)
         self.items.append(c)
         return c.start()
 
