@@ -13,7 +13,13 @@ back into messages.  The cycle, once per simulation step::
    ``control_in`` as ``RC_Channel::pwm_to_angle_dz_trim`` (integer maths, dead zone).
 2. Failsafes: GCS failsafe (``FS_GCS_ENABLE``): no heartbeat from ``MAV_GCS_SYSID`` for
    ``FS_GCS_TIMEOUT`` starts the event; after a further ``FS_TIMEOUT`` the ``FS_ACTION``
-   runs (Rover's ``failsafe_trigger``), RC overrides are cleared.
+   runs (Rover's ``failsafe_trigger``), RC overrides are cleared.  The action changes the
+   mode (Hold, RTL) or disarms (5, Terminate); neither touches an output set by
+   ``DO_SET_SERVO`` (function 0, 1 or RCINn), as on ArduPilot.  What stops such an output
+   is the board's safety: with ``BRD_SAFETYOPTION`` bit 3 a disarm forces the safety on
+   (``AP_Arming::disarm``), and outputs outside ``BRD_SAFETY_MASK`` then send no pulses
+   (0) until the safety is switched off (``MAV_CMD_DO_SET_SAFETY_SWITCH_STATE``); arming
+   is refused meanwhile ("PreArm: Hardware safety switch").
 3. Mode: ``INITIALISING`` until home is set from the first 3-D GPS fix, then
    ``INITIAL_MODE``.  MANUAL, ACRO and STEERING read the sticks (ACRO and STEERING are
    treated like MANUAL); HOLD stops; AUTO, RTL and GUIDED drive to a point with a simple
@@ -88,6 +94,7 @@ CMD_DO_SET_SERVO = 183
 CMD_MISSION_START = 300
 CMD_DO_SET_MISSION_CURRENT = 224  # param1: the item to make current (the GCS highlights it)
 CMD_COMPONENT_ARM_DISARM = 400
+CMD_DO_SET_SAFETY_SWITCH_STATE = 5300  # param1: SAFETY_SWITCH_STATE (0 safe, 1 dangerous)
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 # MISSION_STATE (MISSION_CURRENT.mission_state)
@@ -104,6 +111,9 @@ RC_OPTIONS_IGNORE_OVERRIDES = 1 << 1
 ARMING_SKIP_GPS_BIT = 1 << 3
 FAILSAFE_EVENT_GCS = 1 << 1
 FS_OPTION_ACTIVE_IN_HOLD = 1 << 0
+BRD_SAFETY_OPTION_SAFETY_ON_DISARM = 1 << 3
+FS_ACTION_TERMINATE = 5
+FS_ACTION_LOITER_OR_HOLD = 6
 
 
 class FcError(ValueError):
@@ -349,6 +359,7 @@ class FlightController:
         self._servo_cache: dict[int, tuple[int, int, int, bool]] = {}
         self.mode: Mode = Mode.INITIALISING
         self.armed = False
+        self.safety_on = False  # the board's safety switch state (the SITL board boots with it off)
         self.home: Home | None = None
         self.ekf_origin_set = False  # GLOBAL_POSITION_INT carries a position (EKF_ORIGIN_DELAY_S)
         self.gps: GpsFix | None = None
@@ -532,6 +543,9 @@ class FlightController:
         skip = self._pi("ARMING_SKIPCHK")
         skip_gps = skip == -1 or bool(skip & ARMING_SKIP_GPS_BIT)
         if not force:
+            if self.safety_on:
+                self._text(MAV_SEVERITY_CRITICAL, "PreArm: Hardware safety switch")
+                return False
             if self.mode == Mode.INITIALISING and not skip_gps:
                 self._text(MAV_SEVERITY_CRITICAL, "Arm: Mode not armable")
                 return False
@@ -549,6 +563,13 @@ class FlightController:
         self.armed = False
         self._throttle_pct = 0.0
         self._text(MAV_SEVERITY_INFO, "Throttle disarmed")
+        if self._pi("BRD_SAFETYOPTION") & BRD_SAFETY_OPTION_SAFETY_ON_DISARM:
+            self.safety_on = True  # AP_Arming::disarm -> hal.rcout->force_safety_on()
+        return True
+
+    def set_safety(self, on: bool) -> bool:
+        """The safety switch (MAV_CMD_DO_SET_SAFETY_SWITCH_STATE: SAFE switches it on, DANGEROUS off)."""
+        self.safety_on = on
         return True
 
     # ------------------------------------------------------------------ commands
@@ -576,6 +597,12 @@ class FlightController:
             if not int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return CommandResult(MavResult.FAILED)
             ok = self.set_mode(t_s, int(p[1]))
+            return CommandResult(MavResult.ACCEPTED if ok else MavResult.FAILED)
+        if command == CMD_DO_SET_SAFETY_SWITCH_STATE:
+            state = int(round(p[0]))
+            if state not in (0, 1):
+                return CommandResult(MavResult.DENIED)
+            ok = self.set_safety(state == 0)  # SAFETY_SWITCH_STATE_SAFE = 0: no pulses
             return CommandResult(MavResult.ACCEPTED if ok else MavResult.FAILED)
         if command == CMD_DO_SET_SERVO:
             ok = self.do_set_servo(t_s, int(p[0]), int(p[1]))
@@ -904,9 +931,12 @@ class FlightController:
                 self._text(MAV_SEVERITY_WARNING, "Failsafe - Continuing Auto Mode")
                 return
             action = self._pi("FS_ACTION")
+            if action == FS_ACTION_TERMINATE:
+                self.disarm(t_s)
+                return
             if action in (1, 3) and self.set_mode(t_s, Mode.RTL):
                 return
-            if action in (1, 2, 3, 4):
+            if action in (1, 2, 3, 4, FS_ACTION_LOITER_OR_HOLD):  # no LOITER here: Hold
                 self.set_mode(t_s, Mode.HOLD)
 
     def _gcs_failsafe_check(self, t_s: float) -> None:
@@ -1040,8 +1070,12 @@ class FlightController:
     # ------------------------------------------------------------------ outputs
     @property
     def servo_pwm(self) -> tuple[int, ...]:
-        """PWM on outputs 1..16 after the mixer (0 = no pulses)."""
-        return tuple(ch.pwm for ch in self._servos)
+        """PWM on the pins of outputs 1..16 after the mixer (0 = no pulses): with the safety
+        on, outputs outside ``BRD_SAFETY_MASK`` send none."""
+        if not self.safety_on:
+            return tuple(ch.pwm for ch in self._servos)
+        mask = self._pi("BRD_SAFETY_MASK")
+        return tuple(ch.pwm if mask & (1 << i) else 0 for i, ch in enumerate(self._servos))
 
     @property
     def throttle_pct(self) -> float:
@@ -1068,9 +1102,10 @@ class FlightController:
     def thrust_pct(self) -> tuple[float, float]:
         """(port, starboard) thrust percent, -100..100, from the ESC outputs' PWM."""
         port, stbd = self.config.port_esc_output, self.config.stbd_esc_output
+        pins = self.servo_pwm if self.safety_on else None
         return (
-            self.pwm_to_thrust_pct(port, self._servos[port - 1].pwm),
-            self.pwm_to_thrust_pct(stbd, self._servos[stbd - 1].pwm),
+            self.pwm_to_thrust_pct(port, pins[port - 1] if pins else self._servos[port - 1].pwm),
+            self.pwm_to_thrust_pct(stbd, pins[stbd - 1] if pins else self._servos[stbd - 1].pwm),
         )
 
     @property

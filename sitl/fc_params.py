@@ -195,6 +195,8 @@ def _defs() -> tuple[ParamDef, ...]:
         ParamDef("FS_OPTIONS", i32, 0),
         ParamDef("RC_OVERRIDE_TIME", f32, 3.0),
         ParamDef("RC_OPTIONS", i32, 0),
+        ParamDef("BRD_SAFETYOPTION", i16, 3),  # bit 3: safety on when disarmed (AP_BoardConfig)
+        ParamDef("BRD_SAFETY_MASK", i32, 0),  # outputs that ignore the safety state
     ]
     for n in range(1, NUM_RC_CHANNELS + 1):
         out += [

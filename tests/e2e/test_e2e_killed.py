@@ -5,8 +5,15 @@ thrusters back is the flight controller's own override timeout, RC_OVERRIDE_TIME
 default, ARDUPILOT.md).  The test measures, on the SITL's clock, from the kill to the
 moment both outputs are back at trim and stay there, and requires it within
 RC_OVERRIDE_TIME + 1 s, plus, through ArduRover's mixer (rc-mixed), the throttle's slew
-down from full (MOT_SLEWRATE 100 %/s: 1 s).  (Servo mode has no such timeout:
-docs/companion.md says so.)
+down from full (MOT_SLEWRATE 100 %/s: 1 s).
+
+Servo mode has no such timeout: a DO_SET_SERVO value stays on the output.  Its cover on
+the flight controller is the GCS failsafe watching the companion's heartbeat
+(``MAV_GCS_SYSID`` = the companion's system id, ``FS_GCS_ENABLE`` = 1) with
+``FS_ACTION`` = 5 (Terminate: disarm) and ``BRD_SAFETYOPTION`` bit 3 (a disarm forces the
+board's safety on, so the outputs stop sending pulses).  Rover acts ``FS_TIMEOUT`` after
+the event starts (``Rover::failsafe_trigger``), so the bound there is FS_GCS_TIMEOUT +
+FS_TIMEOUT + 1 s.  (FS_ACTION = 2, Hold, would leave the outputs driven: tests/sitl/test_fc.py.)
 """
 from __future__ import annotations
 
@@ -85,3 +92,63 @@ def test_a_killed_companion_leaves_the_outputs_at_trim_within_the_override_timeo
     assert neutral_after_s <= RC_OVERRIDE_TIME_S + 1.0 + slew_s
     assert neutral_after_s >= RC_OVERRIDE_TIME_S - 1.0  # the flight controller's timeout did it, not something else
     sitl.stop()
+
+
+FS_GCS_TIMEOUT_S = 2.0  # Rover's smallest (range 2..120 s)
+FS_TIMEOUT_S = 1.0  # Rover's smallest (range 1..100 s)
+
+
+def test_servo_mode_a_killed_companion_is_covered_by_the_gcs_failsafe(processes: Processes) -> None:
+    sitl = processes.sitl("killed-servo", "open-water", SPEEDUP, lidar=False)
+    gcs = processes.gcs(sitl.gcs_port)
+    gcs.wait_ready()
+    # MAV_GCS_SYSID last, once the companion heartbeats: the failsafe counts from the last
+    # heartbeat of that sysid ever seen, and the ground station's (255) would be stale by then
+    cover = {"SERVO1_FUNCTION": 0, "SERVO3_FUNCTION": 1, "FS_GCS_ENABLE": 1,
+             "FS_GCS_TIMEOUT": FS_GCS_TIMEOUT_S, "FS_TIMEOUT": FS_TIMEOUT_S, "FS_ACTION": 5, "BRD_SAFETYOPTION": 3 | 8}
+    for name, value in cover.items():
+        echo = gcs.set_param(name, value)
+        assert echo is not None and echo.param_value == value, name
+    gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
+    sc = sitl.scenario
+    gcs.upload_mission((sc.home_lat_deg, sc.home_lon_deg), [sitl.geo(*TURN_TARGET_NE_M)])
+    gcs.set_mode(MANUAL)
+    gcs.arm()
+    time.sleep(1.2)  # Rover takes new output functions at its next 1 Hz refresh
+    companion = processes.companion("killed-servo-companion", sitl.fc_url, "--lidar", "none", "--actuation", "servo")
+    engaged = gcs.wait_text("Companion engaged", timeout_s=30.0, since_wall_s=0.0)
+    assert engaged is not None, companion.stderr[-1500:]
+    echo = gcs.set_param("MAV_GCS_SYSID", 1)  # the companion's system id (the vehicle's)
+    assert echo is not None and echo.param_value == 1
+    turning = gcs.wait("SERVO_OUTPUT_RAW", lambda m: m.get_srcComponent() == 1 and abs(m.servo1_raw - m.servo3_raw) > 100,
+                       timeout_s=10.0)
+    assert turning is not None, "the companion never turned the boat"
+    gcs.wait_fc_time(gcs.fc_time_s + FS_GCS_TIMEOUT_S + FS_TIMEOUT_S + 0.5)  # its heartbeat keeps the failsafe away
+    assert "GCS Failsafe" not in gcs.statustexts(src=(1, 1))
+    assert companion.proc is not None
+    companion.proc.send_signal(signal.SIGKILL)
+    kill_wall = time.time()
+    companion.wait(10.0)
+    t_kill = _fc_time_at(gcs, kill_wall)
+    bound_s = FS_GCS_TIMEOUT_S + FS_TIMEOUT_S + 1.0
+    gcs.wait_fc_time(t_kill + bound_s + 1.5)
+    outputs = [(m.time_usec / 1e6, m.servo1_raw, m.servo3_raw)
+               for m in gcs.messages("SERVO_OUTPUT_RAW", src=(1, 1)) if m.time_usec / 1e6 >= t_kill]
+    assert outputs and outputs[-1][0] >= t_kill + bound_s + 1.0
+    stopped = {(0, 0), (TRIM_US, TRIM_US)}  # no pulses (safety on), or trim
+    assert any((s1, s3) not in stopped for t, s1, s3 in outputs if t < t_kill + 1.0)  # nothing else released them
+    last_driven = max(t for t, s1, s3 in outputs if (s1, s3) not in stopped)
+    stopped_after_s = last_driven + 0.1 - t_kill
+    print(f"servo: outputs stopped {stopped_after_s:.2f} s after SIGKILL "
+          f"(FS_GCS_TIMEOUT {FS_GCS_TIMEOUT_S:g} s + FS_TIMEOUT {FS_TIMEOUT_S:g} s)")
+    assert stopped_after_s <= bound_s
+    # the last heartbeat came up to 1 s before the kill (1 Hz): the failsafe did it, not something else
+    assert stopped_after_s >= FS_GCS_TIMEOUT_S + FS_TIMEOUT_S - 1.2
+    texts = gcs.statustexts(src=(1, 1), since_wall_s=kill_wall)
+    assert "GCS Failsafe" in texts and "Throttle disarmed" in texts
+    hb = gcs.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout_s=5.0)
+    assert hb is not None and not hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    # the boat model got no thrust from then on (the SITL's ground truth)
+    sitl.stop()
+    after = [r for r in sitl.truth() if float(r["t_s"]) >= t_kill + bound_s]
+    assert after and all(float(r["thrust_port_pct"]) == 0.0 and float(r["thrust_stbd_pct"]) == 0.0 for r in after)

@@ -506,6 +506,66 @@ def test_gcs_failsafe_holds_after_lost_heartbeats() -> None:
     assert not fc.failsafe_active
 
 
+SERVO_MODE = {"SERVO1_FUNCTION": 0, "SERVO3_FUNCTION": 1}  # outputs DO_SET_SERVO may drive
+
+
+def _servo_fc(extra: dict[str, float]) -> tuple[FlightController, Clock]:
+    """Servo mode, the GCS failsafe watching the companion's sysid (1), outputs driven ahead."""
+    fc = boat_fc({**SERVO_MODE, "FS_GCS_ENABLE": 1, "MAV_GCS_SYSID": 1, "FS_GCS_TIMEOUT": 2, "FS_TIMEOUT": 1, **extra})
+    clock = ready(fc)
+    clock.run(1.0)  # the new output functions take effect at the next whole second
+    fc.handle_heartbeat(clock.t_s, 1, 191)
+    assert fc.do_set_servo(clock.t_s, 1, 1800) and fc.do_set_servo(clock.t_s, 3, 1700)
+    clock.run(0.1)
+    assert fc.servo_pwm[0] == 1800 and fc.servo_pwm[2] == 1700
+    return fc, clock
+
+
+def test_gcs_failsafe_hold_leaves_do_set_servo_outputs_driven() -> None:
+    """Hold stops the motors, not outputs set by DO_SET_SERVO (AP_ServoRelayEvents: no timeout)."""
+    fc, clock = _servo_fc({"FS_ACTION": 2})
+    clock.run(3.2)  # FS_GCS_TIMEOUT 2 s + FS_TIMEOUT 1 s since the companion's last heartbeat
+    assert fc.mode == Mode.HOLD and fc.failsafe_active
+    assert fc.servo_pwm[0] == 1800 and fc.servo_pwm[2] == 1700
+    assert fc.thrust_pct()[0] == pytest.approx(60.0)  # (1800 - 1500) / (SERVO1_MAX 2000 - 1500)
+
+
+def test_gcs_failsafe_terminate_with_safety_on_disarm_stops_the_pulses() -> None:
+    fc, clock = _servo_fc({"FS_ACTION": 5, "BRD_SAFETYOPTION": 3 | 8})
+    fc.drain_statustexts()
+    clock.run(2.9)  # 2 s + 1 s not yet over
+    assert fc.armed and fc.servo_pwm[0] == 1800
+    clock.run(0.2)
+    texts = [t.text for t in fc.drain_statustexts()]
+    assert texts[:2] == ["GCS Failsafe", "Throttle disarmed"]
+    assert not fc.armed and fc.safety_on
+    assert fc.servo_pwm[0] == 0 and fc.servo_pwm[2] == 0 and fc.thrust_pct() == (0.0, 0.0)
+    # re-arming waits for the safety switch; switching it off gives back the old PWM
+    fc.handle_heartbeat(clock.t_s, 1, 191)
+    clock.run(0.2)
+    assert not fc.arm(clock.t_s)
+    assert "PreArm: Hardware safety switch" in [t.text for t in fc.drain_statustexts()]
+    dangerous = [1.0] + [0.0] * 6  # SAFETY_SWITCH_STATE_DANGEROUS: safety off
+    assert fc.command(clock.t_s, 5300, dangerous, GCS, 190).result == MavResult.ACCEPTED
+    assert not fc.safety_on and fc.arm(clock.t_s)
+    assert fc.servo_pwm[0] == 1800  # a DO_SET_SERVO value survives: the companion sets neutral first
+    assert fc.command(clock.t_s, 5300, [2.0] + [0.0] * 6, GCS, 190).result == MavResult.DENIED
+
+
+def test_terminate_without_the_safety_option_leaves_the_outputs() -> None:
+    """BRD_SAFETYOPTION 3 (ArduPilot's default): a disarm alone does not stop DO_SET_SERVO outputs."""
+    fc, clock = _servo_fc({"FS_ACTION": 5})
+    clock.run(3.2)
+    assert not fc.armed and not fc.safety_on
+    assert fc.servo_pwm[0] == 1800 and fc.servo_pwm[2] == 1700
+
+
+def test_the_safety_mask_keeps_its_outputs_pulsing() -> None:
+    fc, clock = _servo_fc({"FS_ACTION": 5, "BRD_SAFETYOPTION": 8, "BRD_SAFETY_MASK": 1 << 2})
+    clock.run(3.2)
+    assert fc.safety_on and fc.servo_pwm[0] == 0 and fc.servo_pwm[2] == 1700
+
+
 def test_no_gcs_failsafe_when_disabled_or_never_seen() -> None:
     fc = boat_fc({"FS_GCS_ENABLE": 1})
     clock = ready(fc)
