@@ -25,7 +25,7 @@ def test_a_full_saved_boat_file_sets_what_is_modelled_and_warns_once(caplog: pyt
     p.apply({"MAV_GCS_SYSID": 200, "RC_OVERRIDE_TIME": 1.0, "MAV_SYSID": 7})
     with caplog.at_level(logging.INFO, logger="sitl.fc_params"):
         result = p.load_parm(BLUEBOAT)
-    assert (result.applied, len(result.skipped)) == (220, 743)
+    assert (result.applied, len(result.skipped)) == (222, 741)
     assert result.applied + len(result.skipped) == 963  # every name of the file, each once
     assert {"BATT_MONITOR", "EK3_ENABLE", "COMPASS_DEC", "WP_PIVOT_ANGLE"} <= set(result.skipped)
     assert not {"SYSID_MYGCS", "RC_OVERRIDE_TIME", "SERVO1_FUNCTION", "ARMING_CHECK"} & set(result.skipped)
@@ -39,9 +39,9 @@ def test_a_full_saved_boat_file_sets_what_is_modelled_and_warns_once(caplog: pyt
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1
     assert warnings[0].getMessage() == (
-        f"{BLUEBOAT}: set 220 parameters; skipped 743 this SITL does not model: ACRO_TURN_RATE, AHRS_COMP_BETA, "
+        f"{BLUEBOAT}: set 222 parameters; skipped 741 this SITL does not model: ACRO_TURN_RATE, AHRS_COMP_BETA, "
         "AHRS_EKF_TYPE, AHRS_GPS_GAIN, AHRS_GPS_MINSATS, AHRS_GPS_USE, AHRS_OPTIONS, AHRS_ORIENTATION, AHRS_RP_P, "
-        "AHRS_TRIM_X and 733 more")
+        "AHRS_TRIM_X and 731 more")
 
 
 def test_ardupilot_rover_sitl_defaults() -> None:
@@ -91,7 +91,7 @@ def test_a_name_repeated_is_listed_once_and_the_last_value_wins() -> None:
 @pytest.mark.slow
 def test_the_sitl_reads_back_a_saved_boat_file_over_mavlink(start_sitl) -> None:
     sitl = start_sitl(params_path=str(BLUEBOAT))
-    assert sitl.sim.param_load is not None and len(sitl.sim.param_load.skipped) == 743
+    assert sitl.sim.param_load is not None and len(sitl.sim.param_load.skipped) == 741
     gcs = sitl.gcs()
     gcs.heartbeat()
     assert gcs.wait("HEARTBEAT") is not None
@@ -115,7 +115,7 @@ def test_boat_sitl_command_line_warns_once_and_runs(tmp_path: Path) -> None:
                 "--mavlink", "udpout:127.0.0.1:9")
     assert res.returncode == 0, res.stderr
     warnings = [line for line in res.stderr.splitlines() if "WARNING" in line]
-    assert len(warnings) == 1 and "set 220 parameters; skipped 743" in warnings[0], res.stderr
+    assert len(warnings) == 1 and "set 222 parameters; skipped 741" in warnings[0], res.stderr
     assert "Traceback" not in res.stderr
 
 
