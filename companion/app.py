@@ -110,6 +110,7 @@ class RunOptions:
     connect_timeout_s: float = 30.0
     view: tuple[str, int] | None = None  # --view HOST:PORT: serve the live view (companion.view)
     view_token: str | None = None
+    gcs_sysid: int | str | None = None  # --gcs-sysid: who may set parameters (N, "fc", or None: anyone)
 
 
 @dataclass
@@ -318,10 +319,18 @@ class Companion:
         logger.info("flight controller: system %d, %s", self.link.fc_sysid, mode_name(self.hb.custom_mode if self.hb else None))
         self._read_fc_params()
         self._request_streams()
-        self.param_server = ParamServer(self.link, lambda: self.params, self.set_params, self.opt.params_path)
+        self.param_server = ParamServer(self.link, lambda: self.params, self.set_params, self.opt.params_path,
+                                        set_from=self._param_setter_sysid)
         self._load_mission()
         self._start_threads()
         self._announce()
+
+    def _param_setter_sysid(self) -> int | None:
+        """The one system id whose PARAM_SET is taken (``--gcs-sysid``), or None for any."""
+        who = self.opt.gcs_sysid
+        if who == "fc":
+            return self.fc.gcs_sysid  # the flight controller's MAV_GCS_SYSID, read at connect
+        return who if isinstance(who, int) else None
 
     def _read_fc_params(self) -> None:
         self.fc.read_params(self.params.actuation.params)

@@ -46,6 +46,15 @@ def _bearing_deg(text: str) -> float:
     return value
 
 
+def _gcs_sysid(text: str) -> int | str:
+    """An argparse type: a system id 1..255, or ``fc`` (the flight controller's MAV_GCS_SYSID)."""
+    if text == "fc":
+        return text
+    if not text.isdigit() or not 1 <= int(text) <= 255:
+        raise argparse.ArgumentTypeError(f"expected a system id 1..255 or 'fc', got {text!r}")
+    return int(text)
+
+
 def _in_file_convention(angle_deg: float, first_angle_deg: float) -> float:
     """An unwrapped planner angle expressed in the file's own range of angles."""
     return round(first_angle_deg + (angle_deg - first_angle_deg) % 360.0, 6)
@@ -262,7 +271,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         fc_url=args.fc, params=params, params_path=Path(args.params) if args.params else None, lidar=lidar,
         gps=args.gps, imu=args.imu, mission=mission, log_dir=Path(args.log) if args.log else None,
         signing_key=key, exit_when_done=args.exit_when_done, max_runtime_s=args.max_runtime,
-        connect_timeout_s=args.connect_timeout, view=view, view_token=view_token,
+        connect_timeout_s=args.connect_timeout, view=view, view_token=view_token, gcs_sysid=args.gcs_sysid,
     )
     app = Companion(options)
 
@@ -345,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", metavar="DIR", help="write a .tlog and a CSV of the loop here")
     run.add_argument("--actuation", choices=("rc-mixed", "rc-direct", "servo"), help="override actuation.method")
     run.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key (32 bytes, 64 hex digits, or a passphrase)")
+    run.add_argument("--gcs-sysid", type=_gcs_sysid, metavar="N|fc",
+                     help="take parameter sets only from system N (fc: the flight controller's MAV_GCS_SYSID); "
+                          "default: from any system")
     run.add_argument("--exit-when-done", action="store_true", help="stop when the mission is complete")
     run.add_argument("--max-runtime", type=float, metavar="S", help="stop after S wall seconds")
     run.add_argument("--connect-timeout", type=float, default=30.0, metavar="S", help="wait this long for the flight controller")

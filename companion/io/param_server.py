@@ -5,6 +5,12 @@ or index) and sets one (PARAM_SET).  A set is validated exactly like the file (t
 ranges, cross-checks); an accepted value is applied at once and saved to the parameter
 file when there is one; a refused value is answered with the unchanged value and a
 STATUSTEXT giving the reason, as ArduPilot does.
+
+Who may set them: any system by default; with ``companion run --gcs-sysid N`` (or
+``fc``: the flight controller's ``MAV_GCS_SYSID``) only system N.  A PARAM_SET from
+another system is ignored, with no reply (a log line once per system); reads stay open.
+Over a signed link (``--signing-key``) pymavlink has already refused what is unsigned,
+badly signed or replayed (an old timestamp), so neither reaches this server.
 """
 from __future__ import annotations
 
@@ -82,11 +88,21 @@ class ParamServer:
         Read and replace the live parameters (the runtime applies them at once).
     path : Path, optional
         The parameter file accepted sets are saved to.
+    set_from : callable, optional
+        ``set_from()`` is the only system id whose PARAM_SET is taken, or None for any.
+
+    Attributes
+    ----------
+    ignored_sets : int
+        PARAM_SETs ignored because they came from another system.
     """
 
     def __init__(self, link: Any, get_params: Callable[[], CompanionParams], set_params: Callable[[CompanionParams], None],
-                 path: Path | None = None) -> None:
+                 path: Path | None = None, set_from: Callable[[], int | None] | None = None) -> None:
         self.link, self.get_params, self.set_params, self.path = link, get_params, set_params, path
+        self.set_from = set_from
+        self.ignored_sets = 0
+        self._ignored_from: set[int] = set()
 
     def _for_us(self, msg: Any) -> bool:
         own = self.link.master.mav.srcSystem
@@ -117,6 +133,15 @@ class ParamServer:
             return True
         if name not in INDEX:
             return True  # not ours: ArduPilot stays silent on unknown names
+        allowed = self.set_from() if self.set_from is not None else None
+        sender = msg.get_srcSystem()
+        if allowed is not None and sender != allowed:
+            self.ignored_sets += 1
+            if sender not in self._ignored_from:
+                self._ignored_from.add(sender)
+                logger.warning("PARAM_SET %s from system %d ignored: parameters are set only from system %d",
+                               name, sender, allowed)
+            return True
         try:
             new = apply_set(self.get_params(), name, float(msg.param_value))
         except ParamError as exc:
