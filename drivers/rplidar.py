@@ -329,8 +329,9 @@ class RplidarNodeParser:
         parts: list[NodeColumns] = []
         single: list[RplidarNode] = []
         pos = 0
+        bulk = True  # try a run in bulk: at the start and after a node taken, not while sliding
         while len(buf) - pos >= NODE_BYTES:
-            run = self._good_run(buf, pos)
+            run = self._good_run(buf, pos) if bulk else None
             if run is not None:
                 if single:
                     parts.append(NodeColumns.of_nodes(single))
@@ -338,7 +339,10 @@ class RplidarNodeParser:
                 parts.append(run)
                 pos += NODE_BYTES * len(run.angle_cw_deg)
                 continue
+            # out of step: one byte at a time (a bulk attempt at every byte would copy and
+            # decode the rest of the buffer each time), until a node is taken again
             pos, node, stop = self._decide(buf, pos, final=False)
+            bulk = node is not None
             if node is not None:
                 single.append(node)
             if stop:
