@@ -81,6 +81,9 @@ ARRIVAL_SLACK_M = 2.5  # the GPS receiver's error (the paper's Fig. 6: 2.8 m at 
 STORM_SETS = 200
 RSS_EVERY_S = 60.0
 COMPANION_COMPID = 191
+#: The pace while no scan paces the run (a silent LiDAR, a link down, a reboot): the
+#: companion then steps on its attitude messages, and must keep up on a loaded machine.
+IDLE_SPEEDUP = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -339,7 +342,7 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     shutil.copy(Path(__file__).resolve().parents[1] / "params" / "boat.toml", params_path)
     config = SimConfig(scenario=SCENARIO, endpoints=(f"tcpin:127.0.0.1:{fc_port}", f"tcpin:127.0.0.1:{gcs_port}"),
                        speedup=0.0, seed=seed, duration_s=sim_s, serial=("lidar",), lidar_link=str(lidar_link),
-                       lockstep=True, preload_mission=False)
+                       lockstep=True, lockstep_idle_speedup=IDLE_SPEEDUP, preload_mission=False)
     from companion.io.params import load_params
 
     cparams = load_params(str(params_path))

@@ -275,6 +275,10 @@ class SimConfig:
         arrives over MAVLink (module docstring); needs ``endpoints``.
     lockstep_timeout_s : float
         Wall seconds to wait for that command before running on (> 0).
+    lockstep_idle_speedup : float
+        In lockstep, the most the pace may be while no command has engaged it (no scan
+        answered yet, or none since a timeout: a LiDAR that is silent, a link that is
+        down), > 0; the companion then steps on its other messages at this pace.
     start_speedup : float or None
         The pace until the first command to the outputs arrives (module docstring);
         None: ``speedup`` from the start.
@@ -314,6 +318,7 @@ class SimConfig:
     lidar_outages: tuple[Outage, ...] = ()
     lockstep: bool = False
     lockstep_timeout_s: float = 0.5
+    lockstep_idle_speedup: float = LOCKSTEP_IDLE_SPEEDUP
     start_speedup: float | None = None
     min_interval_us: int = MIN_INTERVAL_US  # SET_MESSAGE_INTERVAL shorter than this is DENIED (ArduPilot: 25 ms)
     ais_period_s: float | None = None
@@ -342,6 +347,8 @@ class SimConfig:
             object.__setattr__(self, name, outages)
         if not (math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0):
             raise SimError(f"lockstep_timeout_s must be > 0 s, got {self.lockstep_timeout_s}")
+        if not (math.isfinite(self.lockstep_idle_speedup) and self.lockstep_idle_speedup > 0):
+            raise SimError(f"lockstep_idle_speedup must be > 0, got {self.lockstep_idle_speedup}")
         if self.start_speedup is not None and not (math.isfinite(self.start_speedup) and self.start_speedup >= 0):
             raise SimError(f"start_speedup must be >= 0 (0 = as fast as possible), got {self.start_speedup}")
         if not 0 < self.min_interval_us <= 10_000_000:
@@ -901,10 +908,11 @@ class Simulation:
     def _pace(self) -> float:
         """The speedup to keep now: ``start_speedup`` until the first command (when set);
         then ``speedup``, but in lockstep, until a command engages it, at most
-        :data:`LOCKSTEP_IDLE_SPEEDUP`."""
+        ``lockstep_idle_speedup``."""
         cfg = self.config
         if cfg.start_speedup is not None and (self.server is None or self.server.drive_commands == 0):
             return cfg.start_speedup
         if not cfg.lockstep or self._lockstep_engaged:
             return cfg.speedup
-        return LOCKSTEP_IDLE_SPEEDUP if cfg.speedup == 0 else min(cfg.speedup, LOCKSTEP_IDLE_SPEEDUP)
+        idle = cfg.lockstep_idle_speedup
+        return idle if cfg.speedup == 0 else min(cfg.speedup, idle)
