@@ -85,6 +85,7 @@ class AutopilotInputs:
     roll_deg: float | None = None  # attitude (starboard down, bow up positive), for the LiDAR's tilt
     pitch_deg: float | None = None
     ais_tracks: tuple[Track, ...] = ()
+    position_reset_age_s: float | None = None  # since the filter last jumped to a GPS it had refused (None: never)
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,7 +158,11 @@ def autopilot_step(
                           state.tracks, state.stuck_since_s, state.backing_until_s), out
 
     north_m, east_m = float(north_m), float(east_m)
-    mv = mission_values(state.progress, mission, north_m, east_m, t_s, params.guidance.arrival_radius_m)
+    # A position just reset to a GPS that the filter had refused for gps_reset_s may be the
+    # GPS's jump, not the boat's place: no arrival counts on it until it has held a while.
+    reset_age = inputs.position_reset_age_s
+    may_arrive = reset_age is None or reset_age >= params.autopilot.reset_no_arrival_s
+    mv = mission_values(state.progress, mission, north_m, east_m, t_s, params.guidance.arrival_radius_m, may_arrive)
     progress, goal_heading, distance_to_wp_m, arrived_at = mv.progress, mv.bearing_deg, mv.distance_m, mv.arrived_at
     leg_start = state.leg_start_ned_m if state.leg_start_ned_m is not None else (north_m, east_m)
     if mv.left is not None:  # a new leg starts at the point just finished

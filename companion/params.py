@@ -107,6 +107,11 @@ class AutopilotParams(ParamSet):
                                   doc="... and beyond it the boat creeps back at up to this speed ...")
     hold_gain_1_s: float = param(0.5, lo=0.0, hi=10.0, unit="1/s", gcs="AP_HOLD_GAIN",
                                  doc="... this much (m/s) per metre past the inner circle")
+    reset_no_arrival_s: float = param(10.0, lo=0.0, hi=120.0, unit="s", gcs="AP_RESET_NOARR",
+                                      cite="ours (a 20 m GPS jump taken by the filter counted a waypoint 21 m away "
+                                           "in the soak)",
+                                      doc="after the filter's position jumps to a GPS it had refused, no waypoint "
+                                          "counts as reached for this long")
 
 
 @dataclass(frozen=True, slots=True)

@@ -208,6 +208,7 @@ class NavEstimate:
     gps_age_s: float | None
     gps_rejected: int
     gps_stale: bool = False
+    position_reset_t_s: float | None = None  # when the position was last reset to a GPS it had been rejecting
 
     @property
     def speed_m_s(self) -> float:
@@ -227,15 +228,15 @@ class NavEstimate:
 
 _new_object = object.__new__
 (_set_t_s, _set_north_m, _set_east_m, _set_vel_north_m_s, _set_vel_east_m_s, _set_heading_rad, _set_yaw_rate_rad_s,
- _set_pos_sigma_m, _set_gps_age_s, _set_gps_rejected, _set_gps_stale) = (
+ _set_pos_sigma_m, _set_gps_age_s, _set_gps_rejected, _set_gps_stale, _set_position_reset_t_s) = (
     getattr(NavEstimate, name).__set__ for name in (
         "t_s", "north_m", "east_m", "vel_north_m_s", "vel_east_m_s", "heading_rad", "yaw_rate_rad_s", "pos_sigma_m",
-        "gps_age_s", "gps_rejected", "gps_stale"))
+        "gps_age_s", "gps_rejected", "gps_stale", "position_reset_t_s"))
 
 
 def _new_estimate(t_s: float, north_m: float, east_m: float, vel_north_m_s: float, vel_east_m_s: float,
                   heading_rad: float, yaw_rate_rad_s: float, pos_sigma_m: float, gps_age_s: float | None,
-                  gps_rejected: int, gps_stale: bool) -> NavEstimate:
+                  gps_rejected: int, gps_stale: bool, position_reset_t_s: float | None = None) -> NavEstimate:
     """``NavEstimate(...)`` with these fields, set through the slots directly (the same
     object as the dataclass's ``__init__`` builds, which sets each one by name)."""
     estimate = _new_object(NavEstimate)
@@ -250,6 +251,7 @@ def _new_estimate(t_s: float, north_m: float, east_m: float, vel_north_m_s: floa
     _set_gps_age_s(estimate, gps_age_s)
     _set_gps_rejected(estimate, gps_rejected)
     _set_gps_stale(estimate, gps_stale)
+    _set_position_reset_t_s(estimate, position_reset_t_s)
     return estimate
 
 
@@ -358,6 +360,7 @@ class NavFilter:
         self.gps_velocity_rejected = 0
         self._gps_rejected = 0
         self.gps_resets = 0
+        self.position_reset_t_s: float | None = None  # the newest of those resets
         self._first_rejected_t_s: float | None = None  # start of the current run of rejections
         self._ekf = _BoatEkf(params)
         self._t_s: float | None = None  # the filter time: the newest message's
@@ -577,6 +580,7 @@ class NavFilter:
         elif self._first_rejected_t_s is not None and t_s - self._first_rejected_t_s >= self.params.gps_reset_s:
             self._reset_position(north_m, east_m, sigma)
             self._first_rejected_t_s = None
+            self.position_reset_t_s = fix_t_s
         else:
             if self._first_rejected_t_s is None:
                 self._first_rejected_t_s = fix_t_s
@@ -841,5 +845,6 @@ class NavFilter:
         stale = gps_age_s is None or gps_age_s > self.params.stale_gps_s
         north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s = x[:6, 0].tolist()
         estimate = self._estimate = _new_estimate(now_s, north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad,
-                                                  yaw_rate_rad_s, pos_sigma_m, gps_age_s, self._gps_rejected, stale)
+                                                  yaw_rate_rad_s, pos_sigma_m, gps_age_s, self._gps_rejected, stale,
+                                                  self.position_reset_t_s)
         return estimate

@@ -194,8 +194,11 @@ def _is_last(progress: MissionProgress, mission: Mission, index: int) -> bool:
 
 
 def mission_values(progress: MissionProgress, mission: Mission, north_m: float, east_m: float, t_s: float,
-                   arrival_radius_m: float = 2.5) -> MissionValues:
-    """Advance through the mission at time ``t_s`` with the boat at (north, east), m."""
+                   arrival_radius_m: float = 2.5, may_arrive: bool = True) -> MissionValues:
+    """Advance through the mission at time ``t_s`` with the boat at (north, east), m.
+
+    ``may_arrive`` False: the position is not to be trusted for arrivals (just reset to a
+    GPS the filter had refused); the boat steers on it, but reaches nothing."""
     steps = mission.steps
     if progress.complete:
         return _values(progress, None, None, None, None, None, None, None, False, False, progress.speed_m_s)
@@ -206,7 +209,7 @@ def mission_values(progress: MissionProgress, mission: Mission, north_m: float, 
         point = s.point
         radius = point.radius_m if point.radius_m is not None else arrival_radius_m  # type: ignore[union-attr]
         distance = hypot(point.north_m - north_m, point.east_m - east_m)  # type: ignore[union-attr]
-        if radius > 0.0 and not distance < radius:
+        if radius > 0.0 and not (may_arrive and distance < radius):
             return _values(progress, point, radius, distance,
                            bearing_to_deg(north_m, east_m, point.north_m, point.east_m),  # type: ignore[union-attr]
                            None, None, None, False, _is_last(progress, mission, progress.index), progress.speed_m_s)
@@ -225,7 +228,7 @@ def mission_values(progress: MissionProgress, mission: Mission, north_m: float, 
         if not radius > 0.0:
             raise MissionError(f"arrival radius must be > 0 m, got {radius}")
         distance = hypot(point.north_m - north_m, point.east_m - east_m)
-        inside = distance < radius
+        inside = may_arrive and distance < radius
         holding = False
         finished = False
         if arrived_at is not None or finished_at is not None:

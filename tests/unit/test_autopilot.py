@@ -192,3 +192,16 @@ def test_obstacle_distance_sectors_clockwise_from_the_bow():
     assert od.distances_cm[0] == 200 and od.distances_cm[1] == 150
     assert od.distances_cm[18] == 100 and od.distances_cm[54] == 300
     assert od.distances_cm[36] == 1201  # nothing there: max_distance + 1, never 0 or 65535
+
+
+@pytest.mark.parametrize(("reset_age_s", "arrives"), [(None, True), (2.0, False), (9.9, False), (10.0, True)])
+def test_no_arrival_on_a_position_just_reset_to_a_refused_gps(reset_age_s, arrives):
+    # The boat's estimate is 1 m from the waypoint.  Had the filter just jumped there (a GPS
+    # it refused for gps_reset_s, taken at last), the jump may be the receiver's: the boat
+    # steers on it, but no waypoint counts as reached for autopilot.reset_no_arrival_s.
+    mission = Mission.from_points([(0.0, 1.0), (20.0, 1.0)])
+    state, out = autopilot_step(AutopilotState(), inputs(position_reset_age_s=reset_age_s), mission, PARAMS)
+    assert (out.arrived_at == 0) is arrives
+    assert state.progress.index == (1 if arrives else 0)
+    if not arrives:
+        assert out.desired_heading_deg == pytest.approx(90.0)  # still steering for it

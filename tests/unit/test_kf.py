@@ -335,6 +335,10 @@ def test_persistent_offset_is_taken_by_the_gate_or_a_reset(offset_m: float, rese
     assert 0.5 < wait_s <= 5.0 + 1e-9
     if resets:
         assert all(res.est[k].gps_stale for k in jumped if 1.05 < t_fix[k] - t_fix[jumped[0]] < 5.0)
+        # the estimate says when it jumped: the fix 5 s into the run of rejections
+        assert res.est[-1].position_reset_t_s == pytest.approx(float(t_fix[settled]))
+    else:
+        assert res.est[-1].position_reset_t_s is None
     final_east_m = sim.truth_ne_m[-1, 1] + sim.gps_bias_ne_m[-1, 1] + offset_m
     assert abs(res.est[-1].east_m - final_east_m) < 1.0
 

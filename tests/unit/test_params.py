@@ -171,7 +171,7 @@ def test_the_schema_covers_every_field_of_every_section():
     in_file = {path for path, spec in leaves if spec.in_file}
     derived = {(e.section,) + e.path for keys in SCHEMA.values() for e in keys.values()}
     assert derived == in_file
-    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 120
+    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 121
     assert [path for path, spec in leaves if not spec.in_file] == [("failsafe", "use_lidar")]  # set by --lidar
     for keys in SCHEMA.values():
         for e in keys.values():
@@ -187,7 +187,7 @@ def test_the_ground_station_table_is_derived_and_keeps_its_names():
     names = [e.gcs for e in GCS_ENTRIES]
     assert [n for n in names if n in GCS_NAMES_KEPT] == GCS_NAMES_KEPT  # all kept, in their order
     added = [n for n in names if n not in GCS_NAMES_KEPT]
-    assert added[0] == "ZONE_CRUISE_SPD" and all(n.startswith("AP_") for n in added[1:-6]) and len(names) == 80
+    assert added[0] == "ZONE_CRUISE_SPD" and all(n.startswith("AP_") for n in added[1:-6]) and len(names) == 81
     assert added[-6:] == ["AIS_ENABLE", "AIS_TIMEOUT_S", "AIS_FUSE_GATE_M", "AIS_PLAN", "AIS_CPA_M", "AIS_CPA_HOR_S"]
     assert len(set(names)) == len(names) and max(map(len, names)) <= 16
     scalar = {e.gcs for keys in SCHEMA.values() for e in keys.values() if e.gcs}
@@ -267,7 +267,7 @@ def test_check_params_cli_exits_2_with_one_line(tmp_path, capsys):
     assert err == f"companion params: error: {bad}:4: safety_zone.margin_levels: 20 is outside [1, 16]\n"
     assert companion_main(["params"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[-1].startswith("120 parameters, 80 settable from a ground station")
+    assert out[-1].startswith("121 parameters, 81 settable from a ground station")
     assert any(line.startswith("autopilot.stuck_s") and "[AP_STUCK_S]" in line and "8.0 s" in line for line in out)
 
 
@@ -287,4 +287,4 @@ def test_docs_list_every_parameter_as_the_command_prints_them(capsys):
     table = capsys.readouterr().out.strip()
     doc = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
     assert table in doc, "docs/parameters.md is stale: paste `companion params --markdown`"
-    assert table.count("\n") == 2 + 120 - 1
+    assert table.count("\n") == 2 + 121 - 1
