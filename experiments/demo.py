@@ -189,7 +189,7 @@ def max_heading_error_deg(companion_csv: Path) -> float | None:
     return round(max(errors), 1) if errors else None
 
 
-def _status_kb(pid: int, key: str) -> int | None:
+def status_kb(pid: int, key: str) -> int | None:
     try:
         with open(f"/proc/{pid}/status", encoding="ascii") as fh:
             for line in fh:
@@ -303,8 +303,8 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
                 cpu = (_cpu_s(companion.pid), _cpu_s(sitl.pid))
                 if cpu[0] is not None and cpu[1] is not None:
                     notes["companion_cpu_s"], notes["sitl_cpu_s"] = cpu[0] - cpu_start[0], cpu[1] - cpu_start[1]
-                rss_peak = max(rss_peak, _status_kb(companion.pid, "VmRSS") or 0)
-                hwm = max(hwm, _status_kb(companion.pid, "VmHWM") or 0)
+                rss_peak = max(rss_peak, status_kb(companion.pid, "VmRSS") or 0)
+                hwm = max(hwm, status_kb(companion.pid, "VmHWM") or 0)
                 if on_sample is not None:
                     on_sample(companion)
                 if progress is not None and time.monotonic() >= next_line:

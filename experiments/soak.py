@@ -56,7 +56,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from experiments.common import Experiment, ExperimentError, print_table
-from experiments.demo import command, connect_gcs, free_port, upload_items, wait_ready
+from experiments.demo import command, connect_gcs, free_port, status_kb, upload_items, wait_ready
 from sitl.sim import SimConfig, Simulation
 
 mavlink = mavutil.mavlink
@@ -303,14 +303,8 @@ class _Watch:
 
 
 def _rss_mb(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/status", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
+    kb = status_kb(pid, "VmRSS")
+    return None if kb is None else kb / 1024.0
 
 
 def _loop_specs(sim: Simulation) -> tuple[tuple[float, float], list[Any]]:
