@@ -31,7 +31,7 @@ holds its heading until it is slow, since a sharp turn at speed swings the hull 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from math import isfinite, radians
 from typing import Any
 
@@ -44,6 +44,7 @@ from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
+from companion.planning.colregs import ColregsState, Encounter, Target, colregs_step, merge_targets, tracks_as_targets
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, los_bearing_deg
 from companion.planning.mission_run import MissionValues, mission_values
 from companion.planning.mode import heading_choice
@@ -79,6 +80,9 @@ class AutopilotInputs:
     surge_m_s: float | None = None  # signed speed along the bow (ahead > 0), when known
     roll_deg: float | None = None  # attitude (starboard down, bow up positive), for the LiDAR's tilt
     pitch_deg: float | None = None
+    # Vessels known other than by the LiDAR (AIS, ...), local NED at t_s: the COLREGs planner's
+    # targets beside the LiDAR's moving tracks (companion.planning.colregs.Target).
+    targets: tuple[Target, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +95,7 @@ class AutopilotState:
     tracks: TrackSet = TrackSet()  # moving-obstacle tracking (companion.perception.tracking)
     stuck_since_s: float | None = None  # since when the boat has stood still with no way ahead
     backing_until_s: float | None = None  # backing out of a dead end until this time
+    colregs: ColregsState = ColregsState()  # the encounters' modes (companion.planning.colregs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,6 +115,7 @@ class AutopilotOutput:
     plan: ScanPlan | None = None
     moving_obstacles: int = 0  # tracked obstacles taken as moving at this step
     water_returns: int = 0  # returns taken out as the water surface (a tilted scan plane)
+    encounters: tuple[Encounter, ...] = ()  # COLREGs encounters at this step, one per target
 
 
 STOP = ThrustCommand(0.0, 0.0)
@@ -167,9 +173,9 @@ def autopilot_step(
     north_m, east_m, gps_age_s = inputs.north_m, inputs.east_m, inputs.gps_age_s
     if north_m is None or east_m is None or gps_age_s is None or not gps_age_s <= failsafe.gps_timeout_s:
         out = _new_output("no-gps", STOP, None, None, 0.0, 0.0, None, None, None, state.progress.index, None, None,
-                          None, 0, 0)
+                          None, 0, 0, ())
         return _new_state(state.progress, PID_START, state.last_desired_deg, state.leg_start_ned_m, state.done_t_s,
-                          state.tracks, state.stuck_since_s, state.backing_until_s), out
+                          state.tracks, state.stuck_since_s, state.backing_until_s, state.colregs), out
 
     north_m, east_m = float(north_m), float(east_m)
     mv = mission_values(state.progress, mission, north_m, east_m, t_s, params.guidance.arrival_radius_m)
@@ -183,6 +189,20 @@ def autopilot_step(
     if goal_heading is not None and ours and zp.los_lookahead_m > 0.0 and not mv.holding and wp is not None:
         goal_heading = los_bearing_deg(leg_start[0], leg_start[1], north_m, east_m, wp.north_m, wp.east_m,
                                        zp.los_lookahead_m)
+    colregs_state, encounters = state.colregs, ()
+    if params.colregs.enabled and ours and goal_heading is not None and not mv.holding:
+        # COLREGs: the rules choose the course (and speed) toward which the planners below steer
+        lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking)) if params.tracking.enabled else ()
+        targets = merge_targets(inputs.targets, lidar, params.colregs)
+        cruise = mv.speed_m_s if mv.speed_m_s is not None else CRUISE_SPEED_M_S
+        colregs_state, decision = colregs_step(state.colregs, targets, north_m, east_m, heading_deg, inputs.speed_m_s,
+                                               goal_heading, cruise, t_s, params.boat.length_m,
+                                               zp.heading_step_deg, params.colregs)
+        encounters = decision.encounters
+        if decision.heading_deg is not None:
+            goal_heading = decision.heading_deg
+        if decision.speed_m_s is not None and decision.speed_m_s < cruise:
+            mv = replace(mv, speed_m_s=decision.speed_m_s)
     lidar_stale = failsafe.use_lidar and (inputs.lidar_age_s is None or inputs.lidar_age_s > failsafe.lidar_timeout_s)
     plan = None
     tracks = state.tracks
@@ -243,8 +263,8 @@ def autopilot_step(
             n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)  # brake: astern on both sides
             thrust = mix_thrust(n0, 0.0, thrust_params.limits)
         out = _new_output("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
-                          progress.index, None, arrived_at, plan, n_moving, n_water)
-        return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None), out
+                          progress.index, None, arrived_at, plan, n_moving, n_water, encounters)
+        return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None, colregs_state), out
 
     pid_state, pid_out = heading_pid_step(state.pid, desired_deg, heading_deg, t_s, params.heading_pid,
                                           inputs.yaw_rate_deg_s)
@@ -315,8 +335,9 @@ def autopilot_step(
             stuck_since = None
     thrust = mix_thrust(n0, n, thrust_params.limits)
     out = _new_output(mode, thrust, desired_deg, error_deg, n0, n, pid_out, nearest, zone_bearing, progress.index,
-                      distance_to_wp_m, arrived_at, plan, n_moving, n_water)
-    return _new_state(progress, pid_state, desired_deg, leg_start, None, tracks, stuck_since, backing_until), out
+                      distance_to_wp_m, arrived_at, plan, n_moving, n_water, encounters)
+    return _new_state(progress, pid_state, desired_deg, leg_start, None, tracks, stuck_since, backing_until,
+                      colregs_state), out
 
 
 _new_state = frozen_constructor(AutopilotState)
@@ -345,8 +366,8 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
         if ahead is not None and ahead > BRAKE_UNTIL_M_S:
             n0 = -min(BRAKE_MAX_PCT, BRAKE_PCT_PER_M_S * ahead)
         out = _new_output("hold", mix_thrust(n0, 0.0, limits), None, None, n0, 0.0, None, nearest, zone_bearing,
-                          progress.index, distance, mv.arrived_at, plan, n_moving, n_water)
-        return _new_state(progress, PID_START, None, leg_start, None, tracks, None, None), out
+                          progress.index, distance, mv.arrived_at, plan, n_moving, n_water, ())
+        return _new_state(progress, PID_START, None, leg_start, None, tracks, None, None, state.colregs), out
     pid_state, pid_out = heading_pid_step(state.pid, desired, heading_deg, t_s, params.heading_pid, inputs.yaw_rate_deg_s)
     speed = min(HOLD_SPEED_M_S, HOLD_GAIN_1_S * (distance - inner))
     slow = params.thrust.turn_slowdown_deg
@@ -357,8 +378,8 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
         n0 = brake
     out = _new_output("hold", mix_thrust(n0, pid_out.output_pct, limits), desired, pid_out.error_deg, n0,
                       pid_out.output_pct, pid_out, nearest, zone_bearing, progress.index, distance, mv.arrived_at,
-                      plan, n_moving, n_water)
-    return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None), out
+                      plan, n_moving, n_water, ())
+    return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None, state.colregs), out
 
 
 def _astern_free(inputs: AutopilotInputs, range_min_m: float) -> bool:

@@ -45,7 +45,7 @@ __all__ = ["EXPERIMENTS", "EXPERIMENT_MODULES", "experiment_main", "load_experim
 PROG = "boat-sitl experiment"
 
 #: Modules whose ``EXPERIMENTS`` dict is merged into :data:`EXPERIMENTS`, in this order.
-EXPERIMENT_MODULES: list[str] = ["experiments.turning", "experiments.gps", "experiments.navigation", "experiments.moving", "experiments.tilt"]
+EXPERIMENT_MODULES: list[str] = ["experiments.turning", "experiments.gps", "experiments.navigation", "experiments.moving", "experiments.tilt", "experiments.imazu"]
 
 #: Name -> :class:`~experiments.common.Experiment`; filled by :func:`load_experiments`.
 EXPERIMENTS: dict[str, Experiment] = {}

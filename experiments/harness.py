@@ -29,6 +29,7 @@ import numpy as np
 from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState, autopilot_step
 from companion.estimation.lpf import PositionLpf
 from companion.io.params import CompanionParams, load_params
+from companion.planning.colregs import Target
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams
@@ -111,12 +112,21 @@ def run_scenario(
     record: bool = True,
     observer: Callable[[float, BoatState, AutopilotInputs, AutopilotOutput], None] | None = None,
     waves: WaveParams | None = None,
+    mission: Mission | None = None,
+    targets: Callable[[float], tuple[Target, ...]] | None = None,
 ) -> RunResult:
     """Run the companion's autopilot on a scenario until the mission ends or time runs out.
 
     ``waves``, when given, rolls and pitches the hull (:func:`sitl.boat_model.wave_attitude`,
     held over each 0.1 s block): the LiDAR's scan plane tilts with it and the AHRS reports
     it to the autopilot.
+
+    ``mission``, when given, replaces the scenario's waypoints (e.g. with a DO_CHANGE_SPEED).
+
+    ``targets``, when given, is called with the time of each control step and returns the
+    vessels known other than by the LiDAR (local NED at that time), which go into
+    :attr:`companion.autopilot.AutopilotInputs.targets`.  This is the AIS seam: the
+    Imazu experiment feeds the true states of the vessels here, as a perfect AIS would.
 
     ``observer``, when given, is called after every control step with the time, the true
     boat state, the autopilot's inputs and its output (with the plan), for diagnosis.
@@ -127,7 +137,7 @@ def run_scenario(
     lidar = lidar if lidar is not None else LidarParams(range_max_m=params.obstacles.range_max_m)
     boat = boat if boat is not None else BoatParams()
     rng = np.random.default_rng(seed)
-    mission = _mission(sc, params)
+    mission = mission if mission is not None else _mission(sc, params)
     state = BoatState(north_m=sc.start_north_m, east_m=sc.start_east_m, heading_rad=math.radians(sc.start_heading_deg))
     gps_state = GpsErrorState()
     imu_state, imu_params = ImuState(), ImuNoiseParams()
@@ -215,6 +225,8 @@ def run_scenario(
         inputs = autopilot_inputs(t, sensors, kf.estimate() if kf is not None and kf.initialised else None, src)
         if inputs is None or pos_raw is None:
             continue
+        if targets is not None:  # AIS seam: vessels known other than by the LiDAR
+            inputs = replace(inputs, targets=targets(t))
         ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
         cmd_port, cmd_stbd = out.thrust.port_pct, out.thrust.stbd_pct
         if observer is not None:

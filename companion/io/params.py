@@ -27,6 +27,7 @@ from companion.estimation.lpf import GpsFilterParams
 from companion.perception.obstacles import ObstacleParams
 from companion.perception.tilt import TiltParams
 from companion.perception.tracking import TrackingParams
+from companion.planning.colregs import ColregsParams
 from companion.planning.guidance import GuidanceParams
 from companion.planning.zones import ZoneParams
 from companion.types import BoatDims, EstimationParams, FailsafeParams
@@ -76,6 +77,7 @@ class CompanionParams:
     obstacles: ObstacleParams = ObstacleParams()
     safety_zone: ZoneParams = ZoneParams()
     tracking: TrackingParams = TrackingParams()
+    colregs: ColregsParams = ColregsParams()
     lidar_tilt: TiltParams = TiltParams()
     thrust: ThrustParams = ThrustParams()
     speed_table: SpeedTable = SpeedTable()
@@ -177,6 +179,27 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "margin_m": Spec("float", 0.0, 5.0, gcs_name="TRK_MARGIN_M"),
         "clear_of_boat_m": Spec("float", 0.0, 10.0),
         "remember_hits": Spec("int", 0, 100),
+    },
+    "colregs": {
+        "enabled": Spec("bool", gcs_name="COLREG_ENABLE"),
+        "headon_rel_bearing_deg": Spec("float", 0.1, 90.0, gcs_name="COLREG_HEADON"),
+        "overtaking_half_sector_deg": Spec("float", 0.1, 90.0),
+        "crossing_limit_deg": Spec("float", 0.1, 179.0),
+        "active_range_m": Spec("float", 0.1, 2000.0, gcs_name="COLREG_RANGE_M"),
+        "release_range_m": Spec("float", 0.1, 2000.0),
+        "pass_margin_m": Spec("float", 0.0, 1000.0, gcs_name="COLREG_PASS_M"),
+        "horizon_s": Spec("float", 1.0, 3600.0),
+        "min_alteration_deg": Spec("float", 0.0, 90.0, gcs_name="COLREG_ALTER"),
+        "standon_act_tcpa_s": Spec("float", 0.1, 3600.0, gcs_name="COLREG_SO_TCPA"),
+        "hold_tolerance_deg": Spec("float", 0.0, 45.0),
+        "speed_fractions": Spec("floats", 0.01, 1.0),
+        "speed_cost_deg": Spec("float", 0.0, 1000.0),
+        "switch_cost_deg": Spec("float", 0.0, 180.0),
+        "rule_cost_deg": Spec("float", 0.0, 1e6),
+        "hold_cost_deg": Spec("float", 0.0, 1e6),
+        "clearance_cost_deg_per_m": Spec("float", 0.0, 1e9),
+        "fuse_gate_m": Spec("float", 0.01, 100.0),
+        "ok_latest_tcpa_s": Spec("float", 0.0, 3600.0),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

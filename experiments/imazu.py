@@ -1,0 +1,365 @@
+"""The Imazu problems: the 22 standard ship encounters, run by the boat in one process.
+
+``boat-sitl experiment imazu [--json] [--plot OUT.png] [--case N] [--workers W]``
+
+Each case of ``experiments/data/imazu.toml`` (the table, its sources and the scale) puts
+1-3 target ships on a collision course with the boat: hull rectangles
+(``length_m`` × ``beam_m``, moving :class:`sitl.geometry.Polygon`) that keep course and
+speed, seen by the simulated LiDAR like any obstacle.  The boat (1.0 m/s, by a
+DO_CHANGE_SPEED) goes 120 m north through the meeting point.  Each case is run:
+
+- tier ``lidar``: the targets are known only through the LiDAR (tracks of
+  :mod:`companion.perception.tracking`, 12 m of range);
+- tier ``ais``: the targets' true states are also given to the autopilot as
+  :attr:`companion.autopilot.AutopilotInputs.targets`, as a perfect AIS would
+  (:func:`ais_targets`: the one place to replace by the real AIS path);
+
+each with the paper's method (which knows no targets, so its run is the same in both
+tiers) and ours (COLREGs, :mod:`companion.planning.colregs`).
+
+Figures per run: ``collided`` (the hulls touched), ``min_cpa_m`` (the closest centre to
+centre distance to any target), ``path_ratio`` (path length over the 120 m straight line)
+and ``colregs_ok`` (:func:`judge`).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, TextIO
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib  # type: ignore[no-redef]
+
+import numpy as np
+
+from companion.io.params import CompanionParams, load_params
+from companion.planning.colregs import ColregsParams, Target, classify, cpa_tcpa, safe_distance_m
+from companion.planning.guidance import Mission, MissionStep, Waypoint
+from experiments.common import ExperimentError
+from experiments.harness import RunResult, run_scenario, with_planner
+from experiments.navigation import run_tasks
+from sitl.geometry import Polygon, World
+from sitl.scenario import load_scenario
+
+DATA_PATH = Path(__file__).with_name("data") / "imazu.toml"
+TIERS = ("lidar", "ais")
+PLANNERS = ("paper", "ours")
+GOAL_NORTH_M = 120.0
+ARRIVAL_RADIUS_M = 2.5
+MAX_TIME_S = 200.0
+
+
+@dataclass(frozen=True, slots=True)
+class ShipStart:
+    """A target ship at t = 0: centre (local NED, m), velocity (m/s), hull (m)."""
+
+    north_m: float
+    east_m: float
+    vel_north_m_s: float
+    vel_east_m_s: float
+    length_m: float
+    beam_m: float
+
+    @property
+    def course_deg(self) -> float:
+        return math.degrees(math.atan2(self.vel_east_m_s, self.vel_north_m_s)) % 360.0
+
+    def at(self, t_s: float) -> tuple[float, float]:
+        return self.north_m + self.vel_north_m_s * t_s, self.east_m + self.vel_east_m_s * t_s
+
+
+def load_cases(path: Path = DATA_PATH) -> dict[int, tuple[ShipStart, ...]]:
+    """The cases of the table: {case: target ships at t = 0}, scaled (see the file's header)."""
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ExperimentError(f"{path}: {exc}") from None
+    own = float(data["own_speed_m_s"])
+    meet_m = float(data["meet_nm"]) * float(data["m_per_nm"])
+    t_meet = meet_m / own
+    cases: dict[int, tuple[ShipStart, ...]] = {}
+    for key, ships in data["cases"].items():
+        out = []
+        for ship in ships:
+            speed = own * (float(data["slow_ratio"]) if ship.get("slow", False) else 1.0)
+            c = math.radians(float(ship["course_deg"]))
+            vn, ve = speed * math.cos(c), speed * math.sin(c)
+            out.append(ShipStart(meet_m - vn * t_meet, -ve * t_meet, vn, ve, float(data["length_m"]),
+                                 float(data["beam_m"])))
+        cases[int(key)] = tuple(out)
+    return dict(sorted(cases.items()))
+
+
+def hull_polygon(ship: ShipStart) -> Polygon:
+    """The ship's hull rectangle at t = 0, moving with it."""
+    c = math.radians(ship.course_deg)
+    fn, fe = math.cos(c), math.sin(c)  # forward
+    sn, se = -fe, fn  # starboard
+    hl, hb = 0.5 * ship.length_m, 0.5 * ship.beam_m
+    corners = [(ship.north_m + a * hl * fn + b * hb * sn, ship.east_m + a * hl * fe + b * hb * se)
+               for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+    return Polygon(tuple(corners), velocity_ned_m_s=(ship.vel_north_m_s, ship.vel_east_m_s))
+
+
+def ais_targets(ships: tuple[ShipStart, ...]):
+    """The AIS seam: a function of the time giving every ship's true state as a :class:`Target`.
+
+    The real AIS path (reports decoded into targets) replaces this; the autopilot takes the
+    same tuple of targets from either.
+    """
+    def targets(t_s: float) -> tuple[Target, ...]:
+        out = []
+        for i, s in enumerate(ships):
+            n, e = s.at(t_s)
+            out.append(Target(n, e, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "ais", i + 1))
+        return tuple(out)
+    return targets
+
+
+def case_mission(own_speed_m_s: float = 1.0) -> Mission:
+    """DO_CHANGE_SPEED to the own ship's speed, then the goal 120 m north."""
+    wp = Waypoint(GOAL_NORTH_M, 0.0, ARRIVAL_RADIUS_M)
+    return Mission((wp,), steps=(MissionStep("speed", 1, speed_m_s=own_speed_m_s), MissionStep("waypoint", 2, wp)))
+
+
+def run_case(case: int, ships: tuple[ShipStart, ...], tier: str, planner: str, params: CompanionParams,
+             seed: int = 0) -> RunResult:
+    """One run of a case (recorded, for the figures)."""
+    base = load_scenario("open-water")
+    sc = replace(base, name=f"imazu-{case}", description=f"Imazu problem {case}",
+                 world=World(polygons=tuple(hull_polygon(s) for s in ships)),
+                 mission_ned_m=((GOAL_NORTH_M, 0.0),), arrival_radius_m=ARRIVAL_RADIUS_M)
+    p = with_planner(params, planner)
+    targets = ais_targets(ships) if (tier == "ais" and planner == "ours") else None
+    return run_scenario(sc, p, seed * 1009 + case, MAX_TIME_S, mission=case_mission(), targets=targets)
+
+
+def distances_m(run: RunResult, ships: tuple[ShipStart, ...]) -> np.ndarray:
+    """Centre-to-centre distance to each ship at each recorded step, shape (steps, ships)."""
+    cols = []
+    for s in ships:
+        n, e = s.north_m + s.vel_north_m_s * run.t_s, s.east_m + s.vel_east_m_s * run.t_s
+        cols.append(np.hypot(n - run.north_m, e - run.east_m))
+    return np.stack(cols, axis=1) if cols else np.empty((run.t_s.size, 0))
+
+
+def initial_roles(ships: tuple[ShipStart, ...], own_length_m: float, cp: ColregsParams) -> list[str]:
+    """Each ship's encounter as it stands at the start (own ship north at 1 m/s), at any range."""
+    judge_p = replace(cp, active_range_m=1e6)
+    roles = []
+    for i, s in enumerate(ships):
+        tg = Target(s.north_m, s.east_m, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "truth", i)
+        roles.append(classify(0.0, 0.0, 0.0, 1.0, 0.0, tg, own_length_m, judge_p)[0])
+    return roles
+
+
+def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp: ColregsParams) -> bool:
+    """Whether the run kept the rules, by each ship's role at the start.
+
+    - give-way or head-on (any ship): the first manoeuvre (the heading off the initial
+      course by more than ``hold_tolerance_deg``) is to starboard, reaches
+      ``min_alteration_deg`` without going to port first, and begins while the TCPA with
+      every give-way ship is above ``ok_latest_tcpa_s``;
+    - stand-on or overtaken (no give-way duty in the case): the course is held within
+      ``hold_tolerance_deg`` until the act threshold (the CPA on the course short of the
+      pass distance with a TCPA at most ``standon_act_tcpa_s``, 1 s of slack);
+    - overtaking: every such ship is passed at ``pass_margin_m`` or more.
+    """
+    roles = initial_roles(ships, own_length_m, cp)
+    if run.t_s.size == 0:
+        return False
+    dev = (run.heading_deg + 180.0) % 360.0 - 180.0  # off the initial course (north), starboard > 0
+    off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
+    first = int(off[0]) if off.size else None
+    d = distances_m(run, ships)
+    ok = True
+    for j, role in enumerate(roles):
+        if role == "overtaking" and d[:, j].min() < cp.pass_margin_m:
+            ok = False
+    give = [j for j, r in enumerate(roles) if r in ("give-way", "head-on")]
+    hold = [j for j, r in enumerate(roles) if r in ("stand-on", "overtaken")]
+    speed = run.speed_m_s
+    if give:
+        if first is None:
+            return False
+        # the manoeuvre: from ``first`` until the heading comes back within the tolerance
+        back = np.nonzero(np.abs(dev[first:]) <= cp.hold_tolerance_deg)[0]
+        end = first + (int(back[0]) if back.size else dev.size - first)
+        window = dev[first:end]
+        if window.min() < -cp.hold_tolerance_deg or window.max() < cp.min_alteration_deg:
+            return False
+        for j in give:
+            tcpa = _tcpa_at(run, ships[j], first, speed)
+            if tcpa <= cp.ok_latest_tcpa_s:
+                return False
+    elif hold and first is not None:
+        acts = []
+        for j in hold:
+            s = ships[j]
+            n, e = s.at(float(run.t_s[first]))
+            v = max(float(speed[first]), 0.3)
+            cpa, tcpa = cpa_tcpa(n - run.north_m[first], e - run.east_m[first], s.vel_north_m_s - v,
+                                 s.vel_east_m_s)
+            tg = Target(n, e, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "truth", j)
+            acts.append(cpa < safe_distance_m(own_length_m, tg, cp) and tcpa <= cp.standon_act_tcpa_s + 1.0)
+        if not any(acts):
+            return False
+    return ok
+
+
+def _tcpa_at(run: RunResult, ship: ShipStart, k: int, speed: np.ndarray) -> float:
+    t = float(run.t_s[k])
+    n, e = ship.at(t)
+    h = math.radians(float(run.heading_deg[k]))
+    v = float(speed[k])
+    return cpa_tcpa(n - run.north_m[k], e - run.east_m[k], ship.vel_north_m_s - v * math.cos(h),
+                    ship.vel_east_m_s - v * math.sin(h))[1]
+
+
+@dataclass(frozen=True, slots=True)
+class CaseTask:
+    case: int
+    tier: str
+    planner: str
+    seed: int = 0
+    params: CompanionParams | None = None
+
+
+def run_case_task(task: CaseTask) -> dict[str, Any]:
+    """One run's figures (in a worker process)."""
+    ships = load_cases()[task.case]
+    params = task.params if task.params is not None else load_params()
+    run = run_case(task.case, ships, task.tier, task.planner, params, task.seed)
+    d = distances_m(run, ships)
+    return {"case": task.case, "tier": task.tier, "planner": task.planner, "collided": run.collisions > 0,
+            "reached": run.reached, "min_cpa_m": round(float(d.min()) if d.size else math.inf, 3),
+            "colregs_ok": judge(run, ships, params.boat.length_m, params.colregs),
+            "path_ratio": round(run.path_length_m / GOAL_NORTH_M, 3), "time_s": round(run.time_s, 1)}
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(rows)
+    return {"runs": n, "collisions": sum(r["collided"] for r in rows),
+            "reached": sum(r["reached"] for r in rows),
+            "min_cpa_m": min((r["min_cpa_m"] for r in rows), default=None),
+            "colregs_ok_rate": round(sum(r["colregs_ok"] for r in rows) / n, 3) if n else None,
+            "mean_path_ratio": round(sum(r["path_ratio"] for r in rows) / n, 3) if n else None}
+
+
+def imazu(cases: list[int] | None = None, seed: int = 0, workers: int | None = None,
+          params: CompanionParams | None = None, progress: TextIO | None = sys.stderr) -> dict[str, Any]:
+    """Every case (or ``cases``) in both tiers with both planners; the paper's run once per case."""
+    table = load_cases()
+    chosen = list(table) if not cases else cases
+    for c in chosen:
+        if c not in table:
+            raise ExperimentError(f"case must be one of 1..{len(table)}, got {c}")
+    tasks = [CaseTask(c, "lidar", "paper", seed, params) for c in chosen]
+    tasks += [CaseTask(c, tier, "ours", seed, params) for c in chosen for tier in TIERS]
+    t0 = time.monotonic()
+    results = run_tasks(run_case_task, tasks, workers, None, progress)
+    rows = []
+    for r in results:
+        if r["planner"] == "paper":  # it knows no targets: the same run in both tiers
+            rows += [dict(r, tier=tier) for tier in TIERS]
+        else:
+            rows.append(r)
+    rows.sort(key=lambda r: (r["case"], TIERS.index(r["tier"]), PLANNERS.index(r["planner"])))
+    summary = {tier: {pl: summarise([r for r in rows if r["tier"] == tier and r["planner"] == pl]) for pl in PLANNERS}
+               for tier in TIERS}
+    return {"cases": rows, "summary": summary, "seed": seed, "wall_time_s": round(time.monotonic() - t0, 1)}
+
+
+# --------------------------------------------------------------------------------------
+# ``boat-sitl experiment imazu``
+# --------------------------------------------------------------------------------------
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--case", type=int, action="append", default=None,
+                        help="run only this case (1-22; may be repeated); --plot draws the first")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+
+
+def _run(args: argparse.Namespace) -> dict[str, Any]:
+    result = imazu(args.case, args.seed, args.workers)
+    result["_plot_case"] = args.case[0] if args.case else 5
+    return result
+
+
+def _print(result: dict[str, Any]) -> None:
+    print("Imazu problems (Imazu 1987; Sawada et al. 2021, Table 4), scaled 10 m per nm, own ship 1.0 m/s")
+    print(f"  {'tier':6s} {'planner':8s} {'runs':>5s} {'collisions':>11s} {'min CPA':>9s} {'COLREGs ok':>11s}"
+          f" {'path ratio':>11s}")
+    for tier in TIERS:
+        for pl in PLANNERS:
+            s = result["summary"][tier][pl]
+            print(f"  {tier:6s} {pl:8s} {s['runs']:5d} {s['collisions']:11d} {s['min_cpa_m']:8.2f}m"
+                  f" {s['colregs_ok_rate']:11.1%} {s['mean_path_ratio']:11.3f}")
+    print(f"  {'case':>4s} {'tier':6s} {'planner':8s} {'collided':>8s} {'min CPA':>8s} {'ok':>5s} {'ratio':>6s}")
+    for r in result["cases"]:
+        print(f"  {r['case']:4d} {r['tier']:6s} {r['planner']:8s} {str(r['collided']):>8s} {r['min_cpa_m']:7.2f}m"
+              f" {str(r['colregs_ok']):>5s} {r['path_ratio']:6.3f}")
+    print(f"  wall time {result['wall_time_s']} s")
+
+
+def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
+    """One case: the boat's paths (ours in both tiers, the paper's) and the targets', CPAs marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    case = int(result.get("_plot_case", 5))
+    ships = load_cases()[case]
+    params = load_params()
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.5, 7.5))
+    for tier, planner, colour in (("lidar", "paper", "tab:red"), ("lidar", "ours", "tab:orange"),
+                                  ("ais", "ours", "tab:blue")):
+        run = run_case(case, ships, tier, planner, params, int(result.get("seed", 0)))
+        d = distances_m(run, ships)
+        label = "paper" if planner == "paper" else f"ours, {tier}"
+        ax.plot(run.east_m, run.north_m, color=colour, lw=1.6,
+                label=f"{label}: min CPA {d.min():.1f} m{', collision' if run.collisions else ''}")
+        k = int(np.argmin(d.min(axis=1)))
+        j = int(np.argmin(d[k]))
+        n, e = ships[j].at(float(run.t_s[k]))
+        ax.plot([run.east_m[k], e], [run.north_m[k], n], color=colour, ls=":", lw=1.0)
+        ax.plot(run.east_m[k], run.north_m[k], "o", color=colour, ms=4)
+        if planner == "ours" and tier == "ais":
+            for jj, s in enumerate(ships):
+                tt = run.t_s
+                ax.plot(s.east_m + s.vel_east_m_s * tt, s.north_m + s.vel_north_m_s * tt, color="0.4", lw=0.8)
+                for t5 in np.arange(0.0, tt[-1], 20.0):
+                    pn, pe = s.at(float(t5))
+                    ax.plot(pe, pn, ">", color="0.4", ms=4, transform=ax.transData)
+                ax.annotate(f"target {jj + 1}", (s.east_m, s.north_m), fontsize=7, color="0.3")
+    ax.plot([0.0], [GOAL_NORTH_M], "g*", ms=10, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlim(-60, 60)
+    ax.set_ylim(-5, 130)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"Imazu problem {case} (10 m per nm); dotted: the closest approach", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return [out]
+
+
+def _registry() -> dict[str, Any]:
+    from experiments.common import Experiment
+
+    return {"imazu": Experiment(_run, _print, _plot, _arguments,
+                                "the 22 Imazu ship encounters: COLREGs with LiDAR only and with AIS, paper vs ours")}
+
+
+EXPERIMENTS = _registry()
