@@ -160,66 +160,87 @@ def initial_roles(ships: tuple[ShipStart, ...], own_length_m: float, cp: Colregs
 
 
 def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp: ColregsParams) -> bool:
-    """Whether the run kept the rules, by each ship's role at the start.
+    """Whether the run kept the rules with every ship, by its role at the start.
 
-    - give-way or head-on (any ship): the first manoeuvre (the heading off the initial
-      course by more than ``hold_tolerance_deg``) is to starboard, reaches
-      ``min_alteration_deg`` without going to port first, and begins while the TCPA with
-      every give-way ship is above ``ok_latest_tcpa_s``;
-    - stand-on or overtaken (no give-way duty in the case): the course is held within
-      ``hold_tolerance_deg`` until the act threshold (the CPA on the course short of the
-      pass distance with a TCPA at most ``standon_act_tcpa_s``, 1 s of slack);
-    - overtaking: every such ship is passed at ``pass_margin_m`` or more.
+    Each ship's duty runs from when it comes inside ``active_range_m`` (head-on: twice it)
+    to the closest approach; ``c0`` is the boat's heading when it begins, and a manoeuvre
+    is the heading off ``c0`` by more than ``hold_tolerance_deg``:
+
+    - give-way or head-on: the first manoeuvre is to starboard, reaches
+      ``min_alteration_deg`` without going to port, and begins while the TCPA (on the
+      boat's heading at the mission's 1 m/s) is above ``ok_latest_tcpa_s``; no manoeuvre
+      is needed when the ship is passed at ``pass_margin_m`` or more anyway (the boat had
+      already altered for another);
+    - stand-on or overtaken: the course is held until the act threshold (the CPA on ``c0``
+      short of the pass distance with a TCPA of at most ``standon_act_tcpa_s``, 1 s of
+      slack), unless a give-way duty to another ship overlaps (that one moves the boat);
+    - overtaking: the ship is passed at ``pass_margin_m`` or more.
     """
     roles = initial_roles(ships, own_length_m, cp)
     if run.t_s.size == 0:
         return False
-    dev = (run.heading_deg + 180.0) % 360.0 - 180.0  # off the initial course (north), starboard > 0
-    off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
-    first = int(off[0]) if off.size else None
     d = distances_m(run, ships)
-    ok = True
+    windows = []
     for j, role in enumerate(roles):
-        if role == "overtaking" and d[:, j].min() < cp.pass_margin_m:
-            ok = False
+        reach = cp.active_range_m * (2.0 if role == "head-on" else 1.0)
+        inside = np.nonzero(d[:, j] < reach)[0]
+        k0 = int(inside[0]) if inside.size else 0
+        k1 = max(k0, int(np.argmin(d[:, j])))
+        windows.append((k0, k1))
     give = [j for j, r in enumerate(roles) if r in ("give-way", "head-on")]
-    hold = [j for j, r in enumerate(roles) if r in ("stand-on", "overtaken")]
-    speed = run.speed_m_s
-    if give:
-        if first is None:
+    for j, role in enumerate(roles):
+        k0, k1 = windows[j]
+        if role == "overtaking" and d[:, j].min() < cp.pass_margin_m:
             return False
-        # the manoeuvre: from ``first`` until the heading comes back within the tolerance
-        back = np.nonzero(np.abs(dev[first:]) <= cp.hold_tolerance_deg)[0]
-        end = first + (int(back[0]) if back.size else dev.size - first)
-        window = dev[first:end]
-        if window.min() < -cp.hold_tolerance_deg or window.max() < cp.min_alteration_deg:
-            return False
-        for j in give:
-            tcpa = _tcpa_at(run, ships[j], first, speed)
-            if tcpa <= cp.ok_latest_tcpa_s:
+        if role in ("give-way", "head-on"):
+            if not _gave_way(run, ships[j], k0, k1, d[:, j].min(), cp):
                 return False
-    elif hold and first is not None:
-        acts = []
-        for j in hold:
-            s = ships[j]
-            n, e = s.at(float(run.t_s[first]))
-            v = max(float(speed[first]), 0.3)
-            cpa, tcpa = cpa_tcpa(n - run.north_m[first], e - run.east_m[first], s.vel_north_m_s - v,
-                                 s.vel_east_m_s)
-            tg = Target(n, e, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "truth", j)
-            acts.append(cpa < safe_distance_m(own_length_m, tg, cp) and tcpa <= cp.standon_act_tcpa_s + 1.0)
-        if not any(acts):
-            return False
-    return ok
+        if role in ("stand-on", "overtaken"):
+            overlap = any(windows[g][0] <= k1 and k0 <= windows[g][1] for g in give)
+            if not overlap and not _stood_on(run, ships[j], k0, k1, own_length_m, cp):
+                return False
+    return True
 
 
-def _tcpa_at(run: RunResult, ship: ShipStart, k: int, speed: np.ndarray) -> float:
-    t = float(run.t_s[k])
-    n, e = ship.at(t)
+def _deviation_deg(run: RunResult, k0: int, k1: int) -> np.ndarray:
+    c0 = float(run.heading_deg[k0])
+    return (run.heading_deg[k0 : k1 + 1] - c0 + 180.0) % 360.0 - 180.0
+
+
+def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, cp: ColregsParams) -> bool:
+    dev = _deviation_deg(run, k0, k1)
+    off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
+    if off.size == 0:
+        return min_d >= cp.pass_margin_m
+    first = int(off[0])
+    if dev[first] < 0.0:
+        return False
+    reached = np.nonzero(dev >= cp.min_alteration_deg)[0]
+    if reached.size == 0 or dev[first : int(reached[0]) + 1].min() < -cp.hold_tolerance_deg:
+        return False
+    return _tcpa_at(run, ship, k0 + first) > cp.ok_latest_tcpa_s
+
+
+def _stood_on(run: RunResult, ship: ShipStart, k0: int, k1: int, own_length_m: float, cp: ColregsParams) -> bool:
+    dev = _deviation_deg(run, k0, k1)
+    off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
+    if off.size == 0:
+        return True
+    k = k0 + int(off[0])
+    c0 = math.radians(float(run.heading_deg[k0]))
+    n, e = ship.at(float(run.t_s[k]))
+    cpa, tcpa = cpa_tcpa(n - run.north_m[k], e - run.east_m[k], ship.vel_north_m_s - math.cos(c0),
+                         ship.vel_east_m_s - math.sin(c0))
+    tg = Target(n, e, ship.vel_north_m_s, ship.vel_east_m_s, ship.length_m, ship.beam_m, "truth", 0)
+    return cpa < safe_distance_m(own_length_m, tg, cp) and tcpa <= cp.standon_act_tcpa_s + 1.0
+
+
+def _tcpa_at(run: RunResult, ship: ShipStart, k: int) -> float:
+    """TCPA with the ship at step ``k``, on the boat's heading at the mission's speed (1 m/s)."""
+    n, e = ship.at(float(run.t_s[k]))
     h = math.radians(float(run.heading_deg[k]))
-    v = float(speed[k])
-    return cpa_tcpa(n - run.north_m[k], e - run.east_m[k], ship.vel_north_m_s - v * math.cos(h),
-                    ship.vel_east_m_s - v * math.sin(h))[1]
+    return cpa_tcpa(n - run.north_m[k], e - run.east_m[k], ship.vel_north_m_s - math.cos(h),
+                    ship.vel_east_m_s - math.sin(h))[1]
 
 
 @dataclass(frozen=True, slots=True)

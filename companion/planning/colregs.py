@@ -109,7 +109,7 @@ class ColregsParams:
     hold_tolerance_deg: float = 5.0  # stand-on holds the course within this; smaller alterations are no manoeuvre
     speed_fractions: tuple[float, ...] = (1.0, 0.6, 0.3)  # candidate speeds, fractions of the mission's
     speed_cost_deg: float = 60.0  # cost of going at no speed, in degrees of course change
-    switch_cost_deg: float = 4.0  # cost of changing the decision (hysteresis)
+    switch_cost_deg: float = 10.0  # cost of changing the decision (hysteresis)
     rule_cost_deg: float = 1000.0  # a candidate against a rule costs this
     hold_cost_deg: float = 300.0  # a stand-on candidate leaving its course and speed before acting costs this
     clearance_cost_deg_per_m: float = 10000.0  # each metre short of the pass distance costs this
@@ -302,7 +302,8 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
         The vessels known now (their positions at ``t_s``).
     own_north_m, own_east_m, heading_deg, speed_m_s
         Our position (local NED, m), heading (clockwise from north, deg) and speed (m/s;
-        None: unknown, taken as ``cruise_speed_m_s``); our velocity is taken along the heading.
+        not used: our velocity is ``cruise_speed_m_s`` along the heading, the speed we go
+        at or are about to).
     goal_heading_deg : float
         Where the mission steers (clockwise from north).
     cruise_speed_m_s : float
@@ -318,7 +319,10 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     """
     if not params.enabled or not targets:
         return ColregsState((), None), ColregsDecision(None, None, ())
-    speed = cruise_speed_m_s if speed_m_s is None else max(float(speed_m_s), 0.0)
+    # Our velocity is the mission's speed along the heading: the measured speed is noisy, and
+    # zero at the start, when the encounters that matter are those at the speed we are about to go.
+    del speed_m_s
+    speed = cruise_speed_m_s
     h_rad = math.radians(heading_deg)
     own_vn, own_ve = speed * math.cos(h_rad), speed * math.sin(h_rad)
     encounters = _update_encounters(state, targets, own_north_m, own_east_m, heading_deg, own_vn, own_ve, own_length_m,
