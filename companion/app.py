@@ -66,7 +66,7 @@ from companion.io.mission_io import GeoMission, MissionFileError, download_missi
 from companion.io.param_server import ParamServer
 from companion.io.params import CompanionParams
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
-from companion.io.telemetry import Telemetry
+from companion.io.telemetry import Telemetry, encounter_texts
 from companion.perception.tilt import attitude_at
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan
@@ -660,11 +660,15 @@ class Companion:
         if out.plan is not None:
             self.plan = out.plan
         prev_mode = self.last_out.mode if self.last_out is not None else None
+        prev_encounters = self.last_out.encounters if self.last_out is not None else ()
         self.last_out = out
         self.stats.steps += 1
         self._report_progress(before, out)
         if out.mode != prev_mode:
             self._say_mode(out.mode, prev_mode)
+        if out.encounters or prev_encounters:
+            for text in encounter_texts(prev_encounters, out.encounters):
+                self._say(text)
         if out.mode == "done":
             if not self.stats.mission_complete:
                 self.done_t_s = t

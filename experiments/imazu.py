@@ -163,17 +163,19 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
     """Whether the run kept the rules with every ship, by its role at the start.
 
     Each ship's duty runs from when it comes inside ``active_range_m`` (head-on: twice it)
-    to the closest approach; ``c0`` is the boat's heading when it begins, and a manoeuvre
-    is the heading off ``c0`` by more than ``hold_tolerance_deg``:
+    to the closest approach.  Alterations are measured from the mission's course (north):
 
-    - give-way or head-on: the first manoeuvre is to starboard, reaches
-      ``min_alteration_deg`` without going to port, and begins while the TCPA (on the
-      boat's heading at the mission's 1 m/s) is above ``ok_latest_tcpa_s``; no manoeuvre
-      is needed when the ship is passed at ``pass_margin_m`` or more anyway (the boat had
-      already altered for another);
-    - stand-on or overtaken: the course is held until the act threshold (the CPA on ``c0``
-      short of the pass distance with a TCPA of at most ``standon_act_tcpa_s``, 1 s of
-      slack), unless a give-way duty to another ship overlaps (that one moves the boat);
+    - give-way or head-on: the first manoeuvre (the heading off the course by more than
+      ``hold_tolerance_deg``, or already off it when the duty begins) is to starboard,
+      reaches ``min_alteration_deg`` before the heading goes to port of the course, and
+      begins while the TCPA (on the boat's heading at the mission's 1 m/s) is above
+      ``ok_latest_tcpa_s``; no manoeuvre is needed when the ship is passed at
+      ``pass_margin_m`` or more anyway;
+    - stand-on or overtaken: the heading when the duty begins (``c0``) is held within
+      ``hold_tolerance_deg`` until the act threshold (the CPA on ``c0`` short of the pass
+      distance with a TCPA of at most ``standon_act_tcpa_s``, 1 s of slack); not judged
+      when a duty to keep clear of another ship (give-way, head-on, overtaking) overlaps,
+      or when the boat is still off the course from an earlier manoeuvre;
     - overtaking: the ship is passed at ``pass_margin_m`` or more.
     """
     roles = initial_roles(ships, own_length_m, cp)
@@ -187,7 +189,7 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
         k0 = int(inside[0]) if inside.size else 0
         k1 = max(k0, int(np.argmin(d[:, j])))
         windows.append((k0, k1))
-    give = [j for j, r in enumerate(roles) if r in ("give-way", "head-on")]
+    give = [j for j, r in enumerate(roles) if r in ("give-way", "head-on", "overtaking")]
     for j, role in enumerate(roles):
         k0, k1 = windows[j]
         if role == "overtaking" and d[:, j].min() < cp.pass_margin_m:
@@ -197,7 +199,8 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
                 return False
         if role in ("stand-on", "overtaken"):
             overlap = any(windows[g][0] <= k1 and k0 <= windows[g][1] for g in give)
-            if not overlap and not _stood_on(run, ships[j], k0, k1, own_length_m, cp):
+            off_course = abs((float(run.heading_deg[k0]) + 180.0) % 360.0 - 180.0) > cp.hold_tolerance_deg
+            if not overlap and not off_course and not _stood_on(run, ships[j], k0, k1, own_length_m, cp):
                 return False
     return True
 
@@ -208,7 +211,7 @@ def _deviation_deg(run: RunResult, k0: int, k1: int) -> np.ndarray:
 
 
 def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, cp: ColregsParams) -> bool:
-    dev = _deviation_deg(run, k0, k1)
+    dev = (run.heading_deg[k0 : k1 + 1] + 180.0) % 360.0 - 180.0  # off the mission's course, starboard > 0
     off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
     if off.size == 0:
         return min_d >= cp.pass_margin_m

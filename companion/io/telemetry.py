@@ -2,7 +2,10 @@
 
 - STATUSTEXT for every event (and the same line in the log);
 - NAMED_VALUE_FLOAT at 5 Hz of the host clock: ``DES_HDG``, ``HDG_ERR``, ``N0``,
-  ``ZONE_BRG``, ``MOVING``, ``WATER``;
+  ``ZONE_BRG``, ``MOVING``, ``WATER``, ``COLREG`` (the binding encounter's mode:
+  :data:`companion.planning.colregs.MODE_CODES`);
+- STATUSTEXT "COLREGs: give-way to ais:3" when an encounter's mode changes
+  (:func:`encounter_texts`);
 - OBSTACLE_DISTANCE at 10 Hz of the host clock: the newest scan in 72 sectors;
 - with ``--log DIR``: the loop CSV (one row per step), the obstacles seen
   (``.obstacles.csv``) and the scans taken (``.scans.csv.gz``,
@@ -27,6 +30,7 @@ from companion.io.clocks import DualClockTimer
 from companion.io.mavlink_codec import obstacle_distance_sectors
 from companion.io.mavlink_link import FcLink
 from companion.io.scan_log import ScanLogWriter
+from companion.planning.colregs import MODE_CODES, Encounter, strongest_mode
 
 mavlink = mavutil.mavlink
 logger = logging.getLogger(__name__)
@@ -39,6 +43,23 @@ LOG_COLUMNS = (
     "heading_error_deg", "n0_pct", "n_pct", "port_pct", "stbd_pct", "nearest_obstacle_m", "zone_bearing_deg",
     "n_obstacles", "n_zones", "waypoint", "distance_to_waypoint_m", "latency_ms", "surge_m_s", "host_time_s",
 )
+
+
+_ROLE_WORDS = {"give-way": "give-way to", "head-on": "head-on with", "stand-on": "stand-on for",
+               "overtaking": "overtaking", "overtaken": "overtaken by", "cpa": "keeping clear of"}
+
+
+def encounter_texts(before: tuple[Encounter, ...], now: tuple[Encounter, ...]) -> list[str]:
+    """STATUSTEXTs for the encounters whose mode changed between two steps, e.g.
+    ``"COLREGs: give-way to lidar:3"`` or ``"COLREGs: clear of ais:1"`` (each under 50 characters)."""
+    old = {e.key: e.mode for e in before}
+    texts = []
+    for e in now:
+        was = old.pop(e.key, "none")
+        if e.mode != was:
+            texts.append(f"COLREGs: {_ROLE_WORDS[e.mode]} {e.key}"[:50] if e.mode != "none" else f"COLREGs: clear of {e.key}"[:50])
+    texts += [f"COLREGs: clear of {key}"[:50] for key, mode in old.items() if mode != "none"]
+    return texts
 
 
 def _f(v: float | None, nd: int = 3) -> str:
@@ -91,7 +112,8 @@ class Telemetry:
             tb = int((fc_s or 0.0) * 1000)
             for name, value in (("DES_HDG", out.desired_heading_deg), ("HDG_ERR", out.heading_error_deg),
                                 ("N0", out.n0_pct), ("ZONE_BRG", out.zone_bearing_deg),
-                                ("MOVING", float(out.moving_obstacles)), ("WATER", float(out.water_returns))):
+                                ("MOVING", float(out.moving_obstacles)), ("WATER", float(out.water_returns)),
+                                ("COLREG", MODE_CODES[strongest_mode(out.encounters)])):
                 if value is not None:
                     link.named_value_float(tb, name, value)
         if scan is not None and self.obstacles.due(OBSTACLE_PERIOD_S, wall_s, None):
