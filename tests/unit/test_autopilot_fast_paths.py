@@ -14,6 +14,7 @@ import pickle
 import numpy as np
 import pytest
 
+from companion.planning.colregs import Encounter
 from companion.autopilot import (AutopilotInputs, AutopilotOutput, AutopilotState, _new_output, _new_state,
                                  autopilot_step)
 from companion.control import mixer, pid
@@ -84,9 +85,10 @@ SAMPLES = [
     (GuidanceOutput, (MissionProgress(1, False), 123.0, 4.5, 0)),
     (HeadingDecision, ("avoid", 271.5, 1.25)),
     (AutopilotState, (MissionProgress(2, True), PidState(1.0, 2.0, 3.0, 4.0), 90.0, (1.0, -2.0), 5.0,
-                      AutopilotState().tracks, None, 7.5)),
-    (AutopilotOutput, ("waypoint", THRUST, 12.0, -3.0, 45.0, 7.0, PID_OUT, None, 8.0, 1, 3.25, None, None, 2, 5)),
-    (AutopilotOutput, ("no-gps", THRUST, None, None, 0.0, 0.0, None, None, None, 0, None, None, None, 0, 0)),
+                      AutopilotState().tracks, None, 7.5, AutopilotState().colregs)),
+    (AutopilotOutput, ("waypoint", THRUST, 12.0, -3.0, 45.0, 7.0, PID_OUT, None, 8.0, 1, 3.25, None, None, 2, 5,
+                       (Encounter("ais:1", "give-way", 1.0, 350.0),))),
+    (AutopilotOutput, ("no-gps", THRUST, None, None, 0.0, 0.0, None, None, None, 0, None, None, None, 0, 0, ())),
 ]
 
 
