@@ -192,7 +192,8 @@ def autopilot_step(
     colregs_state, encounters = state.colregs, ()
     if params.colregs.enabled and ours and goal_heading is not None and not mv.holding:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
-        lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking)) if params.tracking.enabled else ()
+        lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking), params.colregs) \
+            if params.tracking.enabled else ()
         targets = merge_targets(inputs.targets, lidar, params.colregs)
         cruise = mv.speed_m_s if mv.speed_m_s is not None else CRUISE_SPEED_M_S
         colregs_state, decision = colregs_step(state.colregs, targets, north_m, east_m, heading_deg, inputs.speed_m_s,

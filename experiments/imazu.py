@@ -163,10 +163,12 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
     """Whether the run kept the rules with every ship, by its role at the start.
 
     Each ship's duty runs from when it comes inside ``active_range_m`` (head-on: twice it)
-    to the closest approach.  Alterations are measured from the mission's course (north):
+    to the closest approach.
 
-    - give-way or head-on: the first manoeuvre (the heading off the course by more than
-      ``hold_tolerance_deg``, or already off it when the duty begins) is to starboard,
+    - give-way or head-on: measured from the mission's course (north) or from the heading
+      when the duty begins (the boat may be coming back from an earlier manoeuvre), the
+      first manoeuvre (the heading off it by more than ``hold_tolerance_deg``, or already
+      off it when the duty begins) is to starboard,
       reaches ``min_alteration_deg`` before the heading goes to port of the course, and
       begins while the TCPA (on the boat's heading at the mission's 1 m/s) is above
       ``ok_latest_tcpa_s``; no manoeuvre is needed when the ship is passed at
@@ -211,7 +213,13 @@ def _deviation_deg(run: RunResult, k0: int, k1: int) -> np.ndarray:
 
 
 def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, cp: ColregsParams) -> bool:
-    dev = (run.heading_deg[k0 : k1 + 1] + 180.0) % 360.0 - 180.0  # off the mission's course, starboard > 0
+    """The give-way test from the mission's course (north), or from the heading when the duty began."""
+    return any(_gave_way_from(run, ship, k0, k1, min_d, ref, cp) for ref in (0.0, float(run.heading_deg[k0])))
+
+
+def _gave_way_from(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, ref_deg: float,
+                   cp: ColregsParams) -> bool:
+    dev = (run.heading_deg[k0 : k1 + 1] - ref_deg + 180.0) % 360.0 - 180.0  # starboard > 0
     off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
     if off.size == 0:
         return min_d >= cp.pass_margin_m

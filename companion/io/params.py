@@ -199,6 +199,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "hold_cost_deg": Spec("float", 0.0, 1e6),
         "clearance_cost_deg_per_m": Spec("float", 0.0, 1e9),
         "fuse_gate_m": Spec("float", 0.01, 100.0),
+        "lidar_min_speed_m_s": Spec("float", 0.0, 50.0, gcs_name="COLREG_LID_SPD"),
         "ok_latest_tcpa_s": Spec("float", 0.0, 3600.0),
     },
     "thrust": {

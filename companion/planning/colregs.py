@@ -114,6 +114,8 @@ class ColregsParams:
     hold_cost_deg: float = 300.0  # a stand-on candidate leaving its course and speed before acting costs this
     clearance_cost_deg_per_m: float = 10000.0  # each metre short of the pass distance costs this
     fuse_gate_m: float = 2.5  # a LiDAR target this near an AIS (or other) target is the same vessel
+    lidar_min_speed_m_s: float = 0.5  # LiDAR tracks slower than this are no vessels under way (5 kn at 10 m/nm;
+    # a still buoy seen from a boat whose position estimate wanders seems to move at up to about 0.3 m/s)
     ok_latest_tcpa_s: float = 20.0  # judging a run: a give-way manoeuvre must begin at a TCPA above this
 
     def __post_init__(self) -> None:
@@ -125,7 +127,7 @@ class ColregsParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ColregsParamsError(f"{name} must be > 0, got {v}")
-        for name in ("pass_margin_m", "min_alteration_deg", "hold_tolerance_deg", "speed_cost_deg", "switch_cost_deg",
+        for name in ("lidar_min_speed_m_s", "pass_margin_m", "min_alteration_deg", "hold_tolerance_deg", "speed_cost_deg", "switch_cost_deg",
                      "rule_cost_deg", "hold_cost_deg", "clearance_cost_deg_per_m", "ok_latest_tcpa_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -416,11 +418,15 @@ def _with_acted(enc: Encounter) -> Encounter:
                                                 enc.tcpa_s, enc.range_m)
 
 
-def tracks_as_targets(tracks: tuple, source: str = "lidar") -> tuple[Target, ...]:
-    """Moving LiDAR tracks as targets (``track_id``, position, velocity, ``radius_m``: length and beam
-    twice the radius), e.g. :func:`companion.perception.tracking.moving_tracks`."""
+def tracks_as_targets(tracks: tuple, params: ColregsParams = ColregsParams(),
+                      source: str = "lidar") -> tuple[Target, ...]:
+    """Moving LiDAR tracks at ``lidar_min_speed_m_s`` or more as targets (``track_id``, position,
+    velocity, ``radius_m``: length and beam twice the radius), e.g. from
+    :func:`companion.perception.tracking.moving_tracks`."""
+    v2 = params.lidar_min_speed_m_s ** 2
     return tuple(Target(tr.north_m, tr.east_m, tr.vel_north_m_s, tr.vel_east_m_s, 2.0 * tr.radius_m, 2.0 * tr.radius_m,
-                        source, tr.track_id) for tr in tracks)
+                        source, tr.track_id) for tr in tracks
+                 if tr.vel_north_m_s * tr.vel_north_m_s + tr.vel_east_m_s * tr.vel_east_m_s >= v2)
 
 
 def strongest_mode(encounters: tuple[Encounter, ...]) -> str:
