@@ -201,6 +201,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "fuse_gate_m": Spec("float", 0.01, 100.0),
         "lidar_min_speed_m_s": Spec("float", 0.0, 50.0, gcs_name="COLREG_LID_SPD"),
         "ok_latest_tcpa_s": Spec("float", 0.0, 3600.0),
+        "turn_rate_deg_s": Spec("float", 0.1, 360.0),
+        "close_quarters_fraction": Spec("float", 0.01, 10.0),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

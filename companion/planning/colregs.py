@@ -117,13 +117,16 @@ class ColregsParams:
     lidar_min_speed_m_s: float = 0.5  # LiDAR tracks slower than this are no vessels under way (5 kn at 10 m/nm;
     # a still buoy seen from a boat whose position estimate wanders seems to move at up to about 0.3 m/s)
     ok_latest_tcpa_s: float = 20.0  # judging a run: a give-way manoeuvre must begin at a TCPA above this
+    turn_rate_deg_s: float = 30.0  # the boat turns about this fast (a candidate's turn delays its new course)
+    close_quarters_fraction: float = 0.5  # a target first known near: the pass asked is at most this x that range
 
     def __post_init__(self) -> None:
         for name in ("headon_rel_bearing_deg", "overtaking_half_sector_deg", "crossing_limit_deg"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 < v < 180.0):
                 raise ColregsParamsError(f"{name} must lie in (0, 180) deg, got {v}")
-        for name in ("active_range_m", "release_range_m", "horizon_s", "standon_act_tcpa_s", "fuse_gate_m"):
+        for name in ("active_range_m", "release_range_m", "horizon_s", "standon_act_tcpa_s", "fuse_gate_m",
+                     "turn_rate_deg_s", "close_quarters_fraction"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ColregsParamsError(f"{name} must be > 0, got {v}")
@@ -167,6 +170,7 @@ class Encounter:
     cpa_m: float = math.inf
     tcpa_s: float = 0.0
     range_m: float = math.inf
+    first_range_m: float = math.inf  # the range when the target was first known (close quarters)
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,12 +287,15 @@ def _update_encounters(state: ColregsState, targets: tuple[Target, ...], own_n: 
         if old is not None and old.mode != "none":
             opening = pn * (tg.vel_north_m_s - own_vn) + pe * (tg.vel_east_m_s - own_ve) > 0.0
             if not (opening and rng > params.release_range_m):  # not clear yet: the mode holds
-                out.append(_new_encounter(tg.key, old.mode, old.since_s, old.ref_course_deg, old.acted, cpa, tcpa, rng))
+                out.append(_new_encounter(tg.key, old.mode, old.since_s, old.ref_course_deg, old.acted, cpa, tcpa, rng,
+                                          old.first_range_m))
                 continue
         if old is not None and old.mode == mode:
-            out.append(_new_encounter(tg.key, mode, old.since_s, old.ref_course_deg, old.acted, cpa, tcpa, rng))
+            out.append(_new_encounter(tg.key, mode, old.since_s, old.ref_course_deg, old.acted, cpa, tcpa, rng,
+                                      old.first_range_m))
         else:
-            out.append(_new_encounter(tg.key, mode, t_s, heading_deg % 360.0, False, cpa, tcpa, rng))
+            first = old.first_range_m if old is not None else rng
+            out.append(_new_encounter(tg.key, mode, t_s, heading_deg % 360.0, False, cpa, tcpa, rng, first))
     return tuple(out)
 
 
@@ -340,15 +347,31 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     te = np.array([tg.east_m - own_east_m for tg in targets])
     tvn = np.array([tg.vel_north_m_s for tg in targets])
     tve = np.array([tg.vel_east_m_s for tg in targets])
+    # The boat keeps its course while it turns, for |turn| / turn_rate_deg_s: the candidate's
+    # relative motion starts from where the turn ends, and the closest approach during the
+    # turn counts too.
+    turn_s = (np.abs(wrap_180(headings - heading_deg)) / params.turn_rate_deg_s)[None, :, None]  # (1, M, 1)
+    nvn, nve = tvn - own_vn, tve - own_ve  # (N,): the relative velocity now
+    v2_now = nvn * nvn + nve * nve
+    t_now = np.where(v2_now > 1e-12, -(tn * nvn + te * nve) / np.where(v2_now > 1e-12, v2_now, 1.0), 0.0)
+    t_turn = np.clip(t_now[None, None, :], 0.0, turn_s)
+    d_turn = np.hypot(tn + nvn * t_turn, te + nve * t_turn)  # (1, M, N)
+    pn, pe = tn + nvn * turn_s, te + nve * turn_s  # (1, M, N)
     rvn = tvn[None, None, :] - cvn[:, :, None]  # (S, M, N)
     rve = tve[None, None, :] - cve[:, :, None]
     v2 = rvn * rvn + rve * rve
     with np.errstate(invalid="ignore", divide="ignore"):
-        tc = np.where(v2 > 1e-12, -(tn * rvn + te * rve) / np.where(v2 > 1e-12, v2, 1.0), 0.0)
+        tc = np.where(v2 > 1e-12, -(pn * rvn + pe * rve) / np.where(v2 > 1e-12, v2, 1.0), 0.0)
     tc = np.clip(tc, 0.0, params.horizon_s)
-    dn, de = tn + rvn * tc, te + rve * tc
-    cpa = np.hypot(dn, de)
+    dn, de = pn + rvn * tc, pe + rve * tc
+    cpa = np.minimum(np.hypot(dn, de), d_turn)
+    # Close quarters (a target first known near, e.g. by a LiDAR of short range): the full pass
+    # distance may be out of reach; ask for a fraction of the range when it was first known,
+    # and no less than the hulls plus half a metre.
+    first = np.array([e.first_range_m for e in encounters])
     safe = np.array([safe_distance_m(own_length_m, tg, params) for tg in targets])
+    hulls = np.array([0.5 * (own_length_m + tg.length_m) for tg in targets])
+    safe = np.minimum(safe, np.maximum(hulls + 0.5, params.close_quarters_fraction * first))
     cost = np.abs(wrap_180(headings - goal_heading_deg))[None, :] + params.speed_cost_deg * (
         1.0 - np.asarray(params.speed_fractions))[:, None]
     # Far targets that make no encounter yet do not steer the boat (a head-on one 100 m off must not
@@ -415,7 +438,7 @@ def _must_act(enc: Encounter, tg: Target, own_n: float, own_e: float, speed_m_s:
 
 def _with_acted(enc: Encounter) -> Encounter:
     return enc if enc.acted else _new_encounter(enc.key, enc.mode, enc.since_s, enc.ref_course_deg, True, enc.cpa_m,
-                                                enc.tcpa_s, enc.range_m)
+                                                enc.tcpa_s, enc.range_m, enc.first_range_m)
 
 
 def tracks_as_targets(tracks: tuple, params: ColregsParams = ColregsParams(),

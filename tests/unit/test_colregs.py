@@ -126,11 +126,23 @@ def test_stand_on_holds_course_and_speed_until_the_act_threshold():
 
 
 def test_overtaking_passes_clear():
-    _, d = step(ColregsState(), [ship(15.0, 0.0, 0.0, speed=0.5)])
+    _, d = step(ColregsState(), [ship(30.0, 0.0, 0.0, speed=0.5)])
     assert d.encounters[0].mode == "overtaking"
+    # The boat keeps 000 at 1 m/s while it turns (at 30 deg/s), then goes on the new course.
+    turn_s = abs((d.heading_deg + 180.0) % 360.0 - 180.0) / P.turn_rate_deg_s
+    p = (30.0 - 0.5 * turn_s, 0.0)
     h = math.radians(d.heading_deg)
-    cpa, _ = cpa_tcpa(15.0, 0.0, 0.5 - d.speed_m_s * math.cos(h), -d.speed_m_s * math.sin(h))
+    cpa, _ = cpa_tcpa(*p, 0.5 - d.speed_m_s * math.cos(h), -d.speed_m_s * math.sin(h))
     assert cpa >= safe_distance_m(OWN_L, ship(0, 0, 0), P)
+
+
+def test_close_quarters_asks_for_half_the_range_first_known():
+    # A head-on target first known 8 m off (a LiDAR's short range): 9.85 m is out of reach
+    # in time; half of 8 m is asked, so the boat turns less than it would to run away.
+    _, d = step(ColregsState(), [ship(8.0, 0.0, 180.0)])
+    assert d.encounters[0].first_range_m == pytest.approx(8.0)
+    alteration = (d.heading_deg + 180.0) % 360.0 - 180.0
+    assert 35.0 <= alteration <= 120.0
 
 
 def test_no_targets_or_no_encounter_changes_nothing():
