@@ -203,6 +203,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "ok_latest_tcpa_s": Spec("float", 0.0, 3600.0),
         "turn_rate_deg_s": Spec("float", 0.1, 360.0),
         "close_quarters_fraction": Spec("float", 0.01, 10.0),
+        "close_quarters_tcpa_s": Spec("float", 0.1, 3600.0),
     },
     "thrust": {
         "min_pct": Spec("float", -100.0, 100.0, gcs_name="THR_MIN_PCT"),

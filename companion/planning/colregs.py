@@ -90,7 +90,7 @@ class ColregsParams:
     = 12°, ``m_overtaking_bng_range`` = 67.5° (the sector 112.5°-247.5° astern), the
     crossing limit 112.5° of ``checkModeGiveWay``/``checkModeStandOn``.  Distances are
     ours, for the boat's scale (10 m per nautical mile, 1 m/s for 10 kn): a pass of
-    about 1 nautical mile, acting from 4 miles (MOOS-IvP's ``pwt_outer_dist`` 100 m is for
+    about 1 nautical mile, acting from 5.5 miles (MOOS-IvP's ``pwt_outer_dist`` 100 m is for
     its own vehicles' scale).  The alteration of at least 30° is the usual reading of
     Rule 8(b) "large enough to be readily apparent" (IMO's COLREG guidance; 30° is also the
     bound of MOOS-IvP's give-way objective).
@@ -100,7 +100,7 @@ class ColregsParams:
     headon_rel_bearing_deg: float = 12.0  # head-on when both relative bearings are within this of the bow (MOOS-IvP)
     overtaking_half_sector_deg: float = 67.5  # overtaking: we lie within 180° ± this of its bow (MOOS-IvP)
     crossing_limit_deg: float = 112.5  # crossing: the target within this of our bow, on one side (MOOS-IvP)
-    active_range_m: float = 40.0  # encounters begin inside this range (head-on: twice it, as MOOS-IvP)
+    active_range_m: float = 55.0  # encounters begin inside this range (head-on: twice it, as MOOS-IvP)
     release_range_m: float = 12.0  # a mode is kept until the range opens beyond this
     pass_margin_m: float = 8.5  # the CPA must clear the two half lengths plus this (centre to centre ~1 nm)
     horizon_s: float = 90.0  # CPAs are looked for this far ahead
@@ -118,7 +118,8 @@ class ColregsParams:
     # a still buoy seen from a boat whose position estimate wanders seems to move at up to about 0.3 m/s)
     ok_latest_tcpa_s: float = 20.0  # judging a run: a give-way manoeuvre must begin at a TCPA above this
     turn_rate_deg_s: float = 30.0  # the boat turns about this fast (a candidate's turn delays its new course)
-    close_quarters_fraction: float = 0.5  # a target first known near: the pass asked is at most this x that range
+    close_quarters_fraction: float = 0.5  # a target first known at close quarters: the pass asked is at most ...
+    close_quarters_tcpa_s: float = 15.0  # ... this x its range then; close quarters: first known with TCPA under this
 
     def __post_init__(self) -> None:
         for name in ("headon_rel_bearing_deg", "overtaking_half_sector_deg", "crossing_limit_deg"):
@@ -126,7 +127,7 @@ class ColregsParams:
             if not (math.isfinite(v) and 0.0 < v < 180.0):
                 raise ColregsParamsError(f"{name} must lie in (0, 180) deg, got {v}")
         for name in ("active_range_m", "release_range_m", "horizon_s", "standon_act_tcpa_s", "fuse_gate_m",
-                     "turn_rate_deg_s", "close_quarters_fraction"):
+                     "turn_rate_deg_s", "close_quarters_fraction", "close_quarters_tcpa_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ColregsParamsError(f"{name} must be > 0, got {v}")
@@ -170,7 +171,7 @@ class Encounter:
     cpa_m: float = math.inf
     tcpa_s: float = 0.0
     range_m: float = math.inf
-    first_range_m: float = math.inf  # the range when the target was first known (close quarters)
+    first_range_m: float = math.inf  # the range when first known at close quarters (TCPA then short), else inf
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,25 +238,35 @@ def classify(own_north_m: float, own_east_m: float, own_heading_deg: float, own_
     rng = math.hypot(pn, pe)
     if tcpa <= 0.0 or cpa >= safe_distance_m(own_length_m, target, params) or tcpa > params.horizon_s:
         return "none", cpa, tcpa
+    role = encounter_role(own_north_m, own_east_m, own_heading_deg, target, params)
+    if role == "head-on":
+        return ("head-on" if rng < 2.0 * params.active_range_m else "none"), cpa, tcpa
+    if rng >= params.active_range_m:
+        return "none", cpa, tcpa
+    return role, cpa, tcpa
+
+
+def encounter_role(own_north_m: float, own_east_m: float, own_heading_deg: float, target: Target,
+                   params: ColregsParams = ColregsParams()) -> str:
+    """The rule the geometry alone would apply (no test of risk or range): head-on,
+    overtaking, overtaken, give-way, stand-on or cpa (MOOS-IvP's order of tests)."""
     cn_heading = target_heading_deg(target, (own_heading_deg + 180.0) % 360.0)
     beta = relative_bearing_deg(own_north_m, own_east_m, own_heading_deg, target.north_m, target.east_m)
     alpha = relative_bearing_deg(target.north_m, target.east_m, cn_heading, own_north_m, own_east_m)
     hh = params.headon_rel_bearing_deg
-    if (min(beta, 360.0 - beta) <= hh and min(alpha, 360.0 - alpha) <= hh):
-        return ("head-on" if rng < 2.0 * params.active_range_m else "none"), cpa, tcpa
-    if rng >= params.active_range_m:
-        return "none", cpa, tcpa
+    if min(beta, 360.0 - beta) <= hh and min(alpha, 360.0 - alpha) <= hh:
+        return "head-on"
     lo, hi = 180.0 - params.overtaking_half_sector_deg, 180.0 + params.overtaking_half_sector_deg
     if lo <= alpha <= hi:
-        return "overtaking", cpa, tcpa
+        return "overtaking"
     if lo <= beta <= hi:
-        return "overtaken", cpa, tcpa
+        return "overtaken"
     cl = params.crossing_limit_deg
     if beta <= cl and alpha >= 360.0 - cl:
-        return "give-way", cpa, tcpa
+        return "give-way"
     if beta >= 360.0 - cl and alpha <= cl:
-        return "stand-on", cpa, tcpa
-    return "cpa", cpa, tcpa
+        return "stand-on"
+    return "cpa"
 
 
 def merge_targets(external: tuple[Target, ...], lidar: tuple[Target, ...],
@@ -294,7 +305,10 @@ def _update_encounters(state: ColregsState, targets: tuple[Target, ...], own_n: 
             out.append(_new_encounter(tg.key, mode, old.since_s, old.ref_course_deg, old.acted, cpa, tcpa, rng,
                                       old.first_range_m))
         else:
-            first = old.first_range_m if old is not None else rng
+            if old is not None:
+                first = old.first_range_m
+            else:  # first known at close quarters: little time left (a LiDAR's short range)
+                first = rng if 0.0 < tcpa < params.close_quarters_tcpa_s else math.inf
             out.append(_new_encounter(tg.key, mode, t_s, heading_deg % 360.0, False, cpa, tcpa, rng, first))
     return tuple(out)
 
@@ -365,9 +379,9 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     tc = np.clip(tc, 0.0, params.horizon_s)
     dn, de = pn + rvn * tc, pe + rve * tc
     cpa = np.minimum(np.hypot(dn, de), d_turn)
-    # Close quarters (a target first known near, e.g. by a LiDAR of short range): the full pass
-    # distance may be out of reach; ask for a fraction of the range when it was first known,
-    # and no less than the hulls plus half a metre.
+    # Close quarters (a target first known near with little time left, e.g. by a LiDAR of short
+    # range): the full pass distance may be out of reach; ask for a fraction of the range when
+    # it was first known, and no less than the hulls plus half a metre.
     first = np.array([e.first_range_m for e in encounters])
     safe = np.array([safe_distance_m(own_length_m, tg, params) for tg in targets])
     hulls = np.array([0.5 * (own_length_m + tg.length_m) for tg in targets])
@@ -387,6 +401,15 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     updated = []
     for j, (tg, enc) in enumerate(zip(targets, encounters)):
         mode = enc.mode
+        if mode == "none" and enc.range_m < params.active_range_m:
+            # No risk on the present course, but a vessel we would have to give way to, or one
+            # met head-on: no turn to port (toward it), and no course that crosses ahead of it.
+            role = encounter_role(own_north_m, own_east_m, heading_deg, tg, params)
+            if role in _GIVE_WAY:
+                cost = cost + params.rule_cost_deg * (wrap_180(headings - heading_deg) < -params.hold_tolerance_deg)[None, :]
+            if role == "give-way":
+                ahead = (dn[:, :, j] * tvn[j] + de[:, :, j] * tve[j]) < 0.0
+                cost = cost + params.rule_cost_deg * (ahead & (tc[:, :, j] > 0.0) & (cpa[:, :, j] < 2.0 * safe[j]))
         if mode == "none" or mode == "cpa" or mode == "overtaking":
             updated.append(enc)
             continue
@@ -462,5 +485,5 @@ def strongest_mode(encounters: tuple[Encounter, ...]) -> str:
 
 
 __all__ = ["ColregsDecision", "ColregsParams", "ColregsParamsError", "ColregsState", "Encounter", "MODES",
-           "MODE_CODES", "Target", "classify", "colregs_step", "cpa_tcpa", "merge_targets", "relative_bearing_deg",
+           "MODE_CODES", "Target", "classify", "encounter_role", "colregs_step", "cpa_tcpa", "merge_targets", "relative_bearing_deg",
            "safe_distance_m", "strongest_mode", "target_heading_deg", "tracks_as_targets"]
