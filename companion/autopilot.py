@@ -28,6 +28,11 @@ proportion to the excess; if it must also turn by more than ``TURN_AFTER_STOP_DE
 faster than ``TURN_SPEED_M_S`` and the way ahead is free for its stopping distance, it
 holds its heading until it is slow, since a sharp turn at speed swings the hull wide.
 ``blocked`` brakes the same way while the boat still moves.
+
+With the planner ``ours`` and other vessels about (the LiDAR's moving tracks and
+``AutopilotInputs.targets``, e.g. AIS), the rules of the road
+(:mod:`companion.planning.colregs`) choose the course the planners steer toward and may
+lower the speed; without any, nothing changes.
 """
 from __future__ import annotations
 

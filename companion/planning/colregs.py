@@ -40,8 +40,11 @@ both map to it, so the planner does not know where a target came from.
    differ, so that the mode does not thrash).
 3. **The search** (:func:`colregs_step`): every heading on the planner's grid
    (``heading_step_deg``) at each of ``speed_fractions`` of the speed the mission asks
-   for.  Each candidate's CPA with each target within ``horizon_s`` must clear the hulls
-   plus ``pass_margin_m``; the rules add costs (in degrees of deviation):
+   for.  A candidate keeps the present course while it turns (at ``turn_rate_deg_s``), then
+   goes on its own.  Its CPA with each target within ``horizon_s`` must clear the hulls
+   plus ``pass_margin_m`` (at close quarters -- a target first known with a TCPA under
+   ``close_quarters_tcpa_s`` -- ``close_quarters_fraction`` of the range it was first
+   known at); the rules add costs (in degrees of deviation):
 
    - give-way and head-on: no alteration to port, and until an alteration of
      ``min_alteration_deg`` to starboard has been made, none smaller (Rule 16, "early
@@ -50,7 +53,10 @@ both map to it, so the planner does not know where a target came from.
      course falls under the pass distance within ``standon_act_tcpa_s``: the give-way
      vessel has not acted, and the boat acts (17(a)(ii)), never to port for a vessel on
      its port side (17(c));
-   - overtaking: pass clear (the CPA test) on either side.
+   - overtaking: pass clear (the CPA test) on either side;
+   - a target inside ``active_range_m`` with no risk on the present course, which we
+     would give way to (or meet head-on) if there were: no turn to port, and no course
+     crossing ahead of it.
 
    The cheapest candidate is the decision; without any encounter and with the goal
    clear, the decision is None and the boat steers as without targets.
