@@ -120,7 +120,7 @@ class ColregsParams:
     hold_cost_deg: float = 300.0  # a stand-on candidate leaving its course and speed before acting costs this
     clearance_cost_deg_per_m: float = 10000.0  # each metre short of the pass distance costs this
     fuse_gate_m: float = 2.5  # a LiDAR target this near an AIS (or other) target is the same vessel
-    lidar_min_speed_m_s: float = 0.5  # LiDAR tracks slower than this are no vessels under way (5 kn at 10 m/nm;
+    lidar_min_speed_m_s: float = 0.6  # LiDAR tracks slower than this are no vessels under way (6 kn at 10 m/nm;
     # a still buoy seen from a boat whose position estimate wanders seems to move at up to about 0.3 m/s)
     ok_latest_tcpa_s: float = 20.0  # judging a run: a give-way manoeuvre must begin at a TCPA above this
     turn_rate_deg_s: float = 30.0  # the boat turns about this fast (a candidate's turn delays its new course)
