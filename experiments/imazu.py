@@ -369,9 +369,10 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
             for jj, s in enumerate(ships):
                 tt = run.t_s
                 ax.plot(s.east_m + s.vel_east_m_s * tt, s.north_m + s.vel_north_m_s * tt, color="0.4", lw=0.8)
-                for t5 in np.arange(0.0, tt[-1], 20.0):
-                    pn, pe = s.at(float(t5))
-                    ax.plot(pe, pn, ">", color="0.4", ms=4, transform=ax.transData)
+                marks = np.arange(0.0, tt[-1], 20.0)
+                ax.plot(s.east_m + s.vel_east_m_s * marks, s.north_m + s.vel_north_m_s * marks, ".", color="0.4", ms=4)
+                ax.annotate("", (s.east_m + 8.0 * s.vel_east_m_s, s.north_m + 8.0 * s.vel_north_m_s),
+                            (s.east_m, s.north_m), arrowprops={"arrowstyle": "->", "color": "0.3"})
                 ax.annotate(f"target {jj + 1}", (s.east_m, s.north_m), fontsize=7, color="0.3")
     ax.plot([0.0], [GOAL_NORTH_M], "g*", ms=10, label="goal")
     ax.set_aspect("equal")
@@ -379,7 +380,8 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
     ax.set_ylim(-5, 130)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.set_title(f"Imazu problem {case} (10 m per nm); dotted: the closest approach", fontsize=9)
+    ax.set_title(f"Imazu problem {case} (10 m per nm); targets every 20 s; dotted: the closest approach",
+                 fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(out, dpi=90)
