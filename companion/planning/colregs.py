@@ -411,8 +411,9 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
             # No risk on the present course, but a vessel we would have to give way to, or one
             # met head-on: no turn to port (toward it), and no course that crosses ahead of it.
             role = encounter_role(own_north_m, own_east_m, heading_deg, tg, params)
-            if role in _GIVE_WAY:
-                cost = cost + params.rule_cost_deg * (wrap_180(headings - heading_deg) < -params.hold_tolerance_deg)[None, :]
+            if role in _GIVE_WAY:  # port of our course when it was first known (no creeping to port)
+                port = wrap_180(headings - enc.ref_course_deg) < -params.hold_tolerance_deg
+                cost = cost + params.rule_cost_deg * port[None, :]
             if role == "give-way":
                 ahead = (dn[:, :, j] * tvn[j] + de[:, :, j] * tve[j]) < 0.0
                 cost = cost + params.rule_cost_deg * (ahead & (tc[:, :, j] > 0.0) & (cpa[:, :, j] < 2.0 * safe[j]))
