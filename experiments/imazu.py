@@ -151,7 +151,7 @@ def distances_m(run: RunResult, ships: tuple[ShipStart, ...]) -> np.ndarray:
 
 def initial_roles(ships: tuple[ShipStart, ...], own_length_m: float, cp: ColregsParams) -> list[str]:
     """Each ship's encounter as it stands at the start (own ship north at 1 m/s), at any range."""
-    judge_p = replace(cp, active_range_m=1e6)
+    judge_p = replace(cp, active_range_m=2000.0)  # the largest allowed: every start of the table is nearer
     roles = []
     for i, s in enumerate(ships):
         tg = Target(s.north_m, s.east_m, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "truth", i)

@@ -8,7 +8,8 @@ One fixed physics step ``dt_s`` (0.02 s) at a time, on a simulated clock ``t_s``
     sensors due at t_s (fixed order):       GPS 10 Hz -> fc + NMEA pty
                                             IMU 50 Hz -> fc + WT901 pty
                                             LiDAR 10 Hz -> RPLidar pty
-    server.update(t_s, telemetry)           streams out;  log row (10 Hz)
+    vessels advance to t_s                  (their hulls join the world the LiDAR sees)
+    server.update(t_s, telemetry)           streams out, AIS_VESSEL of vessels due;  log row (10 Hz)
 
 Pacing: ``speedup`` N keeps simulated time N times faster than the wall clock (sleeping
 when ahead, never trying to catch up more than half a second); N = 0 runs as fast as
@@ -35,6 +36,13 @@ Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
 split (``spawn``) into one stream per sensor, each drawn in a fixed order, so the same
 seed gives the same run whatever devices are enabled and however fast it runs (MAVLink
 input, of course, arrives when it arrives).
+
+Vessels (the scenario's ``[[vessels]]``, :mod:`sitl.vessels`) advance every step by their
+behaviour; the LiDAR and the hull clearance see the world with their hulls in it.  Each
+vessel with AIS is reported as AIS_VESSEL from the flight controller on every link, as
+ArduPilot's AP_AIS forwards what its receiver hears: the first report after the GPS fix,
+then every ``ais_period_s`` of simulated time (the vessel's own, else ``SimConfig
+.ais_period_s``, else the class A interval for its speed, 10 s below 14 knots).
 
 Home is set by the flight controller from the first GPS fix, ``gps_fix_delay_s`` after
 boot (the controller reports INITIALISING until then).  The scenario's mission is in the
@@ -92,8 +100,10 @@ from sitl.sensors import (
     lidar_scan,
     lidar_skip_scan,
 )
+from sitl.geometry import World
 from sitl.serial_devices import DEVICE_NAMES
 from sitl.serial_devices.ptys import SerialDevices
+from sitl.vessels import OwnShip, VesselState, ais_interval_s, ais_report, constant_velocity_world, hull_polygon
 
 __all__ = [
     "LOCKSTEP_IDLE_SPEEDUP",
@@ -105,6 +115,7 @@ __all__ = [
     "SimSummary",
     "Simulation",
     "boat_parm_path",
+    "vessel_log_path",
 ]
 
 logger = logging.getLogger(__name__)
@@ -124,6 +135,8 @@ LOG_COLUMNS: tuple[str, ...] = (
     "min_hull_clearance_m",
     "nearest_obstacle_m",
 )
+#: Columns of the vessels' ground truth (:func:`vessel_log_path`), one row per vessel and log instant.
+VESSEL_LOG_COLUMNS: tuple[str, ...] = ("t_s", "name", "north_m", "east_m", "course_deg", "speed_m_s")
 _MAX_LAG_S = 0.5
 #: Lockstep, until a command engages it (or after a timeout): the fastest pace, simulated s
 #: per wall s, so that a companion that is starting up keeps up with its streams.
@@ -203,6 +216,12 @@ def _any_active(outages: tuple[Outage, ...], t_s: float) -> bool:
     return any(o.active(t_s) for o in outages)
 
 
+def vessel_log_path(log_path: str | Path) -> Path:
+    """Where the vessels' ground truth goes beside the log ``log_path``: ``NAME.vessels.csv``."""
+    p = Path(log_path)
+    return p.with_name(p.stem + ".vessels.csv")
+
+
 def boat_parm_path() -> Path:
     """The shipped ``params/ardupilot/pass-mk1.parm`` (the boat's flight-controller defaults)."""
     return Path(str(importlib.resources.files("params").joinpath("ardupilot", "pass-mk1.parm")))
@@ -229,7 +248,8 @@ class SimConfig:
     gps_fix_delay_s : float
         Simulated time before the first GPS fix (and home), s.
     log_path : str or None
-        CSV file of ground truth at ``log_rate_hz``.
+        CSV file of ground truth at ``log_rate_hz``; with vessels in the scenario, theirs
+        goes beside it (:func:`vessel_log_path`).
     params_path : str or None
         ``.parm`` applied over the boat's shipped defaults.
     param_save_path : str or None
@@ -255,12 +275,19 @@ class SimConfig:
         arrives over MAVLink (module docstring); needs ``endpoints``.
     lockstep_timeout_s : float
         Wall seconds to wait for that command before running on (> 0).
+    lockstep_idle_speedup : float
+        In lockstep, the most the pace may be while no command has engaged it (no scan
+        answered yet, or none since a timeout: a LiDAR that is silent, a link that is
+        down), > 0; the companion then steps on its other messages at this pace.
     start_speedup : float or None
         The pace until the first command to the outputs arrives (module docstring);
         None: ``speedup`` from the start.
     min_interval_us : int
         ``SET_MESSAGE_INTERVAL`` shorter than this is refused with DENIED and the message
         keeps its rate; 25 000 (40 Hz) as ArduPilot, larger for a slow telemetry link.
+    ais_period_s : float or None
+        Seconds between AIS reports of a vessel whose scenario gives no ``ais_period_s``;
+        None: the class A interval for its speed (:func:`sitl.vessels.ais_interval_s`).
     """
 
     scenario: str = "towing-tank-1"
@@ -291,8 +318,10 @@ class SimConfig:
     lidar_outages: tuple[Outage, ...] = ()
     lockstep: bool = False
     lockstep_timeout_s: float = 0.5
+    lockstep_idle_speedup: float = LOCKSTEP_IDLE_SPEEDUP
     start_speedup: float | None = None
     min_interval_us: int = MIN_INTERVAL_US  # SET_MESSAGE_INTERVAL shorter than this is DENIED (ArduPilot: 25 ms)
+    ais_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup >= 0):
@@ -318,12 +347,16 @@ class SimConfig:
             object.__setattr__(self, name, outages)
         if not (math.isfinite(self.lockstep_timeout_s) and self.lockstep_timeout_s > 0):
             raise SimError(f"lockstep_timeout_s must be > 0 s, got {self.lockstep_timeout_s}")
+        if not (math.isfinite(self.lockstep_idle_speedup) and self.lockstep_idle_speedup > 0):
+            raise SimError(f"lockstep_idle_speedup must be > 0, got {self.lockstep_idle_speedup}")
         if self.start_speedup is not None and not (math.isfinite(self.start_speedup) and self.start_speedup >= 0):
             raise SimError(f"start_speedup must be >= 0 (0 = as fast as possible), got {self.start_speedup}")
         if not 0 < self.min_interval_us <= 10_000_000:
             raise SimError(f"min_interval_us must be in 1..10000000, got {self.min_interval_us}")
         if self.lockstep and not self.endpoints:
             raise SimError("lockstep needs a MAVLink endpoint (the companion's commands end each step)")
+        if self.ais_period_s is not None and not (math.isfinite(self.ais_period_s) and 0 < self.ais_period_s <= 360):
+            raise SimError(f"ais_period_s must be in (0, 360] s, got {self.ais_period_s}")
         if self.lidar_outages and "lidar" not in self.serial:
             raise SimError(f"a LiDAR outage needs the lidar serial device, got serial = {list(self.serial)}")
 
@@ -349,6 +382,21 @@ class _Every:
 
     def due(self, step: int) -> bool:
         return step % self.period_steps == 0
+
+
+@dataclass(slots=True)
+class SimFaults:
+    """Faults switched on while the simulation runs (a soak's injector sets them).
+
+    Each ``*_until_s`` is a simulated time; the fault lasts while ``t_s`` is below it.
+    """
+
+    lidar_silent_until_s: float = -math.inf  #: the RPLidar writes nothing
+    gps_lost_until_s: float = -math.inf  #: no fix (as ``--gps-outage``)
+    gps_jump_until_s: float = -math.inf  #: every fix off by ``gps_jump_ned_m``
+    gps_jump_ned_m: tuple[float, float] = (0.0, 0.0)
+    link_blackout_until_s: float = -math.inf  #: every MAVLink link silent both ways (a radio out of range)
+    fc_down_until_s: float | None = None  #: the flight controller is rebooting (:meth:`Simulation.reboot_fc`)
 
 
 class Simulation:
@@ -407,8 +455,19 @@ class Simulation:
         self._telemetry: Telemetry | None = None
         self._in_contact = False
         self._vel_ne = (0.0, 0.0)
+        #: The vessels' states now, in the scenario's order.
+        self.vessel_states: tuple[VesselState, ...] = tuple(v.initial_state() for v in self.scenario.vessels)
+        self._ais_due_s: list[float | None] = [None] * len(self.scenario.vessels)  # None: not reported yet
+        self._world_t_s: float | None = None
+        #: The world with the vessels' hulls once and for all when they all keep one course.
+        self._fixed_world: World | None = constant_velocity_world(self.scenario.world, self.scenario.vessels)
+        self._world: World = self.scenario.world
         self._scan_written = False  # this step wrote a LiDAR revolution
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
+        #: Faults injected while running (:class:`SimFaults`; :meth:`reboot_fc`).
+        self.faults = SimFaults()
+        self._fc_boot_t_s = 0.0  # simulated time of the flight controller's last boot (its clock's zero)
+        self.fc_reboots = 0
         #: The newest LiDAR revolution the devices served: (t_s, angles ccw deg, ranges m).
         self.last_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         self._lockstep_engaged = False
@@ -422,6 +481,8 @@ class Simulation:
         self.devices: SerialDevices | None = None
         self._log_file: IO[str] | None = None
         self._log: Any = None
+        self._vessel_log_file: IO[str] | None = None
+        self._vessel_log: Any = None
         try:
             if config.endpoints:
                 self.server = MavlinkServer(
@@ -446,6 +507,11 @@ class Simulation:
                 self._log_file = open(config.log_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
                 self._log = csv.writer(self._log_file)
                 self._log.writerow(LOG_COLUMNS)
+                if self.scenario.vessels:
+                    self._vessel_log_file = open(vessel_log_path(config.log_path), "w", newline="",  # noqa: SIM115
+                                                 encoding="utf-8")
+                    self._vessel_log = csv.writer(self._vessel_log_file)
+                    self._vessel_log.writerow(VESSEL_LOG_COLUMNS)
         except BaseException:
             self.close()
             raise
@@ -471,6 +537,9 @@ class Simulation:
         if self._log_file is not None:
             self._log_file.close()
             self._log_file = None
+        if self._vessel_log_file is not None:
+            self._vessel_log_file.close()
+            self._vessel_log_file = None
 
     def request_stop(self) -> None:
         """Make :meth:`run` return after the current step (thread- and signal-safe)."""
@@ -511,22 +580,62 @@ class Simulation:
             )
         return items
 
+    # ------------------------------------------------------------------ faults while running
+    def reboot_fc(self, down_s: float = 3.0) -> None:
+        """Reboot the flight controller now, as a power glitch or a watchdog reset does.
+
+        For ``down_s`` of simulated time it is off: silent on every MAVLink link, no PWM on
+        its outputs.  Then it boots as ArduPilot does: its clock (``time_boot_ms``) starts
+        from zero, disarmed in INITIALISING until the GPS gives a fix and home is set
+        again, no RC overrides, the stream rates back to their defaults, the EKF origin
+        unset for its delay; its parameters and its mission (kept in storage) stay.
+        """
+        if not (math.isfinite(down_s) and down_s > 0.0):
+            raise SimError(f"down_s must be > 0 s, got {down_s}")
+        self.faults.fc_down_until_s = self.t_s + down_s
+        logger.info("t=%.2f s: flight controller reboots (%g s down)", self.t_s, down_s)
+
+    def _fc_boot(self) -> None:
+        mission = self.fc.mission[1:]
+        self.fc = FlightController(self.fc.params, self.fc.config)
+        if mission:
+            self.fc.mission_load(mission)
+        self._fc_boot_t_s = self.t_s
+        self.faults.fc_down_until_s = None
+        self._last_fix = None  # the new FC waits for its GPS's next report
+        self.fc_reboots += 1
+        if self.server is not None:
+            self.server.rebooted(self.fc)
+        self.fc.step(0.0)
+
     # ------------------------------------------------------------------ one step
     def step(self) -> None:
         """Advance the whole simulation by one physics step."""
         cfg = self.config
         t0 = self.t_s
+        faults = self.faults
+        if faults.fc_down_until_s is not None and t0 >= faults.fc_down_until_s:
+            self._fc_boot()
+        fc_up = faults.fc_down_until_s is None
         if self.server is not None:
-            self.server.poll(t0)
-        self.fc.step(t0)
-        port_pct, stbd_pct = self.fc.thrust_pct()
+            self.server.blackout = fc_up is False or t0 < faults.link_blackout_until_s
+            self.server.poll(t0 - self._fc_boot_t_s)
+        if fc_up:
+            self.fc.step(t0 - self._fc_boot_t_s)
+            port_pct, stbd_pct = self.fc.thrust_pct()
+        else:  # the flight controller is rebooting: no PWM, the ESCs idle
+            port_pct = stbd_pct = 0.0
         self.boat = boat_step(self.boat, port_pct, stbd_pct, cfg.boat, cfg.dt_s)
         self._step_count += 1
         self.t_s = self._step_count * cfg.dt_s
+        if self.vessel_states:
+            self._advance_vessels(t0, cfg.dt_s)
         self._scan_written = False
         self._sensors(self._step_count, self.t_s)
-        if self.server is not None:
-            self.server.update(self.t_s, self._telemetry)
+        if self.server is not None and fc_up:
+            if self.vessel_states:
+                self._send_ais(self.t_s)
+            self.server.update(self.t_s - self._fc_boot_t_s, self._telemetry)
         if self._held_scan is not None and self.devices is not None:
             self.devices.publish_scan(*self._held_scan)
         self._held_scan = None
@@ -534,8 +643,48 @@ class Simulation:
             self.devices.poll()
         if self._log is not None and self._log_every.due(self._step_count):
             self._write_log()
+            if self._vessel_log is not None:
+                self._write_vessel_log()
         if cfg.lockstep and self._scan_written:
             self._lockstep_hold()
+
+    # ------------------------------------------------------------------ vessels
+    def world_at(self, t_s: float) -> World:
+        """The scenario's world with the vessels' hulls where they are at ``t_s`` (the
+        time of the vessels' current states; the same object until they move on)."""
+        if self._fixed_world is not None:  # no vessels, or all on one course: hulls at constant velocity
+            return self._fixed_world
+        if self._world_t_s != t_s:
+            base = self.scenario.world
+            hulls = tuple(hull_polygon(v, s) for v, s in zip(self.scenario.vessels, self.vessel_states, strict=True))
+            self._world = World(walls=base.walls, circles=base.circles, polygons=base.polygons + hulls)
+            self._world_t_s = t_s
+        return self._world
+
+    def _advance_vessels(self, t0_s: float, dt_s: float) -> None:
+        b = self.boat
+        c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
+        vn, ve = b.surge_m_s * c - b.sway_m_s * s, b.surge_m_s * s + b.sway_m_s * c
+        own = OwnShip(b.north_m, b.east_m, math.degrees(math.atan2(ve, vn)) % 360.0, math.hypot(vn, ve))
+        self.vessel_states = tuple(
+            v.behaviour.advance(v, st, t0_s, dt_s, own)
+            for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True)
+        )
+
+    def _send_ais(self, t_s: float) -> None:
+        """AIS_VESSEL of each vessel with AIS whose report is due (module docstring)."""
+        if self.server is None or self._last_good_fix is None:
+            return  # the flight controller forwards AIS once it runs with a fix
+        for i, (v, st) in enumerate(zip(self.scenario.vessels, self.vessel_states, strict=True)):
+            if not v.ais:
+                continue
+            due = self._ais_due_s[i]
+            if due is not None and t_s + 1e-9 < due:
+                continue
+            period = v.ais_period_s or self.config.ais_period_s or ais_interval_s(st.speed_m_s)
+            self._ais_due_s[i] = t_s + period if due is None else max(due + period, t_s)
+            lat, lon = self.ned_to_geodetic(st.north_m, st.east_m)
+            self.server.send_ais(ais_report(v, st, lat, lon))
 
     def _lockstep_hold(self) -> None:
         """Hold simulated time at this scan until a command answers it (module docstring).
@@ -560,7 +709,7 @@ class Simulation:
         start = self._wall()
         deadline = start + self.config.lockstep_timeout_s
         while not self._stop.is_set():
-            server.poll(self.t_s)
+            server.poll(self.t_s - self._fc_boot_t_s)
             if server.drive_commands != self._lockstep_seen:
                 self._lockstep_seen = server.drive_commands
                 if not self._lidar_unread():
@@ -605,18 +754,18 @@ class Simulation:
                 b.surge_accel_m_s2, b.sway_accel_m_s2,
             )
             self._last_imu = reading
-            self.fc.update_attitude(t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
+            self.fc.update_attitude(t_s - self._fc_boot_t_s, reading.heading_rad, reading.gyro_frd_rad_s[2])
             if self.devices is not None:
                 self.devices.publish_imu(t_s, reading.roll_rad, reading.pitch_rad, reading.heading_rad,
                                          reading.gyro_frd_rad_s, reading.accel_frd_m_s2)
         if self.devices is not None and "lidar" in cfg.serial:
-            out = _any_active(cfg.lidar_outages, t_s)
+            out = _any_active(cfg.lidar_outages, t_s) or t_s < self.faults.lidar_silent_until_s
             if out != self._lidar_out:
                 self._lidar_out = out
                 self.devices.set_lidar_outage(out)
             if self._lidar_every.due(step):
                 if self.devices.lidar_wants_scan():
-                    angles, ranges = lidar_scan(self.scenario.world, t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
+                    angles, ranges = lidar_scan(self.world_at(t_s), t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
                                                 self._rng_lidar, roll, pitch)
                     self.last_scan = (t_s, angles, ranges)
                     if cfg.lockstep:
@@ -657,9 +806,12 @@ class Simulation:
         c, s = math.cos(b.heading_rad), math.sin(b.heading_rad)
         vn = b.surge_m_s * c - b.sway_m_s * s
         ve = b.surge_m_s * s + b.sway_m_s * c
+        if t_s < self.faults.gps_jump_until_s:  # a multipath jump: every fix off by the same offset
+            err_n += self.faults.gps_jump_ned_m[0]
+            err_e += self.faults.gps_jump_ned_m[1]
         lat, lon = self.ned_to_geodetic(b.north_m + err_n, b.east_m + err_e)
         alt = self.scenario.home_alt_m
-        outage = _any_active(cfg.gps_outages, t_s)
+        outage = _any_active(cfg.gps_outages, t_s) or t_s < self.faults.gps_lost_until_s
         have_fix = t_s >= cfg.gps_fix_delay_s and not outage
         if have_fix:
             fix = GpsFix(lat, lon, alt, math.hypot(vn, ve), math.atan2(ve, vn), fix_type=3, satellites=_FIX_SATELLITES)
@@ -673,7 +825,7 @@ class Simulation:
             fix = GpsFix(lat0, lon0, alt, 0.0, 0.0, fix_type=1, satellites=_NO_FIX_SATELLITES)
             self._vel_ne = (0.0, 0.0)
         self._last_fix = fix
-        self.fc.update_gps(t_s, fix)
+        self.fc.update_gps(t_s - self._fc_boot_t_s, fix)
         if self.devices is not None:
             self.devices.publish_gps(
                 t_s, lat, lon, alt, fix.ground_speed_m_s, math.degrees(fix.course_rad) % 360.0, fix=have_fix,
@@ -682,9 +834,14 @@ class Simulation:
 
     def clearances_m(self) -> tuple[float, float]:
         """(hull clearance, distance from the boat's centre to the nearest obstacle), m."""
-        b, world = self.boat, self.scenario.world
+        b, world = self.boat, self.world_at(self.t_s)
         hull = hull_clearance_m(world, self.t_s, b.north_m, b.east_m, b.heading_rad, self.config.boat.length_m, self.config.boat.width_m)
         return hull, point_clearance_m(world, self.t_s, b.north_m, b.east_m)
+
+    def _write_vessel_log(self) -> None:
+        for v, st in zip(self.scenario.vessels, self.vessel_states, strict=True):
+            self._vessel_log.writerow((f"{self.t_s:.3f}", v.name, f"{st.north_m:.4f}", f"{st.east_m:.4f}",
+                                       f"{st.course_deg:.3f}", f"{st.speed_m_s:.4f}"))
 
     def _write_log(self) -> None:
         b = self.boat
@@ -751,10 +908,11 @@ class Simulation:
     def _pace(self) -> float:
         """The speedup to keep now: ``start_speedup`` until the first command (when set);
         then ``speedup``, but in lockstep, until a command engages it, at most
-        :data:`LOCKSTEP_IDLE_SPEEDUP`."""
+        ``lockstep_idle_speedup``."""
         cfg = self.config
         if cfg.start_speedup is not None and (self.server is None or self.server.drive_commands == 0):
             return cfg.start_speedup
         if not cfg.lockstep or self._lockstep_engaged:
             return cfg.speedup
-        return LOCKSTEP_IDLE_SPEEDUP if cfg.speedup == 0 else min(cfg.speedup, LOCKSTEP_IDLE_SPEEDUP)
+        idle = cfg.lockstep_idle_speedup
+        return idle if cfg.speedup == 0 else min(cfg.speedup, idle)

@@ -5,12 +5,17 @@ or index) and sets one (PARAM_SET).  A set is validated exactly like the file (t
 ranges, cross-checks); an accepted value is applied at once and saved to the parameter
 file when there is one; a refused value is answered with the unchanged value and a
 STATUSTEXT giving the reason, as ArduPilot does.
+
+Who may set them: any system by default; with ``companion run --gcs-sysid N`` (or
+``fc``: the flight controller's ``MAV_GCS_SYSID``) only system N.  A PARAM_SET from
+another system is ignored, with no reply (a log line once per system); reads stay open.
+Over a signed link (``--signing-key``) pymavlink has already refused what is unsigned,
+badly signed or replayed (an old timestamp), so neither reaches this server.
 """
 from __future__ import annotations
 
 import logging
 import math
-import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,32 +24,22 @@ import numpy as np
 from pymavlink import mavutil
 
 from companion.io.mavlink_codec import param_id_text
-from companion.io.params import SCHEMA, THRUST_KEYS, CompanionParams, ParamsError, params_from_mapping
+from companion.io.params import save_to_file
+from companion.param_schema import ParamError
+from companion.params import (
+    GCS_BY_NAME,
+    GCS_ENTRIES,
+    CompanionParams,
+    Entry,
+    with_changes,
+)
 
 mavlink = mavutil.mavlink
 logger = logging.getLogger(__name__)
 
-
-def _entries() -> list[tuple[str, str, str, str]]:
-    """(gcs_name, section, key, kind) in a stable order."""
-    out = []
-    for section, keys in SCHEMA.items():
-        for key, spec in keys.items():
-            if spec.gcs_name is not None:
-                out.append((spec.gcs_name, section, key, spec.kind))
-    return out
-
-
-ENTRIES = _entries()
-BY_NAME = {e[0]: e for e in ENTRIES}
-
-
-def param_value(params: CompanionParams, section: str, key: str) -> float:
-    stage = getattr(params, section)
-    if section == "thrust":
-        part, attr = THRUST_KEYS[key]
-        return float(getattr(getattr(stage, part) if part else stage, attr))
-    return float(getattr(stage, key))
+#: The parameters a ground station lists, in index order (derived from the declarations).
+ENTRIES: tuple[Entry, ...] = GCS_ENTRIES
+INDEX: dict[str, int] = {e.gcs: i for i, e in enumerate(ENTRIES)}  # type: ignore[misc]
 
 
 def from_float32(value: float) -> float:
@@ -62,45 +57,25 @@ def from_float32(value: float) -> float:
 
 
 def apply_set(params: CompanionParams, name: str, value: float) -> CompanionParams:
-    """Validate one ground-station set and return the new parameters (ParamsError if refused)."""
-    entry = BY_NAME.get(name)
+    """Validate one ground-station set and return the new parameters (ParamError naming ``name`` if refused)."""
+    entry = GCS_BY_NAME.get(name)
     if entry is None:
-        raise ParamsError("<ground station>", None, f"unknown parameter {name}")
-    _, section, key, kind = entry
+        raise ParamError("unknown parameter", name)
     value = from_float32(value)
+    kind = entry.spec.kind
     if not math.isfinite(value):
-        raise ParamsError("<ground station>", None, f"{name} must be finite, got {value}")
-    if kind == "int" and value != int(value):
-        raise ParamsError("<ground station>", None, f"{name} must be an integer, got {value}")
-    typed: Any = bool(value != 0.0) if kind == "bool" else (int(value) if kind == "int" else float(value))
-    return params_from_mapping({section: {key: typed}}, "<ground station>", "", base=params)
-
-
-def save_to_file(path: Path, section: str, key: str, value: Any) -> None:
-    """Rewrite one ``key = value`` line of the TOML file in place, keeping its comment."""
-    text = path.read_text(encoding="utf-8")
-    lines = text.splitlines(keepends=True)
-    current = ""
-    literal = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
-    header = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-]+)\s*\]")
-    for i, line in enumerate(lines):
-        m = header.match(line)
-        if m:
-            current = m.group(1)
-            continue
-        m = re.match(rf"^(\s*{re.escape(key)}\s*=\s*)([^#\n]*?)(\s*(#.*)?)(\n?)$", line)
-        if current == section and m:
-            lines[i] = f"{m.group(1)}{literal}{m.group(3)}{m.group(5)}"
-            path.write_text("".join(lines), encoding="utf-8")
-            return
-    # Not in the file: add it under its section (or a new one).
-    for i, line in enumerate(lines):
-        m = header.match(line)
-        if m and m.group(1) == section:
-            lines.insert(i + 1, f"{key} = {literal}\n")
-            path.write_text("".join(lines), encoding="utf-8")
-            return
-    path.write_text(text + ("" if text.endswith("\n") or not text else "\n") + f"\n[{section}]\n{key} = {literal}\n", encoding="utf-8")
+        raise ParamError(f"must be finite, got {value}", name)
+    typed: Any = float(value)
+    if kind == "bool":
+        typed = value != 0.0
+    elif kind == "int":
+        if value != int(value):
+            raise ParamError(f"must be an integer, got {value}", name)
+        typed = int(value)
+    try:
+        return with_changes(params, {entry.section: {entry.key: typed}})
+    except ParamError as exc:
+        raise exc.at(name=name) from None
 
 
 class ParamServer:
@@ -113,21 +88,31 @@ class ParamServer:
         Read and replace the live parameters (the runtime applies them at once).
     path : Path, optional
         The parameter file accepted sets are saved to.
+    set_from : callable, optional
+        ``set_from()`` is the only system id whose PARAM_SET is taken, or None for any.
+
+    Attributes
+    ----------
+    ignored_sets : int
+        PARAM_SETs ignored because they came from another system.
     """
 
     def __init__(self, link: Any, get_params: Callable[[], CompanionParams], set_params: Callable[[CompanionParams], None],
-                 path: Path | None = None) -> None:
+                 path: Path | None = None, set_from: Callable[[], int | None] | None = None) -> None:
         self.link, self.get_params, self.set_params, self.path = link, get_params, set_params, path
+        self.set_from = set_from
+        self.ignored_sets = 0
+        self._ignored_from: set[int] = set()
 
     def _for_us(self, msg: Any) -> bool:
         own = self.link.master.mav.srcSystem
         return msg.target_system in (0, own) and msg.target_component in (0, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
 
     def _send_value(self, index: int) -> None:
-        name, section, key, _ = ENTRIES[index]
-        value = param_value(self.get_params(), section, key)
+        entry = ENTRIES[index]
+        value = float(entry.value(self.get_params()))
         self.link.send(self.link.master.mav.param_value_encode(
-            name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(ENTRIES), index))
+            entry.gcs.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(ENTRIES), index))  # type: ignore[union-attr]
 
     def handle(self, msg: Any) -> bool:
         """Handle a parameter message if it is for the companion; True when handled."""
@@ -143,26 +128,34 @@ class ParamServer:
             if msg.param_index >= 0:
                 if msg.param_index < len(ENTRIES):
                     self._send_value(msg.param_index)
-            elif name in BY_NAME:
-                self._send_value(ENTRIES.index(BY_NAME[name]))
+            elif name in INDEX:
+                self._send_value(INDEX[name])
             return True
-        if name not in BY_NAME:
+        if name not in INDEX:
             return True  # not ours: ArduPilot stays silent on unknown names
+        allowed = self.set_from() if self.set_from is not None else None
+        sender = msg.get_srcSystem()
+        if allowed is not None and sender != allowed:
+            self.ignored_sets += 1
+            if sender not in self._ignored_from:
+                self._ignored_from.add(sender)
+                logger.warning("PARAM_SET %s from system %d ignored: parameters are set only from system %d",
+                               name, sender, allowed)
+            return True
         try:
             new = apply_set(self.get_params(), name, float(msg.param_value))
-        except ParamsError as exc:
-            logger.warning("parameter set refused: %s", exc.reason)
+        except ParamError as exc:
+            logger.warning("parameter set refused: %s", exc)
             self.link.statustext(f"{name} refused: {exc.reason}"[:50], mavlink.MAV_SEVERITY_WARNING)
         else:
             self.set_params(new)
-            _, section, key, kind_ = BY_NAME[name]
+            entry = GCS_BY_NAME[name]
             logger.info("parameter %s set to %g", name, from_float32(float(msg.param_value)))
             if self.path is not None:
                 try:
-                    value = param_value(new, section, key)
-                    save_to_file(self.path, section, key, bool(value) if kind_ == "bool" else value)
+                    save_to_file(self.path, entry.section, entry.key, entry.value(new))
                 except OSError as exc:
                     logger.warning("could not save %s to %s: %s", name, self.path, exc)
-        self._send_value(ENTRIES.index(BY_NAME[name]))
+        self._send_value(INDEX[name])
         return True
 

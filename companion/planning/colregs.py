@@ -73,6 +73,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion.param_schema import ParamSet, param
 from companion.types import frozen_constructor
 
 MODES = ("none", "cpa", "overtaking", "overtaken", "head-on", "give-way", "stand-on")
@@ -83,12 +84,11 @@ _GIVE_WAY = ("head-on", "give-way")
 _HOLD = ("stand-on", "overtaken")
 
 
-class ColregsParamsError(ValueError):
-    """A COLREGs parameter out of its range."""
+MOOS = "MOOS-IvP BHV_AvdColregsV22 (moos-ivp/moos-ivp, ivp/src/lib_behaviors-colregs/BHV_AvdColregsV22.cpp)"
 
 
 @dataclass(frozen=True, slots=True)
-class ColregsParams:
+class ColregsParams(ParamSet):
     """Parameters of the rules of the road.
 
     Angles from MOOS-IvP's ``BHV_AvdColregsV22`` (moos-ivp/moos-ivp,
@@ -102,50 +102,55 @@ class ColregsParams:
     bound of MOOS-IvP's give-way objective).
     """
 
-    enabled: bool = True
-    headon_rel_bearing_deg: float = 12.0  # head-on when both relative bearings are within this of the bow (MOOS-IvP)
-    overtaking_half_sector_deg: float = 67.5  # overtaking: we lie within 180° ± this of its bow (MOOS-IvP)
-    crossing_limit_deg: float = 112.5  # crossing: the target within this of our bow, on one side (MOOS-IvP)
-    active_range_m: float = 55.0  # encounters begin inside this range (head-on: twice it, as MOOS-IvP)
-    release_range_m: float = 12.0  # a mode is kept until the range opens beyond this
-    pass_margin_m: float = 8.5  # the CPA must clear the two half lengths plus this (centre to centre ~1 nm)
-    horizon_s: float = 90.0  # CPAs are looked for this far ahead
-    min_alteration_deg: float = 30.0  # give-way / head-on: the first alteration is to starboard by at least this
-    standon_act_tcpa_s: float = 25.0  # stand-on: act once the CPA on our course is short and TCPA under this
-    hold_tolerance_deg: float = 5.0  # stand-on holds the course within this; smaller alterations are no manoeuvre
-    speed_fractions: tuple[float, ...] = (1.0, 0.6, 0.3)  # candidate speeds, fractions of the mission's
-    speed_cost_deg: float = 60.0  # cost of going at no speed, in degrees of course change
-    switch_cost_deg: float = 10.0  # cost of changing the decision (hysteresis)
-    rule_cost_deg: float = 1000.0  # a candidate against a rule costs this
-    hold_cost_deg: float = 300.0  # a stand-on candidate leaving its course and speed before acting costs this
-    clearance_cost_deg_per_m: float = 10000.0  # each metre short of the pass distance costs this
-    fuse_gate_m: float = 2.5  # a LiDAR target this near an AIS (or other) target is the same vessel
-    lidar_min_speed_m_s: float = 0.6  # LiDAR tracks slower than this are no vessels under way (6 kn at 10 m/nm;
-    # a still buoy seen from a boat whose position estimate wanders seems to move at up to about 0.3 m/s)
-    ok_latest_tcpa_s: float = 20.0  # judging a run: a give-way manoeuvre must begin at a TCPA above this
-    turn_rate_deg_s: float = 30.0  # the boat turns about this fast (a candidate's turn delays its new course)
-    close_quarters_fraction: float = 0.5  # a target first known at close quarters: the pass asked is at most ...
-    close_quarters_tcpa_s: float = 15.0  # ... this x its range then; close quarters: first known with TCPA under this
+    enabled: bool = param(True, gcs="COLREG_ENABLE", cite="ours (paper: no other vessels)",
+                          doc="give way, stand on and overtake by COLREGs 13-17 (LiDAR moving tracks, AIS)")
+    headon_rel_bearing_deg: float = param(12.0, lo=0.0, hi=90.0, lo_open=True, unit="deg", gcs="COLREG_HEADON",
+                                          cite=MOOS, doc="Rule 14: head-on when both relative bearings are within this")
+    overtaking_half_sector_deg: float = param(67.5, lo=0.0, hi=90.0, lo_open=True, unit="deg", cite=MOOS,
+                                              doc="Rule 13: overtaking from 180 +/- this of the other's bow")
+    crossing_limit_deg: float = param(112.5, lo=0.0, hi=179.0, lo_open=True, unit="deg", cite=MOOS,
+                                      doc="Rule 15: crossing with the other within this of the bow, on one side")
+    active_range_m: float = param(55.0, lo=0.0, hi=2000.0, lo_open=True, unit="m", gcs="COLREG_RANGE_M",
+                                  doc="encounters begin inside this (5.5 nm at 10 m per nm; head-on: twice this)")
+    release_range_m: float = param(12.0, lo=0.0, hi=2000.0, lo_open=True, unit="m", cite=MOOS + " (the release)",
+                                   doc="a mode holds until the range opens beyond this")
+    pass_margin_m: float = param(8.5, lo=0.0, hi=1000.0, unit="m", gcs="COLREG_PASS_M",
+                                 doc="pass at the two half lengths plus this, centre to centre (about 1 nm)")
+    horizon_s: float = param(90.0, lo=1.0, hi=3600.0, unit="s", doc="CPAs within this time count")
+    min_alteration_deg: float = param(30.0, lo=0.0, hi=90.0, unit="deg", gcs="COLREG_ALTER", cite="COLREGs Rule 8(b), 16",
+                                      doc="give-way and head-on alter to starboard by at least this")
+    standon_act_tcpa_s: float = param(25.0, lo=0.0, hi=3600.0, lo_open=True, unit="s", gcs="COLREG_SO_TCPA",
+                                      cite="COLREGs Rule 17(a)(ii)",
+                                      doc="stand-on acts when the CPA on its course is short and TCPA under this")
+    hold_tolerance_deg: float = param(5.0, lo=0.0, hi=45.0, unit="deg", cite="COLREGs Rule 17(a)(i)",
+                                      doc="the stand-on course is held within this")
+    speed_fractions: tuple[float, ...] = param((1.0, 0.6, 0.3), lo=0.01, hi=1.0, kind="floats",
+                                               doc="candidate speeds, fractions of the mission's (the first 1.0)")
+    speed_cost_deg: float = param(60.0, lo=0.0, hi=1000.0, unit="deg", doc="going at no speed costs this course change")
+    switch_cost_deg: float = param(10.0, lo=0.0, hi=180.0, unit="deg", doc="changing the decision costs this")
+    rule_cost_deg: float = param(1000.0, lo=0.0, hi=1e6, unit="deg", doc="a candidate against a rule costs this")
+    hold_cost_deg: float = param(300.0, lo=0.0, hi=1e6, unit="deg",
+                                 doc="a stand-on candidate off its course and speed before acting costs this")
+    clearance_cost_deg_per_m: float = param(10000.0, lo=0.0, hi=1e9, unit="deg/m",
+                                            doc="each metre short of the pass distance costs this")
+    fuse_gate_m: float = param(2.5, lo=0.0, hi=100.0, lo_open=True, unit="m",
+                               doc="a LiDAR track this near an AIS (or other) target is the same vessel")
+    lidar_min_speed_m_s: float = param(0.6, lo=0.0, hi=50.0, unit="m/s", gcs="COLREG_LID_SPD",
+                                       doc="slower LiDAR tracks are no vessels under way (6 kn; a still buoy seen from "
+                                           "a wandering position estimate seems to move at up to about 0.3 m/s)")
+    ok_latest_tcpa_s: float = param(20.0, lo=0.0, hi=3600.0, unit="s",
+                                    doc="judging a run (experiment imazu): a give-way manoeuvre begins above this TCPA")
+    turn_rate_deg_s: float = param(30.0, lo=0.0, hi=360.0, lo_open=True, unit="deg/s",
+                                   doc="the boat turns about this fast: a candidate's turn delays its new course")
+    close_quarters_fraction: float = param(0.5, lo=0.0, hi=10.0, lo_open=True,
+                                           doc="a target first known at close quarters: the pass asked is at most "
+                                               "this x its range then")
+    close_quarters_tcpa_s: float = param(15.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
+                                         doc="close quarters: a target first known with a TCPA under this")
 
-    def __post_init__(self) -> None:
-        for name in ("headon_rel_bearing_deg", "overtaking_half_sector_deg", "crossing_limit_deg"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 < v < 180.0):
-                raise ColregsParamsError(f"{name} must lie in (0, 180) deg, got {v}")
-        for name in ("active_range_m", "release_range_m", "horizon_s", "standon_act_tcpa_s", "fuse_gate_m",
-                     "turn_rate_deg_s", "close_quarters_fraction", "close_quarters_tcpa_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise ColregsParamsError(f"{name} must be > 0, got {v}")
-        for name in ("lidar_min_speed_m_s", "pass_margin_m", "min_alteration_deg", "hold_tolerance_deg", "speed_cost_deg", "switch_cost_deg",
-                     "rule_cost_deg", "hold_cost_deg", "clearance_cost_deg_per_m", "ok_latest_tcpa_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ColregsParamsError(f"{name} must be >= 0, got {v}")
-        fr = tuple(float(x) for x in self.speed_fractions)
-        if not fr or any(not (0.0 < x <= 1.0) for x in fr) or fr[0] != 1.0:
-            raise ColregsParamsError(f"speed_fractions must start with 1.0 and lie in (0, 1], got {self.speed_fractions}")
-        object.__setattr__(self, "speed_fractions", fr)
+    def _check(self) -> None:
+        if not self.speed_fractions or self.speed_fractions[0] != 1.0:
+            self._refuse("speed_fractions", f"must start with 1.0, got {list(self.speed_fractions)}")
 
 
 class Target(NamedTuple):
@@ -491,6 +496,6 @@ def strongest_mode(encounters: tuple[Encounter, ...]) -> str:
     return "none"
 
 
-__all__ = ["ColregsDecision", "ColregsParams", "ColregsParamsError", "ColregsState", "Encounter", "MODES",
+__all__ = ["ColregsDecision", "ColregsParams", "ColregsState", "Encounter", "MODES",
            "MODE_CODES", "Target", "classify", "encounter_role", "colregs_step", "cpa_tcpa", "merge_targets", "relative_bearing_deg",
            "safe_distance_m", "strongest_mode", "target_heading_deg", "tracks_as_targets"]

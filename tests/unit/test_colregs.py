@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from companion.autopilot import AutopilotInputs, AutopilotState, autopilot_step
-from companion.io.params import ParamsError, load_params
+from companion.io.params import load_params
+from companion.param_schema import ParamError
 from companion.io.telemetry import encounter_texts
-from companion.planning.colregs import (ColregsParams, ColregsParamsError, ColregsState, Encounter, Target, classify,
+from companion.planning.colregs import (ColregsParams, ColregsState, Encounter, Target, classify,
                                         colregs_step, cpa_tcpa, merge_targets, relative_bearing_deg, safe_distance_m)
 from companion.planning.guidance import Mission
 
@@ -197,12 +198,12 @@ def test_params_file_has_the_section_and_rejects_bad_values(tmp_path):
     assert PARAMS.colregs == ColregsParams()
     bad = tmp_path / "p.toml"
     bad.write_text("[colregs]\ncrossing_limit_deg = 200.0\n")
-    with pytest.raises(ParamsError, match=r"p\.toml:2: colregs\.crossing_limit_deg = 200\.0 is outside"):
+    with pytest.raises(ParamError, match=r"p\.toml:2: colregs\.crossing_limit_deg: 200\.0 is outside \[0\.0, 179\.0\]"):
         load_params(bad)
     bad.write_text("[colregs]\nspeed_fractions = [0.5, 1.0]\n")
-    with pytest.raises(ParamsError, match="speed_fractions must start with 1.0"):
+    with pytest.raises(ParamError, match="speed_fractions: must start with 1.0"):
         load_params(bad)
-    with pytest.raises(ColregsParamsError):
+    with pytest.raises(ParamError):
         ColregsParams(headon_rel_bearing_deg=0.0)
 
 
