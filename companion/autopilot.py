@@ -179,7 +179,8 @@ def autopilot_step(
     if goal_heading is not None and ours and zp.los_lookahead_m > 0.0 and not mv.holding and wp is not None:
         goal_heading = los_bearing_deg(leg_start[0], leg_start[1], north_m, east_m, wp.north_m, wp.east_m,
                                        zp.los_lookahead_m)
-    colregs_state, encounters = state.colregs, ()
+    colregs_state = state.colregs
+    encounters: tuple[Encounter, ...] = ()
     if params.colregs.enabled and ours and goal_heading is not None and not mv.holding:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
         lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking), params.colregs) \

@@ -128,8 +128,9 @@ def run_scenario(
 
     ``targets``, when given, is called with the time of each control step and returns the
     vessels known other than by the LiDAR (local NED at that time), which go into
-    :attr:`companion.autopilot.AutopilotInputs.targets`.  This is the AIS seam: the
-    Imazu experiment feeds the true states of the vessels here, as a perfect AIS would.
+    :attr:`companion.autopilot.AutopilotInputs.targets`: the Imazu experiment feeds the
+    true states of its vessels here, as a perfect AIS would (the scenario's AIS vessels,
+    ``sc.vessels``, go through the companion's AIS tracks instead).
 
     ``observer``, when given, is called after every control step with the time, the true
     boat state, the autopilot's inputs and its output (with the plan), for diagnosis.

@@ -110,8 +110,10 @@ def hull_polygon(ship: ShipStart) -> Polygon:
 def ais_targets(ships: tuple[ShipStart, ...]):
     """The AIS seam: a function of the time giving every ship's true state as a :class:`Target`.
 
-    The real AIS path (reports decoded into targets) replaces this; the autopilot takes the
-    same tuple of targets from either.
+    A perfect AIS.  The companion's AIS path (AIS_VESSEL reports → AIS tracks,
+    :mod:`companion.perception.ais_tracks`, which the autopilot also maps to targets) can
+    replace it by giving the scenario AIS vessels (``sitl.vessels``); the autopilot takes
+    the same targets from either.
     """
     def targets(t_s: float) -> tuple[Target, ...]:
         out = []

@@ -200,10 +200,14 @@ class ColregsDecision:
     encounters: tuple[Encounter, ...] = field(default_factory=tuple)
 
 
-def wrap_180(angle_deg: float | np.ndarray) -> float | np.ndarray:
+def wrap_180(angle_deg: float) -> float:
     """An angle in [-180, 180) deg."""
-    return (np.asarray(angle_deg) + 180.0) % 360.0 - 180.0 if isinstance(angle_deg, np.ndarray) else \
-        (angle_deg + 180.0) % 360.0 - 180.0
+    return (angle_deg + 180.0) % 360.0 - 180.0
+
+
+def _wrap_180_array(angles_deg: np.ndarray) -> np.ndarray:
+    """Angles in [-180, 180) deg, element-wise."""
+    return np.asarray((angles_deg + 180.0) % 360.0 - 180.0, dtype=float)
 
 
 def relative_bearing_deg(from_north_m: float, from_east_m: float, from_heading_deg: float,
@@ -375,7 +379,7 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     # The boat keeps its course while it turns, for |turn| / turn_rate_deg_s: the candidate's
     # relative motion starts from where the turn ends, and the closest approach during the
     # turn counts too.
-    turn_s = (np.abs(wrap_180(headings - heading_deg)) / params.turn_rate_deg_s)[None, :, None]  # (1, M, 1)
+    turn_s = (np.abs(_wrap_180_array(headings - heading_deg)) / params.turn_rate_deg_s)[None, :, None]  # (1, M, 1)
     nvn, nve = tvn - own_vn, tve - own_ve  # (N,): the relative velocity now
     v2_now = nvn * nvn + nve * nve
     t_now = np.where(v2_now > 1e-12, -(tn * nvn + te * nve) / np.where(v2_now > 1e-12, v2_now, 1.0), 0.0)
@@ -397,7 +401,7 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     safe = np.array([safe_distance_m(own_length_m, tg, params) for tg in targets])
     hulls = np.array([0.5 * (own_length_m + tg.length_m) for tg in targets])
     safe = np.minimum(safe, np.maximum(hulls + 0.5, params.close_quarters_fraction * first))
-    cost = np.abs(wrap_180(headings - goal_heading_deg))[None, :] + params.speed_cost_deg * (
+    cost = np.abs(_wrap_180_array(headings - goal_heading_deg))[None, :] + params.speed_cost_deg * (
         1.0 - np.asarray(params.speed_fractions))[:, None]
     # Far targets that make no encounter yet do not steer the boat (a head-on one 100 m off must not
     # turn it to port before the rules apply); near ones and encounters must be cleared.
@@ -417,7 +421,7 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
             # met head-on: no turn to port (toward it), and no course that crosses ahead of it.
             role = encounter_role(own_north_m, own_east_m, heading_deg, tg, params)
             if role in _GIVE_WAY:  # port of our course when it was first known (no creeping to port)
-                port = wrap_180(headings - enc.ref_course_deg) < -params.hold_tolerance_deg
+                port = _wrap_180_array(headings - enc.ref_course_deg) < -params.hold_tolerance_deg
                 cost = cost + params.rule_cost_deg * port[None, :]
             if role == "give-way":
                 ahead = (dn[:, :, j] * tvn[j] + de[:, :, j] * tve[j]) < 0.0
@@ -425,7 +429,7 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
         if mode == "none" or mode == "cpa" or mode == "overtaking":
             updated.append(enc)
             continue
-        alteration = wrap_180(headings - enc.ref_course_deg)  # starboard > 0, (M,)
+        alteration = _wrap_180_array(headings - enc.ref_course_deg)  # starboard > 0, (M,)
         if mode in _GIVE_WAY:
             port = alteration < -params.hold_tolerance_deg
             cost = cost + params.rule_cost_deg * port[None, :]
@@ -450,7 +454,7 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
         updated.append(enc)
     encounters = tuple(updated)
     if state.last_heading_deg is not None:
-        cost = cost + params.switch_cost_deg * (np.abs(wrap_180(headings - state.last_heading_deg))
+        cost = cost + params.switch_cost_deg * (np.abs(_wrap_180_array(headings - state.last_heading_deg))
                                                 > heading_step_deg)[None, :]
     if all(e.mode == "none" for e in encounters) and cost[0, 0] <= np.min(cost) + 1e-9 and not short[0, 0].any():
         return ColregsState(encounters, None), ColregsDecision(None, None, encounters)
