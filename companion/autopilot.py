@@ -185,7 +185,7 @@ def autopilot_step(
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
         lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking), params.colregs) \
             if params.tracking.enabled else ()
-        known = (*inputs.targets, *tracks_as_targets(inputs.ais_tracks, params.colregs, "ais"))
+        known = (*inputs.targets, *tracks_as_targets(inputs.ais_tracks, params.colregs, "ais", 0.0))
         targets = merge_targets(known, lidar, params.colregs)
         cruise = mv.speed_m_s if mv.speed_m_s is not None else zp.cruise_speed_m_s
         colregs_state, decision = colregs_step(state.colregs, targets, north_m, east_m, heading_deg, inputs.speed_m_s,

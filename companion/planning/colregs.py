@@ -480,12 +480,13 @@ def _with_acted(enc: Encounter) -> Encounter:
                                                 enc.tcpa_s, enc.range_m, enc.first_range_m)
 
 
-def tracks_as_targets(tracks: tuple, params: ColregsParams = ColregsParams(),
-                      source: str = "lidar") -> tuple[Target, ...]:
-    """Moving LiDAR tracks at ``lidar_min_speed_m_s`` or more as targets (``track_id``, position,
-    velocity, ``radius_m``: length and beam twice the radius), e.g. from
-    :func:`companion.perception.tracking.moving_tracks`."""
-    v2 = params.lidar_min_speed_m_s ** 2
+def tracks_as_targets(tracks: tuple, params: ColregsParams = ColregsParams(), source: str = "lidar",
+                      min_speed_m_s: float | None = None) -> tuple[Target, ...]:
+    """Tracks as targets (``track_id``, position, velocity, ``radius_m``: length and beam twice
+    the radius): LiDAR tracks (:func:`companion.perception.tracking.moving_tracks`) at
+    ``lidar_min_speed_m_s`` or more, or others (AIS tracks) at ``min_speed_m_s`` or more."""
+    floor = params.lidar_min_speed_m_s if min_speed_m_s is None else min_speed_m_s
+    v2 = floor * floor
     return tuple(Target(tr.north_m, tr.east_m, tr.vel_north_m_s, tr.vel_east_m_s, 2.0 * tr.radius_m, 2.0 * tr.radius_m,
                         source, tr.track_id) for tr in tracks
                  if tr.vel_north_m_s * tr.vel_north_m_s + tr.vel_east_m_s * tr.vel_east_m_s >= v2)

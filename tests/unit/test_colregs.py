@@ -154,6 +154,16 @@ def test_no_targets_or_no_encounter_changes_nothing():
     assert d.heading_deg is None
 
 
+def test_tracks_as_targets_keeps_lidar_tracks_from_the_vessel_speed():
+    from companion.planning.colregs import tracks_as_targets
+    from companion.perception.tracking import Track
+    cov = (0.01, 0.0, 0.01)
+    slow = Track(3, 1.0, 10.0, 0.0, 0.5, 0.0, cov, cov, 0.4, 20)  # 0.5 m/s: a buoy's apparent drift, perhaps
+    fast = Track(4, 1.0, 10.0, 5.0, 0.0, -0.8, cov, cov, 0.6, 20)
+    assert [(t.key, t.length_m) for t in tracks_as_targets((slow, fast), P)] == [("lidar:4", pytest.approx(1.2))]
+    assert [t.key for t in tracks_as_targets((slow, fast), P, "ais", 0.0)] == ["ais:3", "ais:4"]
+
+
 def test_merge_drops_lidar_tracks_of_ais_vessels():
     ais = (ship(20.0, 20.0, 270.0, i=7),)
     lidar = (ship(21.0, 21.0, 270.0, i=3, source="lidar"), ship(-20.0, 0.0, 0.0, i=4, source="lidar"))
