@@ -38,6 +38,7 @@ from companion.perception.ais_tracks import AisParams
 from companion.perception.obstacles import ObstacleParams
 from companion.perception.tilt import TiltParams
 from companion.perception.tracking import TrackingParams
+from companion.planning.colregs import ColregsParams
 from companion.planning.guidance import GuidanceParams
 from companion.planning.zones import ZoneParams
 from companion.types import BoatDims, EstimationParams, FailsafeParams
@@ -134,6 +135,7 @@ class CompanionParams(ParamSet):
     failsafe: FailsafeParams = subsection(FailsafeParams())
     autopilot: AutopilotParams = subsection(AutopilotParams())
     ais: AisParams = subsection(AisParams())
+    colregs: ColregsParams = subsection(ColregsParams())
 
     def _check(self) -> None:
         detect, reach = self.safety_zone.detection_range_m, self.obstacles.range_max_m
