@@ -47,6 +47,7 @@ import numpy as np
 
 from companion.control.mixer import ThrustCommand, base_thrust_pct, mix_thrust, thrust_for_speed_from_rest_pct
 from companion.control.pid import PidOutput, PidState, heading_pid_step
+from companion.perception.ais_tracks import without_fused
 from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
 from companion.perception.tracking import (Track, TrackSet, inject_predicted, inject_remembered, moving_tracks,
@@ -73,9 +74,10 @@ class AutopilotInputs:
     ``scan`` is the newest LiDAR scan as (angles counter-clockwise from the bow in
     degrees, ranges in metres), None without a LiDAR or before the first scan;
     ``lidar_age_s``/``gps_age_s`` are the ages of the newest scan and fix at ``t_s``
-    (None: never received).  ``ais_tracks`` are vessels heard on AIS and not seen by the
-    LiDAR, in the LiDAR tracks' form (:func:`companion.perception.ais_tracks.ais_moving_tracks`):
-    their predicted paths are swept as the moving tracks' are.
+    (None: never received).  ``ais_tracks`` are vessels heard on AIS (where the LiDAR sees
+    one too, at the LiDAR's position with AIS's velocity), in the LiDAR tracks' form
+    (:func:`companion.perception.ais_tracks.ais_moving_tracks`): their predicted paths are
+    swept as the moving tracks' are, in place of the LiDAR tracks they stand for.
     """
 
     t_s: float
@@ -188,7 +190,8 @@ def autopilot_step(
     encounters: tuple[Encounter, ...] = ()
     if params.colregs.enabled and ours and goal_heading is not None and not mv.holding:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
-        lidar = tracks_as_targets(moving_tracks(state.tracks, params.tracking), params.colregs) \
+        lidar = tracks_as_targets(without_fused(moving_tracks(state.tracks, params.tracking), inputs.ais_tracks,
+                                                params.ais.fuse_gate_m), params.colregs) \
             if params.tracking.enabled else ()
         known = (*inputs.targets, *tracks_as_targets(inputs.ais_tracks, params.colregs, "ais", 0.0))
         targets = merge_targets(known, lidar, params.colregs)
@@ -230,8 +233,8 @@ def autopilot_step(
                                      obstacles.range_min_m, obstacles.range_max_m, tp)
             tracks = track_step(tracks, clusters, t_s, tp)
             moving = moving_tracks(tracks, tp)
-            if inputs.ais_tracks:  # vessels beyond the LiDAR's sight, heard on AIS
-                moving = (*moving, *inputs.ais_tracks)
+            if inputs.ais_tracks:  # vessels heard on AIS, in place of the LiDAR tracks they stand for
+                moving = (*without_fused(moving, inputs.ais_tracks, params.ais.fuse_gate_m), *inputs.ais_tracks)
             n_moving = len(moving)
             unseen = remembered_tracks(tracks, t_s, moving, tp) if tilted else ()
             if unseen:  # out of view where the tilt may hide it: perhaps passed over or taken as water, not gone

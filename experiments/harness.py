@@ -31,7 +31,6 @@ from companion.estimation.lpf import PositionLpf
 from companion.io.params import load_params
 from companion.params import CompanionParams
 from companion.perception.ais_tracks import AisReport, AisTrackSet, ContactTable, contacts_step
-from companion.planning.colregs import Target
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams
@@ -116,7 +115,6 @@ def run_scenario(
     observer: Callable[[float, BoatState, AutopilotInputs, AutopilotOutput], None] | None = None,
     waves: WaveParams | None = None,
     mission: Mission | None = None,
-    targets: Callable[[float], tuple[Target, ...]] | None = None,
 ) -> RunResult:
     """Run the companion's autopilot on a scenario until the mission ends or time runs out.
 
@@ -125,12 +123,6 @@ def run_scenario(
     it to the autopilot.
 
     ``mission``, when given, replaces the scenario's waypoints (e.g. with a DO_CHANGE_SPEED).
-
-    ``targets``, when given, is called with the time of each control step and returns the
-    vessels known other than by the LiDAR (local NED at that time), which go into
-    :attr:`companion.autopilot.AutopilotInputs.targets`: the Imazu experiment feeds the
-    true states of its vessels here, as a perfect AIS would (the scenario's AIS vessels,
-    ``sc.vessels``, go through the companion's AIS tracks instead).
 
     ``observer``, when given, is called after every control step with the time, the true
     boat state, the autopilot's inputs and its output (with the plan), for diagnosis.
@@ -246,8 +238,6 @@ def run_scenario(
                                   ais_planned)
         if inputs is None or pos_raw is None:
             continue
-        if targets is not None:  # AIS seam: vessels known other than by the LiDAR
-            inputs = replace(inputs, targets=targets(t))
         ap, out = autopilot_step(ap, inputs, mission, params, failsafe)
         if ais_vessels:
             contacts, ais, ais_planned, _ = contacts_step(contacts, ais, t, ap.tracks, params.tracking, params.ais)

@@ -10,9 +10,10 @@ DO_CHANGE_SPEED) goes 120 m north through the meeting point.  Each case is run:
 
 - tier ``lidar``: the targets are known only through the LiDAR (tracks of
   :mod:`companion.perception.tracking`, 12 m of range);
-- tier ``ais``: the targets' true states are also given to the autopilot as
-  :attr:`companion.autopilot.AutopilotInputs.targets`, as a perfect AIS would
-  (:func:`ais_targets`: the one place to replace by the real AIS path);
+- tier ``ais``: the targets also carry AIS: their position reports (every 10 s, the class A
+  rate at their speed) become the companion's AIS tracks, fused with the LiDAR's, as
+  AIS_VESSEL from the flight controller does on the boat
+  (:mod:`companion.perception.ais_tracks`);
 
 each with the paper's method (which knows no targets, so its run is the same in both
 tiers) and ours (COLREGs, :mod:`companion.planning.colregs`).
@@ -44,8 +45,9 @@ from companion.planning.guidance import Mission, MissionStep, Waypoint
 from experiments.common import ExperimentError
 from experiments.harness import RunResult, run_scenario, with_planner
 from experiments.navigation import run_tasks
-from sitl.geometry import Polygon, World
+from sitl.geometry import World
 from sitl.scenario import load_scenario
+from sitl.vessels import Vessel
 
 DATA_PATH = Path(__file__).with_name("data") / "imazu.toml"
 TIERS = ("lidar", "ais")
@@ -53,6 +55,7 @@ PLANNERS = ("paper", "ours")
 GOAL_NORTH_M = 120.0
 ARRIVAL_RADIUS_M = 2.5
 MAX_TIME_S = 200.0
+MMSI_BASE = 440_000_000  # the targets' MMSIs: 440000001.. (a made-up block)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,32 +99,14 @@ def load_cases(path: Path = DATA_PATH) -> dict[int, tuple[ShipStart, ...]]:
     return dict(sorted(cases.items()))
 
 
-def hull_polygon(ship: ShipStart) -> Polygon:
-    """The ship's hull rectangle at t = 0, moving with it."""
-    c = math.radians(ship.course_deg)
-    fn, fe = math.cos(c), math.sin(c)  # forward
-    sn, se = -fe, fn  # starboard
-    hl, hb = 0.5 * ship.length_m, 0.5 * ship.beam_m
-    corners = [(ship.north_m + a * hl * fn + b * hb * sn, ship.east_m + a * hl * fe + b * hb * se)
-               for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
-    return Polygon(tuple(corners), velocity_ned_m_s=(ship.vel_north_m_s, ship.vel_east_m_s))
-
-
-def ais_targets(ships: tuple[ShipStart, ...]):
-    """The AIS seam: a function of the time giving every ship's true state as a :class:`Target`.
-
-    A perfect AIS.  The companion's AIS path (AIS_VESSEL reports → AIS tracks,
-    :mod:`companion.perception.ais_tracks`, which the autopilot also maps to targets) can
-    replace it by giving the scenario AIS vessels (``sitl.vessels``); the autopilot takes
-    the same targets from either.
-    """
-    def targets(t_s: float) -> tuple[Target, ...]:
-        out = []
-        for i, s in enumerate(ships):
-            n, e = s.at(t_s)
-            out.append(Target(n, e, s.vel_north_m_s, s.vel_east_m_s, s.length_m, s.beam_m, "ais", i + 1))
-        return tuple(out)
-    return targets
+def vessels(ships: tuple[ShipStart, ...], ais: bool) -> tuple[Vessel, ...]:
+    """The ships as the scenario's vessels: hull rectangles on their courses, which the LiDAR
+    sees; with ``ais``, each also sends AIS position reports at the class A rate for its
+    speed, which reach the autopilot through the companion's AIS tracks as on the boat."""
+    return tuple(Vessel(f"target {i + 1}", s.length_m, s.beam_m, (s.north_m, s.east_m),
+                        math.hypot(s.vel_north_m_s, s.vel_east_m_s), s.course_deg, ais=ais,
+                        mmsi=MMSI_BASE + i + 1 if ais else 0)
+                 for i, s in enumerate(ships))
 
 
 def case_mission(own_speed_m_s: float = 1.0) -> Mission:
@@ -135,11 +120,9 @@ def run_case(case: int, ships: tuple[ShipStart, ...], tier: str, planner: str, p
     """One run of a case (recorded, for the figures)."""
     base = load_scenario("open-water")
     sc = replace(base, name=f"imazu-{case}", description=f"Imazu problem {case}",
-                 world=World(polygons=tuple(hull_polygon(s) for s in ships)),
+                 world=World(), vessels=vessels(ships, ais=tier == "ais" and planner == "ours"),
                  mission_ned_m=((GOAL_NORTH_M, 0.0),), arrival_radius_m=ARRIVAL_RADIUS_M)
-    p = with_planner(params, planner)
-    targets = ais_targets(ships) if (tier == "ais" and planner == "ours") else None
-    return run_scenario(sc, p, seed * 1009 + case, MAX_TIME_S, mission=case_mission(), targets=targets)
+    return run_scenario(sc, with_planner(params, planner), seed * 1009 + case, MAX_TIME_S, mission=case_mission())
 
 
 def distances_m(run: RunResult, ships: tuple[ShipStart, ...]) -> np.ndarray:

@@ -20,10 +20,10 @@ With no clock and no I/O, like the other cores:
 3. :func:`cpa` is the closest point of approach of a contact and the boat, each at
    constant velocity; :func:`most_dangerous` the contact that comes within
    ``collision_radius_m`` soonest, inside ``collision_horizon_s``.
-4. :func:`ais_moving_tracks` gives the contacts heard on AIS in the LiDAR tracks' form
-   (but not those whose LiDAR track already counts as moving), so that the planner sweeps
-   their predicted paths as it does a moving buoy's
-   (:func:`companion.perception.tracking.inject_predicted`).
+4. :func:`ais_moving_tracks` gives the contacts heard on AIS in the LiDAR tracks' form,
+   so that the planner sweeps their predicted paths as it does a moving buoy's
+   (:func:`companion.perception.tracking.inject_predicted`) and the rules of the road take
+   them as targets; :func:`without_fused` drops the LiDAR tracks they stand for.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ import math
 from dataclasses import dataclass
 
 from companion.param_schema import ParamSet, param
-from companion.perception.tracking import Track, TrackingParams, TrackSet, moving_tracks
+from companion.perception.tracking import Track, TrackingParams, TrackSet
 
 __all__ = [
     "AisParams",
@@ -42,6 +42,7 @@ __all__ = [
     "ContactTable",
     "Threat",
     "ais_moving_tracks",
+    "without_fused",
     "contacts_step",
     "cpa",
     "most_dangerous",
@@ -368,16 +369,15 @@ def most_dangerous(contacts: tuple[Contact, ...], north_m: float, east_m: float,
     return best
 
 
-def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float,
-                      moving_lidar_ids: frozenset[int] | set[int] = frozenset()) -> tuple[Track, ...]:
-    """The contacts heard on AIS as LiDAR tracks (:class:`Track`), for the planner's sweep.
+def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float) -> tuple[Track, ...]:
+    """The contacts heard on AIS as LiDAR tracks (:class:`Track`), for the planner.
 
     An AIS-only contact is its AIS track dead-reckoned to ``t_s``; a fused one is its
-    contact state (the LiDAR's position, AIS's velocity), unless its LiDAR track is among
-    ``moving_lidar_ids`` (the tracks :func:`companion.perception.tracking.moving_tracks`
-    takes as moving, which the planner already sweeps): a vessel the LiDAR has only just
-    picked up is not lost from the plan while its track is too young to count as moving.
-    The radius is the hull's half diagonal (the larger of the two for a fused contact).
+    contact state (the LiDAR's position, AIS's velocity) dead-reckoned from its last
+    update: the vessel's own report of its course and speed is steadier than a velocity
+    estimated from a few scans, and the planner takes it in place of the LiDAR track
+    (:func:`without_fused`).  The radius is the hull's half diagonal (the larger of the
+    two for a fused contact).
     """
     out = []
     by_mmsi = {a.mmsi: a for a in ais.tracks}
@@ -387,7 +387,7 @@ def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float,
         a = by_mmsi[c.mmsi]
         if c.source == "ais":
             n, e = a.position_at(t_s)
-        elif c.source == "fused" and c.lidar_id not in moving_lidar_ids:
+        elif c.source == "fused":
             dt = max(0.0, t_s - c.t_s)
             n, e = c.north_m + c.vel_north_m_s * dt, c.east_m + c.vel_east_m_s * dt
         else:
@@ -395,6 +395,15 @@ def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float,
         out.append(Track(-c.contact_id, t_s, n, e, a.vel_north_m_s, a.vel_east_m_s, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                          c.radius_m, a.reports, a.north_m, a.east_m))
     return tuple(out)
+
+
+def without_fused(lidar: tuple[Track, ...], ais: tuple[Track, ...], gate_m: float) -> tuple[Track, ...]:
+    """The LiDAR tracks that are none of the AIS ones (:func:`ais_moving_tracks`): farther
+    than ``gate_m`` from each.  A fused vessel is then planned around once, with AIS's velocity."""
+    if not ais:
+        return lidar
+    return tuple(tr for tr in lidar
+                 if all(math.hypot(tr.north_m - a.north_m, tr.east_m - a.east_m) > gate_m for a in ais))
 
 
 def contacts_step(table: ContactTable, ais: AisTrackSet, t_s: float, lidar: TrackSet, tracking: TrackingParams,
@@ -408,5 +417,5 @@ def contacts_step(table: ContactTable, ais: AisTrackSet, t_s: float, lidar: Trac
     table, new = update_contacts(table, t_s, lidar.tracks, ais, tracking.min_hits, params)
     planned: tuple[Track, ...] = ()
     if params.plan:
-        planned = ais_moving_tracks(table, ais, t_s, {tr.track_id for tr in moving_tracks(lidar, tracking)})
+        planned = ais_moving_tracks(table, ais, t_s)
     return table, ais, planned, new

@@ -23,6 +23,7 @@ from companion.perception.ais_tracks import (
     AisTrackSet,
     ContactTable,
     ais_moving_tracks,
+    without_fused,
     cpa,
     most_dangerous,
     update_contacts,
@@ -171,14 +172,16 @@ def test_ais_only_contacts_become_tracks_for_the_planner() -> None:
     ais = AisTrackSet().update(report(1, 0.0, 20.0, 0.0, -1.0, 0.0, length_m=3.0, beam_m=1.2)) \
         .update(report(2, 0.0, 4.0, 0.0))
     table, _ = update_contacts(ContactTable(), 2.0, (lidar(5, 2.0, 4.2, 0.0),), ais, 10, P)
-    # the second is fused with LiDAR track 5, which the planner sweeps once it counts as moving
-    (tr,) = ais_moving_tracks(table, ais, 2.0, {5})
-    assert (tr.north_m, tr.east_m, tr.vel_north_m_s, tr.t_s) == pytest.approx((18.0, 0.0, -1.0, 2.0))
-    assert tr.radius_m == pytest.approx(0.5 * math.hypot(3.0, 1.2))
-    # while it does not, the fused contact goes in: the LiDAR's position, AIS's velocity (0)
+    # the first is heard only: its AIS track dead-reckoned to t = 2 s
     first, fused = ais_moving_tracks(table, ais, 2.0)
-    assert first == tr
+    assert (first.north_m, first.east_m, first.vel_north_m_s, first.t_s) == pytest.approx((18.0, 0.0, -1.0, 2.0))
+    assert first.radius_m == pytest.approx(0.5 * math.hypot(3.0, 1.2))
+    # the second is fused with LiDAR track 5: the LiDAR's position, AIS's velocity (0)
     assert (fused.north_m, fused.east_m, fused.vel_north_m_s) == pytest.approx((4.2, 0.0, 0.0))
+    # ... and stands for that track: the LiDAR track 0.2 m from it is dropped, one 5 m off kept
+    other = lidar(6, 2.0, 9.2, 0.0)
+    assert without_fused((lidar(5, 2.0, 4.2, 0.0), other), (first, fused), 3.0) == (other,)
+    assert without_fused((other,), (), 3.0) == (other,)
 
 
 def test_autopilot_sweeps_an_ais_vessel_coming_head_on() -> None:

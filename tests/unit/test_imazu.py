@@ -5,7 +5,8 @@ import pytest
 
 from experiments.cli import experiment_main
 from experiments.common import ExperimentError
-from experiments.imazu import ais_targets, hull_polygon, imazu, load_cases
+from experiments.imazu import imazu, load_cases, vessels
+from sitl.vessels import hull_polygon, route_state_at
 
 
 def test_the_table_has_22_cases_on_collision_courses():
@@ -24,15 +25,17 @@ def test_the_table_has_22_cases_on_collision_courses():
     assert (crossing.north_m, crossing.east_m, crossing.course_deg) == pytest.approx((60.0, 60.0, 270.0))
 
 
-def test_hull_rectangle_lies_along_the_course_and_moves_with_the_ship():
-    s = load_cases()[2][0]  # course 270: the length runs east-west
-    poly = hull_polygon(s)
-    v = poly.vertices_ned_m
-    assert max(n for n, _ in v) - min(n for n, _ in v) == pytest.approx(s.beam_m)
-    assert max(e for _, e in v) - min(e for _, e in v) == pytest.approx(s.length_m)
-    assert poly.velocity_ned_m_s == pytest.approx((0.0, -1.0))
-    tg = ais_targets((s,))(10.0)[0]
-    assert (tg.north_m, tg.east_m, tg.source, tg.target_id) == (pytest.approx(60.0), pytest.approx(50.0), "ais", 1)
+def test_ships_are_vessels_on_their_courses_with_ais_in_the_ais_tier():
+    s = load_cases()[2][0]  # course 270 at 1 m/s from (60, 60): the length runs east-west
+    (v,) = vessels((s,), ais=True)
+    state = route_state_at(v, 10.0)
+    assert (state.north_m, state.east_m) == pytest.approx((60.0, 50.0))
+    assert (v.speed_m_s, v.course_deg, v.ais, v.mmsi) == (pytest.approx(1.0), pytest.approx(270.0), True, 440000001)
+    corners = hull_polygon(v, state).vertices_ned_m
+    assert max(n for n, _ in corners) - min(n for n, _ in corners) == pytest.approx(s.beam_m)
+    assert max(e for _, e in corners) - min(e for _, e in corners) == pytest.approx(s.length_m)
+    (quiet,) = vessels((s,), ais=False)
+    assert (quiet.ais, quiet.mmsi) == (False, 0)
 
 
 def test_two_cases_end_to_end():
