@@ -43,20 +43,21 @@ def test_the_boat_gets_out_of_the_way_and_reaches_the_goal(head_on: Rig) -> None
     # the simulation's own hull clearance (walls, buoys and the vessels' hulls) never reached 0
     assert min(fnum(r, "min_hull_clearance_m") for r in rows) > 0.0
     vessel = head_on.sitl.scenario.vessels[0]
-    gaps = []
+    gaps, sides = [], []
     for r in rows:
         v = route_state_at(vessel, fnum(r, "t_s"))
         gaps.append(math.hypot(fnum(r, "north_m") - v.north_m, fnum(r, "east_m") - v.east_m))
-    closest = min(gaps)
-    print(f"head-on: closest centre-to-centre distance {closest:.2f} m")
-    # side by side the hulls would touch at 0.32 + 0.30 = 0.62 m between centres; the planner
-    # keeps a margin (in process, seeds 0-2: 1.4-1.6 m of hull clearance)
-    assert closest > 1.0
-    assert gaps[-1] > closest  # they met on the way: passed, then apart
+        sides.append(fnum(r, "east_m") - v.east_m)
+    k = gaps.index(min(gaps))
+    print(f"head-on: closest centre-to-centre distance {gaps[k]:.2f} m, {sides[k]:.2f} m to the east of it")
+    # heard on AIS 75 m off, head-on (Rule 14): the boat alters to starboard early and passes
+    # port to port, about the pass distance off (8.5 m + the half hulls), to the east of it
+    assert gaps[k] > 8.0 and sides[k] > 8.0 * math.cos(math.radians(45.0))
+    assert gaps[-1] > gaps[k]  # they met on the way: passed, then apart
     texts = head_on.gcs.statustexts((1, COMPANION_COMPID))
     assert "Waypoint 1 of 1 reached" in texts
     assert any(t.startswith("TRK") and "AIS 440000003" in t for t in texts)
-    assert head_on.gcs.messages("COLLISION", src=(1, COMPANION_COMPID))  # it was seen coming
+    assert any(t.startswith("COLREGs: head-on") for t in texts), texts
 
 
 def test_the_sitl_logs_the_vessels_ground_truth(head_on: Rig) -> None:
