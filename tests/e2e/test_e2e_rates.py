@@ -18,7 +18,9 @@ from e2e_harness import COMPANION_COMPID, MANUAL, Processes, Rig, armed_rows, fn
 
 pytestmark = pytest.mark.slow
 
-SPEEDUP = 5.0
+# The gaps are measured in the flight controller's time: at x5 a 24 ms stall of a loaded
+# 2-core host is already a 0.12 s gap; at x2 it takes 50 ms.
+SPEEDUP = 2.0
 MISSION_NED_M = [(10.0, 0.0), (10.0, 10.0), (5.0, 10.0)]  # 10 + 10 + 5 m from home
 RADIUS_M = 2.5
 GPS_ALLOWANCE_M = 2.0  # the SITL's GPS bias (see test_e2e_mission)
