@@ -157,7 +157,8 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
       reaches ``min_alteration_deg`` before the heading goes to port of the course, and
       begins while the TCPA (on the boat's heading at the mission's 1 m/s) is above
       ``ok_latest_tcpa_s``; no manoeuvre is needed when the ship is passed at
-      ``pass_margin_m`` or more anyway;
+      ``pass_margin_m`` or more anyway and no risk of collision arose in the window (the
+      CPA on the boat's heading at or beyond the pass distance throughout);
     - stand-on or overtaken: the heading when the duty begins (``c0``) is held within
       ``hold_tolerance_deg`` until the act threshold (the CPA on ``c0`` short of the pass
       distance with a TCPA of at most ``standon_act_tcpa_s``, 1 s of slack); not judged
@@ -182,7 +183,7 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
         if role == "overtaking" and d[:, j].min() < cp.pass_margin_m:
             return False
         if role in ("give-way", "head-on"):
-            if not _gave_way(run, ships[j], k0, k1, d[:, j].min(), cp):
+            if not _gave_way(run, ships[j], k0, k1, d[:, j].min(), own_length_m, cp):
                 return False
         if role in ("stand-on", "overtaken"):
             overlap = any(windows[g][0] <= k1 and k0 <= windows[g][1] for g in give)
@@ -197,9 +198,33 @@ def _deviation_deg(run: RunResult, k0: int, k1: int) -> np.ndarray:
     return (run.heading_deg[k0 : k1 + 1] - c0 + 180.0) % 360.0 - 180.0
 
 
-def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, cp: ColregsParams) -> bool:
-    """The give-way test from the mission's course (north), or from the heading when the duty began."""
+def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, own_length_m: float,
+              cp: ColregsParams) -> bool:
+    """The give-way test from the mission's course (north), or from the heading when the duty began.
+
+    Rules 14 and 15 bind vessels meeting or crossing "so as to involve risk of collision":
+    when the CPA on the boat's heading (at the mission's speed) is at or beyond the pass
+    distance all through the duty's window -- the boat, manoeuvring for another ship, never
+    stood into danger with this one -- and the ship is passed at ``pass_margin_m`` or more,
+    it has kept out of the way without a manoeuvre of its own."""
+    if min_d >= cp.pass_margin_m and not _at_risk(run, ship, k0, k1, own_length_m, cp):
+        return True
     return any(_gave_way_from(run, ship, k0, k1, min_d, ref, cp) for ref in (0.0, float(run.heading_deg[k0])))
+
+
+def _at_risk(run: RunResult, ship: ShipStart, k0: int, k1: int, own_length_m: float, cp: ColregsParams) -> bool:
+    """Whether, at some step of ``k0..k1``, the CPA on the boat's heading at 1 m/s (the range
+    then, once the range opens) falls short of the pass distance."""
+    tg = Target(ship.north_m, ship.east_m, ship.vel_north_m_s, ship.vel_east_m_s, ship.length_m, ship.beam_m,
+                "truth", 0)
+    pass_m = safe_distance_m(own_length_m, tg, cp)
+    for k in range(k0, k1 + 1):
+        n, e = ship.at(float(run.t_s[k]))
+        h = math.radians(float(run.heading_deg[k]))
+        if cpa_tcpa(n - run.north_m[k], e - run.east_m[k], ship.vel_north_m_s - math.cos(h),
+                    ship.vel_east_m_s - math.sin(h))[0] < pass_m:
+            return True
+    return False
 
 
 def _gave_way_from(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, ref_deg: float,
