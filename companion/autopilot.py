@@ -27,7 +27,10 @@ boat is faster than the limit by more than ``autopilot.overspeed_m_s`` it brakes
 proportion to the excess; if it must also turn by more than ``turn_after_stop_deg`` while
 faster than ``turn_speed_m_s`` and the way ahead is free for its stopping distance, it
 holds its heading until it is slow, since a sharp turn at speed swings the hull wide.
-``blocked`` brakes the same way while the boat still moves.
+``blocked`` brakes the same way while the boat still moves.  Not so while the rules of the
+road are evading a vessel first seen at close quarters (an encounter whose
+``first_range_m`` is set): stopping in its way is no escape, so the boat turns at once and
+the heading error does not slow it.
 
 Every such number is a parameter of the ``[autopilot]`` section
 (:class:`companion.params.AutopilotParams`), settable from the file and a ground station.
@@ -274,6 +277,8 @@ def autopilot_step(
                                           inputs.yaw_rate_deg_s)
     error_deg = pid_out.error_deg
     hold_heading = False
+    # a vessel first known at close quarters (seen late): stopping in its way is no escape
+    evading = any(e.mode != "none" and isfinite(e.first_range_m) for e in encounters)
     if lidar_stale:
         mode, n0 = "lidar-stale", 0.0
     elif mode == "blocked":
@@ -288,6 +293,8 @@ def autopilot_step(
         if slow > 0.0:
             turn_fraction = 1.0 - abs(error_deg) / slow
             turn_fraction = turn_fraction if turn_fraction > 0.0 else 0.0  # max(0.0, turn_fraction)
+        if evading:  # at close quarters with a vessel: keep way on while turning, to get out of its path
+            turn_fraction = 1.0
         n0 *= turn_fraction
         if mv.stop_at_target and distance_to_wp_m is not None and mv.radius_m is not None:
             # Approach the last waypoint (or a hold) slowly enough to stop inside its circle.
@@ -314,7 +321,7 @@ def autopilot_step(
                 n0 = brake
                 speed = float(ahead)  # type: ignore[arg-type]
                 stopping_m = speed * speed / (2.0 * ap.brake_decel_m_s2)
-                if (abs(error_deg) > ap.turn_after_stop_deg and speed > ap.turn_speed_m_s
+                if (abs(error_deg) > ap.turn_after_stop_deg and speed > ap.turn_speed_m_s and not evading
                         and (plan.ahead_free_m is None or plan.ahead_free_m > stopping_m)):
                     hold_heading = True  # a sharp turn at speed swings wide: stop straight, then turn
     n = pid_out.output_pct

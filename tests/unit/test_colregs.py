@@ -225,3 +225,24 @@ def test_encounter_texts_on_mode_changes():
     assert encounter_texts((a,), (replace(a, mode="none"), b)) == ["COLREGs: clear of ais:3",
                                                                   "COLREGs: stand-on for lidar:2"]
     assert encounter_texts((b,), ()) == ["COLREGs: clear of lidar:2"]
+
+
+def test_a_vessel_first_seen_at_close_quarters_is_turned_from_at_speed():
+    # Head-on 8 m ahead at 1 m/s, closing at 1 m/s + our cruise: TCPA 3.2 s at 1.5 m/s, under
+    # close_quarters_tcpa_s.
+    # The rules send the boat hard to starboard; stopping straight first (what a sharp turn
+    # at speed does near a still obstacle) would leave it in the vessel's path, so it turns
+    # at once, port thruster ahead of starboard, and keeps way on (n0 not astern).
+    tg = ship(8.0, 0.0, 180.0, source="lidar")
+    fast = inputs(targets=(tg,), surge_m_s=1.0)
+    _, out = autopilot_step(AutopilotState(), fast, MISSION, PARAMS)
+    (enc,) = out.encounters
+    tcpa_s = 8.0 / (1.0 + PARAMS.safety_zone.cruise_speed_m_s)
+    assert (enc.mode, enc.tcpa_s, enc.first_range_m) == ("head-on", pytest.approx(tcpa_s), pytest.approx(8.0))
+    assert out.heading_error_deg > PARAMS.autopilot.turn_after_stop_deg
+    assert out.thrust.port_pct - out.thrust.stbd_pct > 10.0 and out.n0_pct >= 0.0
+    # the same sharp turn for a goal abeam, with no vessel: stop straight, then turn
+    abeam = Mission.from_points([(0.0, 30.0)])
+    _, still = autopilot_step(AutopilotState(), inputs(surge_m_s=1.0), abeam, PARAMS)
+    assert still.encounters == () and still.heading_error_deg > PARAMS.autopilot.turn_after_stop_deg
+    assert still.thrust.port_pct == pytest.approx(still.thrust.stbd_pct) and still.n0_pct < 0.0
