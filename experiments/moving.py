@@ -162,7 +162,7 @@ def encounter_target(seed: int, index: int) -> EncounterTarget:
         start_n, start_e = meet_n - vn * t_meet, meet_e - ve * t_meet
         if math.hypot(start_n, start_e) - radius >= MIN_START_GAP_M:  # not on top of the boat at the start
             course = math.degrees(math.atan2(ve, vn)) % 360.0
-            return EncounterTarget(kind, round(speed, 3), course, beta, (start_n, start_e), (meet_n, meet_e), t_meet,
+            return EncounterTarget(kind, speed, course, beta, (start_n, start_e), (meet_n, meet_e), t_meet,
                                    radius, length, beam)
     raise ExperimentError(f"no encounter found for seed {seed}, index {index}")  # pragma: no cover
 
@@ -218,8 +218,8 @@ def run_encounter(task: EncounterTask) -> dict[str, Any]:
     result = scenario_result(run, sc, task.config)
     goal = sc.mission_ned_m[-1]
     result.update(index=task.index, config=task.config, straight_m=math.hypot(goal[0], goal[1]),
-                  kind=tg.kind, target_speed_m_s=tg.speed_m_s, bearing_deg=round(tg.bearing_deg, 1),
-                  sector=tg.sector)
+                  kind=tg.kind, target_speed_m_s=round(tg.speed_m_s, 3), bearing_deg=round(tg.bearing_deg, 1),
+                  sector=tg.sector, speed_band=speed_band(tg.speed_m_s))
     return result
 
 
@@ -271,8 +271,6 @@ def moving_obstacles(n: int = 60, seed: int = 0, workers: int | None = None, max
     t0 = time.monotonic()
     results = run_tasks(run_encounter, tasks, workers, None, progress)
     results.sort(key=lambda r: (r["index"], CONFIGS.index(r["config"])))
-    for r in results:
-        r["speed_band"] = speed_band(r["target_speed_m_s"])
     if runs is not None:
         runs.extend(results)
     out: dict[str, Any] = {c: summarise(r for r in results if r["config"] == c) for c in configs}
