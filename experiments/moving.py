@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -361,8 +362,8 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
         groups = list(result[table])
         width = 0.8 / len(configs)
         for j, c in enumerate(configs):
-            vals = [100.0 * (result[table][g][c] or 0.0) for g in groups]
-            ax.bar(np.arange(len(groups)) + (j - 0.5 * (len(configs) - 1)) * width, vals, width, color=colours[c],
+            rates = [100.0 * (result[table][g][c] or 0.0) for g in groups]
+            ax.bar(np.arange(len(groups)) + (j - 0.5 * (len(configs) - 1)) * width, rates, width, color=colours[c],
                    label=labels[c])
         ax.set_xticks(np.arange(len(groups)), [f"{g}\n({result[table][g]['encounters']})" for g in groups], fontsize=7)
         ax.set_ylabel("collision rate (%)")
@@ -395,7 +396,7 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("east (m)")
     ax_map.set_ylabel("north (m)")
-    ax_map.set_title(f"encounter {pick}: {sc.description}", fontsize=6)
+    ax_map.set_title(textwrap.fill(f"encounter {pick}: {sc.description}", 60), fontsize=7)
     ax_map.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     fig.savefig(out, dpi=90)

@@ -312,10 +312,11 @@ def test_closed_loop_runs_with_tracking_keep_their_outcome():
 
 
 def test_a_moving_obstacle_encounter_is_tracked_and_avoided():
-    # An encounter of the moving-obstacles experiment with tracking on: the buoy is tracked
-    # as moving and its path is swept into the scans; the boat gets through untouched.
+    # An encounter of the moving-obstacles experiment with tracking on (seed 0, encounter 0: a
+    # 0.25 m buoy crossing from starboard at 1.76 m/s): the buoy is tracked as moving and its
+    # path is swept into the scans; the boat gets through untouched.
     from experiments.harness import run_scenario
-    from experiments.moving import config_params, encounter
+    from experiments.moving import config_params, encounter, encounter_target
 
     params = config_params(load_params(), "ours")
     moving = []
@@ -323,6 +324,7 @@ def test_a_moving_obstacle_encounter_is_tracked_and_avoided():
     def observer(t, state, inputs, out):
         moving.append(out.moving_obstacles)
 
-    r = run_scenario(encounter(0, 3), params, 3, 90.0, record=True, observer=observer)
+    assert encounter_target(0, 0).kind == "buoy"
+    r = run_scenario(encounter(0, 0), params, 0, 90.0, record=True, observer=observer)
     assert r.reached and r.collisions == 0 and r.min_clearance_m > 0.0
     assert sum(moving) > 100
