@@ -97,6 +97,7 @@ class AutopilotInputs:
     pitch_deg: float | None = None
     ais_tracks: tuple[Track, ...] = ()
     position_reset_age_s: float | None = None  # since the filter last jumped to a GPS it had refused (None: never)
+    gps_rejecting: bool = False  # the filter refuses the newest fix: its position and the GPS disagree
     # Vessels known otherwise (local NED at t_s), as the COLREGs planner's targets beside the
     # LiDAR's and the AIS tracks (companion.planning.colregs.Target).
     targets: tuple[Target, ...] = ()
@@ -175,9 +176,10 @@ def autopilot_step(
 
     north_m, east_m = float(north_m), float(east_m)
     # A position just reset to a GPS that the filter had refused for gps_reset_s may be the
-    # GPS's jump, not the boat's place: no arrival counts on it until it has held a while.
+    # GPS's jump, not the boat's place: no arrival counts on it until it has held a while,
+    # nor while the filter refuses the fixes (after a jump taken, the GPS coming back).
     reset_age = inputs.position_reset_age_s
-    may_arrive = reset_age is None or reset_age >= params.autopilot.reset_no_arrival_s
+    may_arrive = (reset_age is None or reset_age >= params.autopilot.reset_no_arrival_s) and not inputs.gps_rejecting
     mv = mission_values(state.progress, mission, north_m, east_m, t_s, params.guidance.arrival_radius_m, may_arrive)
     progress, goal_heading, distance_to_wp_m, arrived_at = mv.progress, mv.bearing_deg, mv.distance_m, mv.arrived_at
     leg_start = state.leg_start_ned_m if state.leg_start_ned_m is not None else (north_m, east_m)

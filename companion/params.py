@@ -112,7 +112,7 @@ class AutopilotParams(ParamSet):
                                       cite="ours (a 20 m GPS jump taken by the filter counted a waypoint 21 m away "
                                            "in the soak)",
                                       doc="after the filter's position jumps to a GPS it had refused, no waypoint "
-                                          "counts as reached for this long")
+                                          "counts as reached for this long (nor while it refuses the GPS)")
 
 
 @dataclass(frozen=True, slots=True)

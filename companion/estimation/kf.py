@@ -195,6 +195,10 @@ class NavEstimate:
         GPS fixes rejected by the innovation gate so far.
     gps_stale : bool
         Whether ``gps_age_s`` exceeds ``KfParams.stale_gps_s`` (or no fix yet).
+    position_reset_t_s : float or None
+        When the position was last reset to a GPS it had been rejecting.
+    gps_rejecting : bool
+        Whether the newest fix was rejected (a run of rejections goes on).
     """
 
     t_s: float
@@ -209,6 +213,7 @@ class NavEstimate:
     gps_rejected: int
     gps_stale: bool = False
     position_reset_t_s: float | None = None  # when the position was last reset to a GPS it had been rejecting
+    gps_rejecting: bool = False  # the newest fix was rejected: the position and the GPS disagree now
 
     @property
     def speed_m_s(self) -> float:
@@ -228,15 +233,16 @@ class NavEstimate:
 
 _new_object = object.__new__
 (_set_t_s, _set_north_m, _set_east_m, _set_vel_north_m_s, _set_vel_east_m_s, _set_heading_rad, _set_yaw_rate_rad_s,
- _set_pos_sigma_m, _set_gps_age_s, _set_gps_rejected, _set_gps_stale, _set_position_reset_t_s) = (
+ _set_pos_sigma_m, _set_gps_age_s, _set_gps_rejected, _set_gps_stale, _set_position_reset_t_s, _set_gps_rejecting) = (
     getattr(NavEstimate, name).__set__ for name in (
         "t_s", "north_m", "east_m", "vel_north_m_s", "vel_east_m_s", "heading_rad", "yaw_rate_rad_s", "pos_sigma_m",
-        "gps_age_s", "gps_rejected", "gps_stale", "position_reset_t_s"))
+        "gps_age_s", "gps_rejected", "gps_stale", "position_reset_t_s", "gps_rejecting"))
 
 
 def _new_estimate(t_s: float, north_m: float, east_m: float, vel_north_m_s: float, vel_east_m_s: float,
                   heading_rad: float, yaw_rate_rad_s: float, pos_sigma_m: float, gps_age_s: float | None,
-                  gps_rejected: int, gps_stale: bool, position_reset_t_s: float | None = None) -> NavEstimate:
+                  gps_rejected: int, gps_stale: bool, position_reset_t_s: float | None = None,
+                  gps_rejecting: bool = False) -> NavEstimate:
     """``NavEstimate(...)`` with these fields, set through the slots directly (the same
     object as the dataclass's ``__init__`` builds, which sets each one by name)."""
     estimate = _new_object(NavEstimate)
@@ -252,6 +258,7 @@ def _new_estimate(t_s: float, north_m: float, east_m: float, vel_north_m_s: floa
     _set_gps_rejected(estimate, gps_rejected)
     _set_gps_stale(estimate, gps_stale)
     _set_position_reset_t_s(estimate, position_reset_t_s)
+    _set_gps_rejecting(estimate, gps_rejecting)
     return estimate
 
 
@@ -846,5 +853,5 @@ class NavFilter:
         north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad, yaw_rate_rad_s = x[:6, 0].tolist()
         estimate = self._estimate = _new_estimate(now_s, north_m, east_m, vel_north_m_s, vel_east_m_s, heading_rad,
                                                   yaw_rate_rad_s, pos_sigma_m, gps_age_s, self._gps_rejected, stale,
-                                                  self.position_reset_t_s)
+                                                  self.position_reset_t_s, self._first_rejected_t_s is not None)
         return estimate

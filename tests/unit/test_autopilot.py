@@ -205,3 +205,14 @@ def test_no_arrival_on_a_position_just_reset_to_a_refused_gps(reset_age_s, arriv
     assert state.progress.index == (1 if arrives else 0)
     if not arrives:
         assert out.desired_heading_deg == pytest.approx(90.0)  # still steering for it
+
+
+def test_no_arrival_while_the_filter_refuses_the_gps():
+    # After a jump the filter took, the GPS comes back to the truth: the filter refuses it
+    # for gps_reset_s and its position is the jump's.  No waypoint counts meanwhile, however
+    # long ago the reset was; the next accepted fix ends it.
+    mission = Mission.from_points([(0.0, 1.0), (20.0, 1.0)])
+    _, out = autopilot_step(AutopilotState(), inputs(position_reset_age_s=30.0, gps_rejecting=True), mission, PARAMS)
+    assert out.arrived_at is None
+    state, out = autopilot_step(AutopilotState(), inputs(position_reset_age_s=30.0), mission, PARAMS)
+    assert out.arrived_at == 0 and state.progress.index == 1

@@ -307,6 +307,8 @@ def test_outlier_30_m_off_is_rejected_without_a_jump() -> None:
     assert res.accepted[k] is False
     assert res.est[k].gps_rejected == 1
     assert res.est[k - 1].gps_rejected == 0
+    # the estimate says it disagrees with the GPS just while the rejection stands
+    assert (res.est[k - 1].gps_rejecting, res.est[k].gps_rejecting, res.est[k + 1].gps_rejecting) == (False, True, False)
     # A rejected fix leaves the state untouched.
     prior = res.before[k]
     assert prior is not None
@@ -335,6 +337,8 @@ def test_persistent_offset_is_taken_by_the_gate_or_a_reset(offset_m: float, rese
     assert 0.5 < wait_s <= 5.0 + 1e-9
     if resets:
         assert all(res.est[k].gps_stale for k in jumped if 1.05 < t_fix[k] - t_fix[jumped[0]] < 5.0)
+        assert all(res.est[k].gps_rejecting for k in jumped if t_fix[k] < t_fix[settled])
+        assert not any(res.est[k].gps_rejecting for k in jumped if t_fix[k] >= t_fix[settled])
         # the estimate says when it jumped: the fix 5 s into the run of rejections
         assert res.est[-1].position_reset_t_s == pytest.approx(float(t_fix[settled]))
     else:
