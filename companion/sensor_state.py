@@ -128,10 +128,10 @@ def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | Non
     yaw_rate = None if state.yaw_rate_rad_s is None else math.degrees(state.yaw_rate_rad_s)
     attitude = state.scan_attitude_deg if state.scan_attitude_deg is not None else state.attitude_deg
     roll_deg, pitch_deg = attitude if attitude is not None else (None, None)
-    kf = estimate is not None and position_source == "kf"
-    reset_t = estimate.position_reset_t_s if kf else None
+    kf = estimate if estimate is not None and position_source == "kf" else None
+    reset_t = kf.position_reset_t_s if kf is not None else None
     return AutopilotInputs(t_s, pos[0] if pos is not None else None, pos[1] if pos is not None else None,
                            math.degrees(heading_rad) % 360.0, yaw_rate, state.scan, lidar_age_s, gps_age_s,
                            speed_m_s, surge_m_s, roll_deg, pitch_deg, tuple(ais_tracks),
                            None if reset_t is None else max(0.0, t_s - reset_t),
-                           bool(kf and estimate.gps_rejecting))
+                           kf is not None and kf.gps_rejecting)
