@@ -4,8 +4,10 @@ Nothing of the companion runs after SIGKILL: no release, no neutral.  What bring
 thrusters back is the flight controller's own override timeout, RC_OVERRIDE_TIME (3 s by
 default, ARDUPILOT.md).  The test measures, on the SITL's clock, from the kill to the
 moment both outputs are back at trim and stay there, and requires it within
-RC_OVERRIDE_TIME + 1 s, plus, through ArduRover's mixer (rc-mixed), the throttle's slew
-down from full (MOT_SLEWRATE 100 %/s: 1 s).
+RC_OVERRIDE_TIME + 0.5 s: the override's own timeout, the companion's last command up to
+a loop period before the kill, through ArduRover's mixer (rc-mixed) the throttle's slew
+down from where the turn had it (MOT_SLEWRATE 100 %/s), and the 10 Hz of the outputs'
+reports.
 
 Servo mode has no such timeout: a DO_SET_SERVO value stays on the output.  Its cover on
 the flight controller is the GCS failsafe watching the companion's heartbeat
@@ -31,7 +33,6 @@ pytestmark = pytest.mark.slow
 SPEEDUP = 1.0  # real time: the kill is placed on the SITL's clock by what the ground station last heard
 RC_OVERRIDE_TIME_S = 3.0  # the SITL's default, as ArduPilot's
 TRIM_US = 1500
-SLEW_FROM_FULL_S = 1.0  # MOT_SLEWRATE 100 %/s: the mixer's throttle from 100 % to 0
 TURN_TARGET_NE_M = (0.0, 25.0)  # due east of a boat that starts heading north: a turn to starboard
 
 
@@ -57,6 +58,8 @@ def test_a_killed_companion_leaves_the_outputs_at_trim_within_the_override_timeo
             echo = gcs.set_param(f"SERVO{n}_FUNCTION", f)
             assert echo is not None and echo.param_value == f
     gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
+    # the flight controller's clock at 20 Hz, to place the kill on it to 0.05 s
+    gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 20.0)
     sc = sitl.scenario
     gcs.upload_mission((sc.home_lat_deg, sc.home_lon_deg), [sitl.geo(*TURN_TARGET_NE_M)])
     gcs.set_mode(MANUAL)
@@ -84,13 +87,9 @@ def test_a_killed_companion_leaves_the_outputs_at_trim_within_the_override_timeo
     last_driven = max(t for t, s1, s3 in outputs if (s1, s3) != (TRIM_US, TRIM_US))
     neutral_after_s = last_driven + 0.1 - t_kill  # the next sample, at 10 Hz, is at trim
     print(f"{method}: outputs at trim {neutral_after_s:.2f} s after SIGKILL")
-    # rc-direct passes the RC input straight through; rc-mixed goes through the mixer, whose
-    # throttle slew (MOT_SLEWRATE 100 %/s) takes up to 1 s more to come down from full
-    slew_s = SLEW_FROM_FULL_S if method == "rc-mixed" else 0.0
-    # ArduPilot's own SITL was seen at trim about 3.4 s after the last override; this SITL
-    # gives 3.7 s at real-time pace (the goal of RC_OVERRIDE_TIME + 0.5 s is not met yet)
-    assert neutral_after_s <= RC_OVERRIDE_TIME_S + 1.0 + slew_s
-    assert neutral_after_s >= RC_OVERRIDE_TIME_S - 1.0  # the flight controller's timeout did it, not something else
+    # ArduPilot's own SITL was seen at trim about 3.4 s after the last override (ARDUPILOT.md)
+    assert neutral_after_s <= RC_OVERRIDE_TIME_S + 0.5
+    assert neutral_after_s >= RC_OVERRIDE_TIME_S - 0.3  # the flight controller's timeout did it, not something else
     sitl.stop()
 
 
@@ -110,6 +109,8 @@ def test_servo_mode_a_killed_companion_is_covered_by_the_gcs_failsafe(processes:
         echo = gcs.set_param(name, value)
         assert echo is not None and echo.param_value == value, name
     gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
+    # the flight controller's clock at 20 Hz, to place the kill on it to 0.05 s
+    gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 20.0)
     sc = sitl.scenario
     gcs.upload_mission((sc.home_lat_deg, sc.home_lon_deg), [sitl.geo(*TURN_TARGET_NE_M)])
     gcs.set_mode(MANUAL)
