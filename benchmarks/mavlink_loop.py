@@ -49,7 +49,8 @@ def _latencies_ms(csv_path: Path) -> np.ndarray:
 
 
 def session(scenario_name: str = "towing-tank-1", speedup: float = 1.0, seed: int = 0, timeout_s: float = 180.0,
-            keep: Path | None = None, lockstep: bool | None = None) -> dict[str, Any]:
+            keep: Path | None = None, lockstep: bool | None = None,
+            companion_args: tuple[str, ...] = ()) -> dict[str, Any]:
     """One SITL + companion run over loopback MAVLink (module docstring).
 
     Parameters
@@ -66,6 +67,8 @@ def session(scenario_name: str = "towing-tank-1", speedup: float = 1.0, seed: in
         Copy the logs here (default: deleted).
     lockstep : bool, optional
         ``boat-sitl --lockstep``; default: at full speed only.
+    companion_args : tuple of str
+        More arguments for ``companion run`` (``--view HOST:PORT``, ...).
 
     Returns
     -------
@@ -74,7 +77,8 @@ def session(scenario_name: str = "towing-tank-1", speedup: float = 1.0, seed: in
         ``fast_time_factor``, ``outcome`` (reached, collisions, ...), ``summary_line``.
     """
     step_locked = speedup == 0 if lockstep is None else lockstep
-    run = run_session(scenario_name, seed=seed, speedup=speedup, lockstep=step_locked, timeout_s=timeout_s)
+    run = run_session(scenario_name, seed=seed, speedup=speedup, lockstep=step_locked, timeout_s=timeout_s,
+                      companion_args=companion_args)
     try:
         lat = _latencies_ms(run.companion_csv) if run.companion_csv else np.empty(0)
         figures = tlog_figures(run.companion_tlog, run.launched_wall_s) if run.companion_tlog else \

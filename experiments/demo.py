@@ -242,7 +242,8 @@ class Session:
 
 def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: float = 0.0, lockstep: bool = True,
                 timeout_s: float = 120.0, workdir: Path | None = None, progress: TextIO | None = None,
-                on_sample: Callable[[subprocess.Popen], None] | None = None) -> Session:
+                on_sample: Callable[[subprocess.Popen], None] | None = None,
+                companion_args: tuple[str, ...] = ()) -> Session:
     """The SITL and the companion as processes over loopback MAVLink and a LiDAR pty.
 
     Parameters
@@ -263,6 +264,8 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
         Where a one-line progress display goes (simulated time, mode, waypoint).
     on_sample : callable, optional
         Called with the companion's process every 0.1 s while it runs.
+    companion_args : tuple of str
+        More arguments for ``companion run`` (e.g. ``("--view", "127.0.0.1:8080")``).
     """
     scenario = load_scenario(scenario_name)
     bindir = Path(sys.executable).parent
@@ -291,7 +294,7 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
             gcs.close()  # reading it would cost the SITL time; FS_GCS_ENABLE is 0
             companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}",
                              "--lidar", str(lidar_link), "--log", str(logdir), "--exit-when-done",
-                             "--max-runtime", str(timeout_s)]
+                             "--max-runtime", str(timeout_s), *companion_args]
             launched = time.time()
             t0 = time.monotonic()
             with open(work / "companion.err", "w", encoding="utf-8") as err:
@@ -444,6 +447,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out")
     ap.add_argument("--timeout", type=float, default=120.0, help="wall seconds for the companion")
+    ap.add_argument("--view", metavar="HOST:PORT", default=None,
+                    help="serve the companion's live view there (companion run --view), e.g. 127.0.0.1:8080")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -465,6 +470,9 @@ def main(argv=None) -> int:
         logdir = out / "companion-log"
         companion_cmd = [str(bindir / "companion"), "run", "--fc", f"tcp:127.0.0.1:{fc_port}", "--lidar", str(lidar_link),
                          "--log", str(logdir), "--exit-when-done", "--max-runtime", str(args.timeout)]
+        if args.view:
+            companion_cmd += ["--view", args.view]
+            print(f"demo: the live view at http://{args.view}/")
         companion = subprocess.Popen(companion_cmd, stdout=subprocess.PIPE, stderr=open(work / "companion.log", "w"), text=True)
         deadline = time.monotonic() + args.timeout + 30.0
         while companion.poll() is None and time.monotonic() < deadline:

@@ -341,7 +341,7 @@ def test_harness_runs_keep_their_outcome_and_the_estimate_follows_the_boat(scena
 
 
 def test_an_estimate_is_the_dataclass_built_by_its_constructor():
-    fields = (1.5, 2.0, -3.0, 0.25, -0.5, 3.0, -0.01, 0.7, None, 4, True, 12.5)
+    fields = (1.5, 2.0, -3.0, 0.25, -0.5, 3.0, -0.01, 0.7, None, 4, True, 12.5, True)
     built, constructed = kf_module._new_estimate(*fields), kf_module.NavEstimate(*fields)
     assert type(built) is type(constructed)
     assert built == constructed and hash(built) == hash(constructed) and repr(built) == repr(constructed)

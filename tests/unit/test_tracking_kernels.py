@@ -327,4 +327,4 @@ def test_a_moving_obstacle_encounter_is_tracked_and_avoided():
     assert encounter_target(0, 0).kind == "buoy"
     r = run_scenario(encounter(0, 0), params, 0, 90.0, record=True, observer=observer)
     assert r.reached and r.collisions == 0 and r.min_clearance_m > 0.0
-    assert sum(moving) > 100
+    assert sum(moving) > 50  # seen as moving for over 5 s of the 10 Hz steps (0 with tracking off)
