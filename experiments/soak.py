@@ -77,7 +77,12 @@ GPS_JUMP_M = 20.0
 NEUTRAL_PCT = 2.0  # mean thrust at most this: neutral (or astern)
 DRIVING_PCT = 5.0  # mean thrust at least this: driving
 LOOP_PERIOD_S = 0.1  # one LiDAR revolution: the companion's step
-ARRIVAL_SLACK_M = 2.5  # the GPS receiver's error (the paper's Fig. 6: 2.8 m at most over 15 min at rest)
+# The GPS receiver's error that an arrival may carry: the SITL's receiver wanders with a
+# Gauss-Markov bias of 0.695 m per axis (sitl.sensors.GpsNoiseParams), a horizontal error of
+# Rayleigh law, over 3.5 m with probability exp(-3.5² / (2 × 0.695²)) ≈ 3e-6 (over 2.5 m:
+# 1.5e-3, which 240 arrivals in 2 h reach about once in three soaks; the paper's Fig. 6
+# saw 2.8 m at most over 15 min at rest).
+ARRIVAL_SLACK_M = 3.5
 STORM_SETS = 200
 RSS_EVERY_S = 60.0
 COMPANION_COMPID = 191

@@ -56,3 +56,24 @@ def test_a_short_soak_holds_every_invariant() -> None:
     assert r["neutral_delay_max_s"]["link_drop"] <= 4.1 and r["neutral_delay_max_s"]["lidar_silent"] <= 1.6
     assert set(r["resume_delay_max_s"]) == set(KINDS)
     assert r["laps"] >= 1 and r["sim_hours"] == pytest.approx(0.09, abs=0.002)
+
+
+def test_the_waypoint_judge_on_hand_made_rows() -> None:
+    # A square of four waypoints, radius 2.5 m; the truth sampled every second of host time.
+    from types import SimpleNamespace
+
+    from experiments.soak import ARRIVAL_SLACK_M, _waypoint_violations
+
+    sc = SimpleNamespace(mission_ned_m=((0.0, 0.0), (30.0, 0.0), (30.0, 30.0), (0.0, 30.0)), arrival_radius_m=2.5)
+    truth = [(1000.0 + k, float(k), 30.0 - 7.0 + 0.5 * k, 0.0) for k in range(20)]  # (host, t, north, east)
+
+    def rows(*targets_at: tuple[int, float]) -> list[dict[str, str]]:
+        return [{"waypoint": str(wp), "host_time_s": str(1000.0 + h)} for wp, h in targets_at]
+
+    assert ARRIVAL_SLACK_M == 3.5
+    # target 1 -> 2 when the true boat is 7 - 0.5 h m short of waypoint 2 (index 1)
+    assert _waypoint_violations(rows((1, 0.0), (2, 2.0)), truth, sc) == []  # 6.0 m: within 2.5 + 3.5
+    (late,) = _waypoint_violations(rows((1, 0.0), (1, 0.0), (2, 0.0)), truth, sc)
+    assert late == {"t_s": 0.0, "kind": "waypoint 2 taken as reached 7.0 m from it"}
+    (skip,) = _waypoint_violations(rows((1, 0.0), (3, 15.0)), truth, sc)
+    assert skip["kind"] == "waypoint skipped: target 2 -> 4" and skip["t_s"] == 15.0
