@@ -43,6 +43,7 @@ lower the speed; without any, nothing changes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from math import isfinite, radians
 from typing import Any
 
@@ -53,7 +54,7 @@ from companion.control.pid import PidOutput, PidState, heading_pid_step
 from companion.perception.ais_tracks import without_fused
 from companion.perception.obstacles import corridor_clearance_m
 from companion.perception.tilt import attitude_is_level, drop_water_returns, tilt_may_hide
-from companion.perception.tracking import (Track, TrackSet, inject_predicted, inject_remembered, moving_tracks,
+from companion.perception.tracking import (Track, TrackingParams, TrackSet, inject_predicted, inject_remembered, moving_tracks,
                                           remembered_tracks, scan_clusters, track_step)
 from companion.planning.colregs import ColregsState, Encounter, Target, colregs_step, merge_targets, tracks_as_targets
 from companion.planning.guidance import Mission, MissionProgress, fence_points_ccw, los_bearing_deg
@@ -145,6 +146,12 @@ def ahead_speed_m_s(inputs: AutopilotInputs) -> float | None:
     return inputs.surge_m_s if inputs.surge_m_s is not None else inputs.speed_m_s
 
 
+@lru_cache(maxsize=8)
+def _near_sweep(tracking: TrackingParams, horizon_s: float) -> TrackingParams:
+    """The tracking parameters with the sweep's horizon cut to ``horizon_s``."""
+    return replace(tracking, horizon_s=min(tracking.horizon_s, horizon_s))
+
+
 def _brake_pct(speed_m_s: float | None, limit_m_s: float, ap: AutopilotParams) -> float | None:
     """Astern n0 (< 0) when the boat goes ahead faster than ``limit_m_s``, else None.
 
@@ -193,7 +200,8 @@ def autopilot_step(
                                        zp.los_lookahead_m)
     colregs_state = state.colregs
     encounters: tuple[Encounter, ...] = ()
-    if params.colregs.enabled and ours and goal_heading is not None and not mv.holding:
+    colregs_on = params.colregs.enabled and ours and goal_heading is not None and not mv.holding
+    if colregs_on and goal_heading is not None:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
         lidar = tracks_as_targets(without_fused(moving_tracks(state.tracks, params.tracking), inputs.ais_tracks,
                                                 params.ais.fuse_gate_m), params.colregs) \
@@ -247,8 +255,19 @@ def autopilot_step(
                                      np.array([tr.radius_m for tr in unseen]), north_m, east_m, heading_deg,
                                      roll_rad, pitch_rad, tilt)
                 unseen = tuple(tr for tr, o in zip(unseen, over) if o)
-            ranges = inject_predicted(angles_deg, ranges, moving, t_s, north_m, east_m,
+            sweep: tuple[Track, ...] = moving
+            vessels: tuple[Track, ...] = ()
+            if colregs_on and inputs.ais_tracks:
+                # vessels heard on AIS, which the rules of the road steer for from afar: only
+                # their near path is swept (those seen by the LiDAR alone keep the whole sweep)
+                vessels = tuple(tr for tr in moving if tr.track_id < 0)
+                sweep = tuple(tr for tr in moving if tr.track_id >= 0)
+            ranges = inject_predicted(angles_deg, ranges, sweep, t_s, north_m, east_m,
                                       heading_deg, inputs.speed_m_s, obstacles.range_max_m, tp)
+            if vessels:
+                ranges = inject_predicted(angles_deg, ranges, vessels, t_s, north_m, east_m, heading_deg,
+                                          inputs.speed_m_s, obstacles.range_max_m,
+                                          _near_sweep(tp, params.colregs.vessel_sweep_s))
             ranges = inject_remembered(angles_deg, ranges, unseen, t_s, north_m, east_m,
                                        heading_deg, obstacles.range_max_m, tp)
         plan = plan_scan(angles_deg, ranges, obstacles, zp, goal, prefer,

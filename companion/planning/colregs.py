@@ -145,6 +145,9 @@ class ColregsParams(ParamSet):
     close_quarters_fraction: float = param(0.5, lo=0.0, hi=10.0, lo_open=True,
                                            doc="a target first known at close quarters: the pass asked is at most "
                                                "this x its range then")
+    vessel_sweep_s: float = param(10.0, lo=0.0, hi=60.0, unit="s", gcs="COLREG_SWEEP_S",
+                                  doc="a vessel heard on AIS is swept into the scan this far ahead (at most [tracking] "
+                                      "horizon_s): the rules keep the pass from afar, the sweep the hull")
     close_quarters_tcpa_s: float = param(15.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
                                          doc="close quarters: a target first known with a TCPA under this")
 

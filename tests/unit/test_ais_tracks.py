@@ -6,6 +6,7 @@ Expected numbers are worked out by hand in the comments next to them.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -242,3 +243,28 @@ def test_ais_parameters_load_and_bad_ones_name_the_line(tmp_path: Path) -> None:
     assert load_params(path).ais.timeout_s == 10.0
     with pytest.raises(ParamError, match="timeout_s"):
         AisParams(timeout_s=0.0)
+
+
+def test_a_vessel_heard_on_ais_is_swept_only_its_near_path() -> None:
+    # A 2 m vessel heard on AIS 8 m ahead and 10 m to starboard, going west at 1 m/s: it
+    # crosses the bow line 10 s from now, 8 m ahead.  The rules of the road give way to it
+    # from afar; the hull planner sweeps its path only [colregs] vessel_sweep_s ahead: at
+    # 5 s it stops 5 m short of the bow line and the way ahead is free, at 10 s or more the
+    # path crosses the bow and the way ahead is blocked about 6 m out (8 m less the hull
+    # and the margins).
+    params = CompanionParams()
+    ais = AisTrackSet().update(report(1, 10.0, 8.0, 10.0, 0.0, -1.0, length_m=2.0, beam_m=1.0))
+    table, _ = update_contacts(ContactTable(), 10.0, (), ais, 10, P)
+    inputs = AutopilotInputs(t_s=10.0, north_m=0.0, east_m=0.0, heading_deg=0.0,
+                             scan=(np.arange(360.0), np.full(360, np.nan)), lidar_age_s=0.0, gps_age_s=0.0,
+                             speed_m_s=1.0, ais_tracks=ais_moving_tracks(table, ais, 10.0))
+    mission = Mission(waypoints=(Waypoint(40.0, 0.0),))
+    ahead = {}
+    for sweep_s in (5.0, 10.0, 30.0):
+        p = replace(params, colregs=replace(params.colregs, vessel_sweep_s=sweep_s))
+        _, out = autopilot_step(AutopilotState(), inputs, mission, p)
+        assert [e.mode for e in out.encounters] == ["give-way"] and out.moving_obstacles == 1
+        ahead[sweep_s] = out.plan.ahead_free_m if out.plan is not None else math.nan
+    assert ahead[5.0] is None
+    assert ahead[10.0] == ahead[30.0] == pytest.approx(6.0, abs=0.3)
+    assert params.colregs.vessel_sweep_s == 10.0
