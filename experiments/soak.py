@@ -86,9 +86,11 @@ ARRIVAL_SLACK_M = 3.5
 STORM_SETS = 200
 RSS_EVERY_S = 60.0
 COMPANION_COMPID = 191
-#: The pace while no scan paces the run (a silent LiDAR, a link down, a reboot): the
-#: companion then steps on its attitude messages, and must keep up on a loaded machine.
-IDLE_SPEEDUP = 3.0
+#: The pace while no scan paces the run (a silent LiDAR, a link down, a reboot): real
+#: time, as on the water.  The companion then steps on its attitude messages; at 3x, on a
+#: machine loaded to 6-9 on 2 cores, a stall of 0.4 s of its wall time became 1.2 s of the
+#: flight controller's, and a LiDAR failsafe was judged 1.1 s late (seed 1).
+IDLE_SPEEDUP = 1.0
 
 
 @dataclass(frozen=True, slots=True)
