@@ -43,6 +43,7 @@ import csv
 import math
 import queue
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -327,6 +328,10 @@ def _loop_specs(sim: Simulation) -> tuple[tuple[float, float], list[Any]]:
     return (sc.home_lat_deg, sc.home_lon_deg), specs
 
 
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[str, ...] = FAULT_KINDS,
              corrupt_prob: float = 0.001, workdir: Path | None = None, progress: bool = True) -> dict[str, Any]:
     """Run the soak (module docstring) and return its figures (the ``--json`` keys)."""
@@ -356,6 +361,12 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     exceptions: list[str] = []
     counts = {k: 0 for k in kinds}
     wall0 = time.monotonic()
+    # SIGTERM (kill, a CI runner's timeout) ends the run as Ctrl-C does, through the
+    # clean-up below: a companion left running would hold on to its LiDAR pty's path,
+    # open the next soak's pty of the same number and take its bytes.
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         home, specs = _loop_specs(sim)
         gcs = _Gcs(gcs_port, home, specs)
@@ -441,6 +452,8 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     except Exception as exc:  # noqa: BLE001 - an exception escaping the run is one of the figures
         exceptions.append(f"soak runner: {type(exc).__name__}: {exc}")
     finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         if gcs is not None:
             gcs.stop_flag.set()
         if companion is not None and companion.poll() is None:
