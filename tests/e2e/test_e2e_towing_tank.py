@@ -29,7 +29,9 @@ GPS_ALLOWANCE_M = 2.0  # see test_e2e_mission: arrival is judged on GPS, truth i
 
 @pytest.fixture(scope="module")
 def tank(processes: Processes) -> Rig:
-    sitl = processes.sitl("tank", "towing-tank-1", SPEEDUP)
+    # in lockstep: at x10 without it the companion fell behind the SITL on a host loaded
+    # to 7-9, and a wall box was once taken as moving
+    sitl = processes.sitl("tank", "towing-tank-1", SPEEDUP, extra=("--start-speedup", "1", "--lockstep"))
     gcs = processes.gcs(sitl.gcs_port)
     sitl.wait_for_lidar()
     start_mission(gcs, sitl)
