@@ -30,7 +30,8 @@ streams and scans); when none comes within ``lockstep_timeout_s`` of wall time (
 companion stopped, crashed or gave the thrusters back), the simulation says so once (log
 and STATUSTEXT) and runs on, so the flight controller's own failsafes act; the next
 command engages it again.  A LiDAR instant without a revolution (an outage, no reader)
-is not a sync point.
+is not a sync point, and until the revolutions return the pace is again at most
+``lockstep_idle_speedup``.
 
 Determinism: one ``numpy.random.Generator`` is seeded once from ``seed`` and
 split (``spawn``) into one stream per sensor, each drawn in a fixed order, so the same
@@ -463,6 +464,7 @@ class Simulation:
         self._fixed_world: World | None = constant_velocity_world(self.scenario.world, self.scenario.vessels)
         self._world: World = self.scenario.world
         self._scan_written = False  # this step wrote a LiDAR revolution
+        self._scans_pace = False  # the last LiDAR instant had a revolution (lockstep paces on it)
         self._held_scan: tuple[float, np.ndarray, np.ndarray] | None = None
         #: Faults injected while running (:class:`SimFaults`; :meth:`reboot_fc`).
         self.faults = SimFaults()
@@ -764,7 +766,8 @@ class Simulation:
                 self._lidar_out = out
                 self.devices.set_lidar_outage(out)
             if self._lidar_every.due(step):
-                if self.devices.lidar_wants_scan():
+                self._scans_pace = self.devices.lidar_wants_scan()
+                if self._scans_pace:
                     angles, ranges = lidar_scan(self.world_at(t_s), t_s, b.north_m, b.east_m, b.heading_rad, self._lidar,
                                                 self._rng_lidar, roll, pitch)
                     self.last_scan = (t_s, angles, ranges)
@@ -908,11 +911,14 @@ class Simulation:
     def _pace(self) -> float:
         """The speedup to keep now: ``start_speedup`` until the first command (when set);
         then ``speedup``, but in lockstep, until a command engages it, at most
-        ``lockstep_idle_speedup``."""
+        ``lockstep_idle_speedup``, and so too while engaged but the LiDAR writes no
+        revolutions (silent, failed, unread): nothing holds time for the companion then,
+        and at full speed a pause of its process would be many times as long on the
+        flight controller's clock as on the water."""
         cfg = self.config
         if cfg.start_speedup is not None and (self.server is None or self.server.drive_commands == 0):
             return cfg.start_speedup
-        if not cfg.lockstep or self._lockstep_engaged:
+        if not cfg.lockstep or (self._lockstep_engaged and self._scans_pace):
             return cfg.speedup
         idle = cfg.lockstep_idle_speedup
         return idle if cfg.speedup == 0 else min(cfg.speedup, idle)

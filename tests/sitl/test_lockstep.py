@@ -124,6 +124,38 @@ def test_a_command_engages_it_again_after_a_timeout(lockstep: Any) -> None:
     assert round(held / LIDAR_PERIOD_S, 6) == round(held / LIDAR_PERIOD_S)
 
 
+def test_while_the_lidar_is_silent_engaged_lockstep_keeps_the_idle_pace(start_sitl: Callable[..., Any],
+                                                                         tmp_path: Path) -> None:
+    # Nothing holds time while no revolution comes; at full speed the companion, stepping
+    # on its attitude messages meanwhile, would fall behind the flight controller's clock.
+    link = tmp_path / "lidar"
+    idle = 2.0
+    sitl = start_sitl(speedup=0.0, lockstep=True, lockstep_timeout_s=5.0, lockstep_idle_speedup=idle,
+                      serial=("lidar",), lidar_link=str(link), run=False)
+    gcs = sitl.gcs()
+    reader = LidarReader(link)
+    sitl.start()
+    try:
+        sim = sitl.sim
+        assert _wait_until(lambda: reader.bytes > 0)
+        gcs.override(ch1=1500, ch3=1500)
+        held = _settled_time(sim)
+        assert sim.lockstep_holds == 1
+        silent_s = 2.0
+        sim.faults.lidar_silent_until_s = held + silent_s
+        t0 = time.monotonic()
+        gcs.override(ch1=1500, ch3=1500)  # answers the held scan: time runs into the silence
+        assert _wait_until(lambda: sim.t_s >= held + 1.5, 5.0)
+        wall_s = time.monotonic() - t0
+        assert wall_s >= 0.9 * 1.5 / idle  # no faster than the idle pace
+        assert sim.lockstep_holds == 1 and sim.lockstep_timeouts == 0
+        # the LiDAR back: its first revolution holds time again
+        assert _wait_until(lambda: sim.lockstep_holds == 2, 5.0)
+        assert _settled_time(sim) >= held + silent_s
+    finally:
+        reader.close()
+
+
 def test_without_a_lidar_reader_nothing_holds(start_sitl: Callable[..., Any], tmp_path: Path) -> None:
     sitl = start_sitl(speedup=0.0, lockstep=True, lockstep_timeout_s=TIMEOUT_S, serial=("lidar",),
                       lidar_link=str(tmp_path / "lidar"), run=False)
