@@ -17,7 +17,7 @@ from typing import Any
 from sitl.clearance import hull_clearance_m
 from sitl.fc import EARTH_RADIUS_M
 from sitl.geometry import Circle, Point, Polygon, World, WorldError, _finite, _point, _positive, wrap_pi
-from sitl.vessels import AT_END, Vessel, hull_polygon
+from sitl.vessels import AT_END, Behaviour, GiveWay, StandOn, Vessel, hull_polygon
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -371,11 +371,20 @@ class _Reader:
 
 
 _TOP_KEYS = {"name", "description", "home", "start", "mission", "gps", "walls", "circles", "polygons", "vessels"}
+#: The optional keys of a give-way vessel: its :class:`sitl.vessels.GiveWay` field and highest value.
+_GIVE_WAY_KEYS = {
+    "give_way_turn_deg": ("turn_deg", 90.0),
+    "give_way_cpa_m": ("cpa_m", 1000.0),
+    "give_way_act_range_m": ("act_range_m", 2000.0),
+    "give_way_horizon_s": ("horizon_s", 3600.0),
+    "give_way_turn_rate_deg_s": ("turn_rate_deg_s", 360.0),
+}
 _VESSEL_KEYS = {
     "name", "length_m", "beam_m", "height_m", "north_m", "east_m", "lat_deg", "lon_deg", "course_deg", "speed_m_s",
     "waypoints_ned_m", "at_end", "ais", "mmsi", "callsign", "ais_period_s", "behaviour",
+    *_GIVE_WAY_KEYS,
 }
-BEHAVIOURS = ("stand-on",)
+BEHAVIOURS = ("stand-on", "give-way")
 _GPS_KEYS = {"white_sigma_m", "bias_sigma_m", "bias_tau_s"}
 
 
@@ -552,10 +561,19 @@ def _parse_vessels(rd: _Reader, data: dict[str, Any], home_lat_deg: float, home_
             raise rd.fail(sec, "at_end", f"{rd.label(sec, 'at_end')} must be one of {list(AT_END)}, got {at_end!r}")
         if at_end == "loop" and len(waypoints) < 2:
             raise rd.fail(sec, "at_end", f"{rd.label(sec, 'at_end')} = 'loop' needs at least 2 waypoints_ned_m")
-        behaviour = rd.string(vt, sec, "behaviour", "stand-on")
-        if behaviour not in BEHAVIOURS:
+        behaviour_name = rd.string(vt, sec, "behaviour", "stand-on")
+        if behaviour_name not in BEHAVIOURS:
             raise rd.fail(sec, "behaviour",
-                          f"{rd.label(sec, 'behaviour')} must be one of {list(BEHAVIOURS)}, got {behaviour!r}")
+                          f"{rd.label(sec, 'behaviour')} must be one of {list(BEHAVIOURS)}, got {behaviour_name!r}")
+        behaviour: Behaviour = StandOn()
+        if behaviour_name == "give-way":
+            behaviour = GiveWay(**{name: rd.number(vt, sec, key, lo=0.0, hi=most, positive=True)
+                                   for key, (name, most) in _GIVE_WAY_KEYS.items() if key in vt})
+        else:
+            for key in _GIVE_WAY_KEYS:
+                if key in vt:
+                    raise rd.fail(sec, key, f"{rd.label(sec, key)} is for behaviour = 'give-way', "
+                                            f"not {behaviour_name!r}")
         ais = vt.get("ais", False)
         if not isinstance(ais, bool):
             raise rd.fail(sec, "ais", f"{rd.label(sec, 'ais')} must be true or false, got {ais!r}")
@@ -576,7 +594,7 @@ def _parse_vessels(rd: _Reader, data: dict[str, Any], home_lat_deg: float, home_
         try:
             vessels.append(Vessel(name=name, length_m=length, beam_m=beam, start_ned_m=start, speed_m_s=speed,
                                   course_deg=course, waypoints_ned_m=waypoints, at_end=at_end, ais=ais, mmsi=mmsi,
-                                  callsign=callsign, ais_period_s=period, height_m=height))
+                                  callsign=callsign, ais_period_s=period, height_m=height, behaviour=behaviour))
         except WorldError as exc:  # pragma: no cover - every value was checked above
             raise rd.fail(sec, None, str(exc)) from None
     return tuple(vessels)

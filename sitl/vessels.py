@@ -9,10 +9,29 @@ after the last, ``at_end``: ``"stop"`` there or ``"loop"`` back to the first way
 Its heading is its course over ground (no drift or leeway).
 
 Its conduct is a :class:`Behaviour`: ``advance(vessel, state, t_s, dt_s, own_ship)``
-returns its state at ``t_s + dt_s``.  The only one here is :class:`StandOn` (the
-stand-on vessel of COLREGs rule 17: keep course and speed, here the planned route), whose
-state is a closed-form function of time, :func:`route_state_at`.  A behaviour that reacts
-to the boat (a give-way vessel) gets the boat's own state as ``own_ship``.
+returns its state at ``t_s + dt_s``, given the boat's own position, course and speed
+(``own_ship``, None when there is no boat).  Two are here:
+
+- :class:`StandOn` (the stand-on vessel of COLREGs Rule 17: keep course and speed, here
+  the planned route), whose state is a closed-form function of time, :func:`route_state_at`;
+- :class:`GiveWay`, a vessel that follows the rules of the road toward the boat.  Each step
+  it judges the encounter as the companion does, with the companion's own
+  :func:`companion.planning.colregs.cpa_tcpa` and
+  :func:`~companion.planning.colregs.encounter_role` (the vessel as "own", the boat as the
+  target; the sectors are MOOS-IvP's, ``ColregsParams``).  On a risk of collision -- a CPA
+  under ``cpa_m`` within ``horizon_s``, the boat nearer than ``act_range_m`` -- it keeps
+  out of the way when the boat meets it head-on (Rule 14), crosses from its starboard side
+  (Rule 15) or is overtaken by it (Rule 13): it alters course to starboard by ``turn_deg``
+  (Rule 16: early and substantial) at ``turn_rate_deg_s``, at its speed, and holds that
+  course until the danger is past (the range opening, and the course back to its route
+  running no risk).  Then it steers back at the same rate: for its next waypoint (by
+  ``at_end`` after the last) or, without waypoints, on its ``course_deg``.  In any other
+  encounter (the boat on its port side, Rule 17; the boat overtaking it) it keeps its
+  course and speed; until it first alters, its state is :func:`route_state_at`'s, as a
+  stand-on vessel's.  Once it has
+  left its route its position is integrated step by step from its state, which carries its
+  memory of the encounter (:class:`GiveWayState`): the behaviour itself is an immutable
+  value, so vessels never share a state, and the same inputs give the same path.
 
 Everything here is pure: time comes in as an argument.  :func:`hull_polygon` gives a
 vessel's footprint as a :class:`sitl.geometry.Polygon` for the ray caster and the
@@ -26,12 +45,16 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from sitl.geometry import Polygon, World, WorldError, _finite, _point, _positive, hull_corners_ned_m
+from companion.planning.colregs import ColregsParams, Target, cpa_tcpa, encounter_role
+from sitl.geometry import Polygon, World, WorldError, _finite, _point, _positive, hull_corners_ned_m, wrap_pi
 
 __all__ = [
     "AT_END",
     "AisReport",
     "Behaviour",
+    "GIVE_WAY_ROLES",
+    "GiveWay",
+    "GiveWayState",
     "OwnShip",
     "StandOn",
     "Vessel",
@@ -95,6 +118,168 @@ class StandOn:
     def advance(self, vessel: Vessel, state: VesselState, t_s: float, dt_s: float,
                 own_ship: OwnShip | None) -> VesselState:
         return route_state_at(vessel, t_s + dt_s)
+
+
+#: The encounter sectors: the companion's own (MOOS-IvP's thresholds, ``ColregsParams``).
+_SECTORS = ColregsParams()
+#: The roles in which a :class:`GiveWay` vessel keeps out of the boat's way: head-on
+#: (Rule 14), the boat crossing from its starboard side (Rule 15), overtaking it (Rule 13).
+GIVE_WAY_ROLES = ("head-on", "give-way", "overtaking")
+#: Off its route, a :class:`GiveWay` vessel has reached a waypoint within this many turning
+#: radii (speed / rate of turn): more than one, so that it never circles a waypoint that
+#: lies inside its turning circle.
+ARRIVAL_TURN_RADII = 1.2
+
+
+@dataclass(frozen=True, slots=True)
+class GiveWayState(VesselState):
+    """A :class:`GiveWay` vessel's state and its memory of the encounter.
+
+    ``on_route``: it has never left its planned route (the state is then
+    :func:`route_state_at`'s); ``avoiding``: it holds ``steer_deg``, the course it altered
+    to; ``next_waypoint``: off the route, the index in ``waypoints_ned_m`` of the waypoint
+    it steers for (``len(waypoints_ned_m)``: it has stopped at the end).
+    """
+
+    on_route: bool = True
+    avoiding: bool = False
+    steer_deg: float = 0.0
+    next_waypoint: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class GiveWay:
+    """Keep out of the boat's way by the rules of the road (module docstring).
+
+    Parameters
+    ----------
+    turn_deg : float
+        The alteration to starboard, deg, in (0, 90] (Rule 16: early and substantial).
+    cpa_m : float
+        Risk of collision: the CPA with the boat (centre to centre) under this, m (> 0), ...
+    act_range_m : float
+        ... the boat nearer than this, m (> 0), ...
+    horizon_s : float
+        ... and the CPA within this time, s (> 0).
+    turn_rate_deg_s : float
+        How fast it turns, deg/s (> 0, <= 360).
+    """
+
+    turn_deg: float = 40.0
+    cpa_m: float = 6.0
+    act_range_m: float = 30.0
+    horizon_s: float = 60.0
+    turn_rate_deg_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name, most in (("turn_deg", 90.0), ("cpa_m", None), ("act_range_m", None), ("horizon_s", None),
+                           ("turn_rate_deg_s", 360.0)):
+            v = _positive(name, getattr(self, name))
+            if most is not None and v > most:
+                raise WorldError(f"{name} must be in (0, {most:g}], got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+
+    def advance(self, vessel: Vessel, state: VesselState, t_s: float, dt_s: float,
+                own_ship: OwnShip | None) -> VesselState:
+        if isinstance(state, GiveWayState):
+            on_route, avoiding, steer, k = state.on_route, state.avoiding, state.steer_deg, state.next_waypoint
+        else:  # the initial state: on the route
+            on_route, avoiding, steer, k = True, False, state.course_deg, 0
+        speed = vessel.speed_m_s
+        home: float | None = None  # the course back to the route (None: stopped at its end)
+        if not on_route:
+            k, home = self._homing(vessel, state, k, dt_s)
+        if avoiding:
+            avoiding = not self._danger_past(state, home, speed, own_ship)
+        elif own_ship is not None and state.speed_m_s > 0.0:
+            if self._role_at_risk(state, state.course_deg, state.speed_m_s, own_ship) in GIVE_WAY_ROLES:
+                avoiding, steer = True, (state.course_deg + self.turn_deg) % 360.0
+                if on_route:
+                    on_route, k = False, _route_at(vessel, t_s)[1]
+        t1 = t_s + dt_s
+        if on_route:
+            s = route_state_at(vessel, t1)
+            return GiveWayState(s.t_s, s.north_m, s.east_m, s.course_deg, s.speed_m_s, steer_deg=s.course_deg)
+        if not avoiding:
+            if home is None:  # stopped at the end of its route
+                return GiveWayState(t1, state.north_m, state.east_m, state.course_deg, 0.0, on_route=False,
+                                    steer_deg=state.course_deg, next_waypoint=k)
+            steer = home
+        c0 = state.course_deg
+        turn_deg, c1 = _turn_toward_deg(c0, steer, self.turn_rate_deg_s * dt_s)
+        mid = math.radians(c0 + 0.5 * turn_deg)  # along the chord of the step's arc
+        d = speed * dt_s
+        return GiveWayState(t1, state.north_m + d * math.cos(mid), state.east_m + d * math.sin(mid), c1, speed,
+                            on_route=False, avoiding=avoiding, steer_deg=steer, next_waypoint=k)
+
+    def _danger_past(self, state: VesselState, home_deg: float | None, speed_m_s: float,
+                     own_ship: OwnShip | None) -> bool:
+        """Whether an avoiding vessel at ``state`` may steer home: no boat, or the range
+        opening (TCPA <= 0) and the course home, ``home_deg`` at ``speed_m_s`` (None: it
+        stops, at the end of its route), running no risk of collision."""
+        if own_ship is None:
+            return True
+        if self._closest_approach(state, state.course_deg, state.speed_m_s, own_ship)[1] > 0.0:
+            return False
+        return home_deg is None or self._role_at_risk(state, home_deg, speed_m_s, own_ship) is None
+
+    @staticmethod
+    def _closest_approach(state: VesselState, course_deg: float, speed_m_s: float,
+                  own_ship: OwnShip) -> tuple[float, float, float, float, float]:
+        """(CPA m, TCPA s, range m, boat's north and east velocity m/s) of the boat, the
+        vessel at ``state``'s place on ``course_deg`` at ``speed_m_s``
+        (:func:`companion.planning.colregs.cpa_tcpa`)."""
+        rad, own_rad = math.radians(course_deg), math.radians(own_ship.course_deg)
+        bn, be = own_ship.speed_m_s * math.cos(own_rad), own_ship.speed_m_s * math.sin(own_rad)
+        pn, pe = own_ship.north_m - state.north_m, own_ship.east_m - state.east_m
+        cpa, tcpa = cpa_tcpa(pn, pe, bn - speed_m_s * math.cos(rad), be - speed_m_s * math.sin(rad))
+        return cpa, tcpa, math.hypot(pn, pe), bn, be
+
+    def _role_at_risk(self, state: VesselState, course_deg: float, speed_m_s: float, own_ship: OwnShip) -> str | None:
+        """The encounter's role (:func:`companion.planning.colregs.encounter_role`, the
+        vessel as "own" and the boat as the target) when the vessel at ``state``'s place on
+        ``course_deg`` at ``speed_m_s`` runs a risk of collision with the boat; else None."""
+        cpa, tcpa, range_m, bn, be = self._closest_approach(state, course_deg, speed_m_s, own_ship)
+        if not (0.0 < tcpa <= self.horizon_s and cpa < self.cpa_m and range_m < self.act_range_m):
+            return None
+        boat = Target(own_ship.north_m, own_ship.east_m, bn, be, 0.0, 0.0, "boat")
+        return encounter_role(state.north_m, state.east_m, course_deg, boat, _SECTORS)
+
+    def _homing(self, vessel: Vessel, state: VesselState, k: int, dt_s: float) -> tuple[int, float | None]:
+        """(next waypoint, course) back to the route from ``state``: its ``course_deg``
+        without waypoints, else toward waypoint ``k`` once the waypoints reached are passed
+        (by ``at_end`` after the last); the course None when it has stopped at the end.
+
+        A waypoint is reached within the step's run, or abeam or abaft within
+        :data:`ARRIVAL_TURN_RADII` turning radii (inside the turning circle it would be
+        circled for ever).
+        """
+        wps = vessel.waypoints_ned_m
+        if not wps:
+            return k, vessel.course_deg
+        v = vessel.speed_m_s
+        reach = ARRIVAL_TURN_RADII * v / math.radians(self.turn_rate_deg_s)
+        for _ in range(len(wps)):
+            if k >= len(wps):
+                break
+            n, e = wps[k]
+            d = math.hypot(n - state.north_m, e - state.east_m)
+            bearing = math.degrees(math.atan2(e - state.east_m, n - state.north_m)) % 360.0
+            off_bow = abs(math.degrees(wrap_pi(math.radians(bearing - state.course_deg))))
+            if d > v * dt_s and (d > reach or off_bow < 90.0):
+                return k, bearing
+            k = 0 if (k + 1 == len(wps) and vessel.at_end == "loop") else k + 1
+        return len(wps), None  # past the last waypoint (or a loop all reached at once): it stops
+
+
+def _turn_toward_deg(course_deg: float, target_deg: float, most_deg: float) -> tuple[float, float]:
+    """(turn deg, clockwise positive; new course deg in [0, 360)) from ``course_deg`` toward
+    ``target_deg`` the shorter way, at most ``most_deg``."""
+    err = math.degrees(wrap_pi(math.radians(target_deg - course_deg)))
+    if abs(err) <= most_deg:
+        return err, target_deg % 360.0
+    turn = math.copysign(most_deg, err)
+    return turn, (course_deg + turn) % 360.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,6 +389,12 @@ def route_state_at(vessel: Vessel, t_s: float) -> VesselState:
     (speed 0, the course of the last leg) or, with ``at_end = "loop"``, goes on from the
     last waypoint to waypoint 1, 2, … again.  Legs of zero length are skipped.
     """
+    return _route_at(vessel, t_s)[0]
+
+
+def _route_at(vessel: Vessel, t_s: float) -> tuple[VesselState, int]:
+    """:func:`route_state_at` and the index in ``waypoints_ned_m`` of the waypoint it steers
+    for then (``len(waypoints_ned_m)`` once stopped at the end; 0 without waypoints)."""
     t = _finite("t_s", t_s)
     n0, e0 = vessel.start_ned_m
     v = vessel.speed_m_s
@@ -211,33 +402,34 @@ def route_state_at(vessel: Vessel, t_s: float) -> VesselState:
         c = vessel.course_deg if vessel.course_deg is not None else 0.0
         rad = math.radians(c)
         d = v * t
-        return VesselState(t, n0 + d * math.cos(rad), e0 + d * math.sin(rad), c, v)
+        return VesselState(t, n0 + d * math.cos(rad), e0 + d * math.sin(rad), c, v), 0
     wps = vessel.waypoints_ned_m
-    first = [(vessel.start_ned_m, wps[0])] + list(zip(wps[:-1], wps[1:], strict=True))
-    legs = [(a, b, math.dist(a, b)) for a, b in first if math.dist(a, b) > 0.0]
-    loop: list[tuple[tuple[float, float], tuple[float, float], float]] = []
+    ends = range(len(wps))
+    first = [(wps[k - 1] if k else vessel.start_ned_m, wps[k], k) for k in ends]
+    legs = [(a, b, math.dist(a, b), k) for a, b, k in first if math.dist(a, b) > 0.0]
+    loop: list[tuple[tuple[float, float], tuple[float, float], float, int]] = []
     if vessel.at_end == "loop":
-        cycle = [(wps[-1], wps[0]), *zip(wps[:-1], wps[1:], strict=True)]  # from the last waypoint on
-        loop = [(a, b, math.dist(a, b)) for a, b in cycle if math.dist(a, b) > 0.0]
+        cycle = [(wps[k - 1], wps[k], k) for k in ends]  # from the last waypoint on (wps[-1] -> wps[0] first)
+        loop = [(a, b, math.dist(a, b), k) for a, b, k in cycle if math.dist(a, b) > 0.0]
     if not legs and not loop:  # every waypoint at the start: it stays
         c = vessel.course_deg if vessel.course_deg is not None else 0.0
-        return VesselState(t, n0, e0, c, 0.0)
+        return VesselState(t, n0, e0, c, 0.0), len(wps)
     s = max(0.0, v * t)
-    for a, b, length in legs:
+    for a, b, length, k in legs:
         if s <= length:
-            return _on_leg(t, a, b, length, s, v)
+            return _on_leg(t, a, b, length, s, v), k
         s -= length
     if loop:
-        total = sum(length for _, _, length in loop)
+        total = sum(length for _, _, length, _ in loop)
         s = math.fmod(s, total)
-        for a, b, length in loop:
+        for a, b, length, k in loop:
             if s <= length:
-                return _on_leg(t, a, b, length, s, v)
+                return _on_leg(t, a, b, length, s, v), k
             s -= length
-        a, b, length = loop[-1]
-        return _on_leg(t, a, b, length, length, v)
-    a, b, _ = legs[-1]
-    return VesselState(t, b[0], b[1], _course_deg(a, b), 0.0)
+        a, b, length, k = loop[-1]
+        return _on_leg(t, a, b, length, length, v), k
+    a, b, _, _ = legs[-1]
+    return VesselState(t, b[0], b[1], _course_deg(a, b), 0.0), len(wps)
 
 
 def _on_leg(t: float, a: tuple[float, float], b: tuple[float, float], length: float, s: float,
@@ -266,7 +458,8 @@ def hull_polygon(vessel: Vessel, state: VesselState) -> Polygon:
 
 def keeps_one_course(vessel: Vessel) -> bool:
     """Whether the vessel goes on one course at one speed from ``t = 0`` for ever (a stand-on
-    vessel without waypoints): its hull is then a prism at constant velocity."""
+    vessel without waypoints; never one that reacts to the boat, such as :class:`GiveWay`):
+    its hull is then a prism at constant velocity."""
     return isinstance(vessel.behaviour, StandOn) and not vessel.waypoints_ned_m
 
 

@@ -1,6 +1,8 @@
 """The layering rules of the code base, checked on the source itself.
 
-- ``sitl`` imports nothing from ``companion`` (the SITL stands alone, like a real boat).
+- ``sitl`` imports nothing from ``companion`` (the SITL stands alone, like a real boat), but
+  ``sitl/vessels.py`` the rules of the road's pure geometry, ``companion/planning/colregs.py``
+  (its give-way vessels judge an encounter as the companion does: one implementation).
 - Only ``companion/io``, ``companion/app*``/``companion/cli`` and ``sitl`` import pymavlink.
 - Only ``drivers`` and ``sitl`` import pyserial.
 - The pure cores (estimation, perception, planning, control) import no I/O and no clock.
@@ -72,9 +74,25 @@ def _py_files(package: str) -> list[Path]:
     return sorted((ROOT / package).rglob("*.py"))
 
 
+#: The one import of the companion in the SITL: the rules of the road's pure geometry, for its give-way vessels.
+SITL_FROM_COMPANION = {"sitl/vessels.py": "companion.planning.colregs"}
+
+
 def test_sitl_does_not_import_companion() -> None:
-    offenders = [str(p.relative_to(ROOT)) for p in _py_files("sitl") if "companion" in _top(_imports(p))]
-    assert offenders == []
+    offenders = {}
+    for p in _py_files("sitl"):
+        rel = p.relative_to(ROOT).as_posix()
+        names = {n for n in _imports(p) if n.split(".")[0] == "companion"}
+        allowed = SITL_FROM_COMPANION.get(rel)
+        extra = sorted(n for n in names if allowed is None or not (n == allowed or n.startswith(allowed + ".")))
+        if extra:
+            offenders[rel] = extra
+    assert offenders == {}
+    # ... and that module brings nothing more of the companion with it than its parameter declarations
+    colregs = ROOT / "companion" / "planning" / "colregs.py"
+    assert {n for n in _imports(colregs) if n.split(".")[0] == "companion"} <= {
+        "companion.param_schema", "companion.param_schema.ParamSet", "companion.param_schema.param",
+        "companion.types", "companion.types.frozen_constructor"}
 
 
 @pytest.mark.parametrize("core", CORES)
