@@ -7,8 +7,11 @@ gets back the thrust per side and everything worth logging.
 
 Failsafes decided here, from data (a stale sensor is data):
 
-- LiDAR silent for longer than ``lidar_timeout_s`` → n0 = 0 (no forward thrust; the
-  heading is still held) until scans come back;
+- LiDAR silent for longer than ``lidar_timeout_s`` → no forward thrust until scans come
+  back: astern while the boat still goes ahead (as ``blocked`` brakes), then n0 = 0, and
+  the heading held at the last one a scan chose (the goal's bearing ignores what the boat
+  was turning away from; coasting toward it at cruise carried the boat 3 m, into a buoy it
+  was avoiding);
 - no usable position (no GPS fix, or older than ``gps_timeout_s``) → both thrusters
   neutral (stop);
 - mission complete → brake astern while the boat still goes ahead (when its speed is
@@ -279,7 +282,7 @@ def autopilot_step(
     mode: str  # the planner's, then the step's own (lidar-stale, back-out, ...)
     mode, desired_deg, _ = heading_choice(plan, heading_deg, goal_heading)  # the third is ``nearest``
     thrust_params, ap = params.thrust, params.autopilot
-    if mv.holding and mode == "waypoint":
+    if mv.holding and mode == "waypoint" and not lidar_stale:
         return _hold_step(state, inputs, mv, progress, leg_start, tracks, plan, nearest, zone_bearing, n_moving,
                           n_water, params)
 
@@ -294,6 +297,8 @@ def autopilot_step(
                           progress.index, None, arrived_at, plan, n_moving, n_water, encounters)
         return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None, colregs_state), out
 
+    if lidar_stale and state.last_desired_deg is not None:
+        desired_deg = state.last_desired_deg  # blind: the last heading a scan chose
     pid_state, pid_out = heading_pid_step(state.pid, desired_deg, heading_deg, t_s, params.heading_pid,
                                           inputs.yaw_rate_deg_s)
     error_deg = pid_out.error_deg
@@ -301,7 +306,7 @@ def autopilot_step(
     # a vessel first known at close quarters (seen late): stopping in its way is no escape
     evading = any(e.mode != "none" and isfinite(e.first_range_m) for e in encounters)
     if lidar_stale:
-        mode, n0 = "lidar-stale", 0.0
+        mode, n0 = "lidar-stale", _brake_pct(ahead_speed_m_s(inputs), 0.0, ap) or 0.0
     elif mode == "blocked":
         n0 = _brake_pct(ahead_speed_m_s(inputs), 0.0, ap) or 0.0
     else:

@@ -68,7 +68,7 @@ class FailsafeParams(ParamSet):
     """When sensors or the link count as lost (seconds of flight-controller time)."""
 
     lidar_timeout_s: float = param(0.5, lo=0.05, hi=60.0, unit="s", gcs="FS_LIDAR_S",
-                                   doc="no scan for this long: no forward thrust (n0 = 0) until scans return")
+                                   doc="no scan for this long: no forward thrust until scans return (astern while going ahead, then n0 = 0)")
     gps_timeout_s: float = param(2.0, lo=0.1, hi=60.0, unit="s", gcs="FS_GPS_S", doc="no GPS fix for this long: stop")
     fc_heartbeat_timeout_s: float = param(3.0, lo=0.5, hi=60.0, unit="s", gcs="FS_FC_HB_S",
                                           doc="no flight-controller heartbeat for this long: stop sending, wait for it")

@@ -238,7 +238,7 @@ def test_lidar_silence_stops_forward_thrust_until_it_returns(control: Rig) -> No
     s.check("engage")
     t0, t1 = OUTAGE_START_S, OUTAGE_START_S + OUTAGE_S
     rows = _first_run(control.companion.rows())
-    # the companion: n0 = 0 from its first step past the LiDAR timeout (plus one attitude
+    # the companion: n0 <= 0 (astern while it goes ahead, then 0) from its first step past the LiDAR timeout (plus one attitude
     # step), until scans return.  Without scans nothing holds the simulation for the
     # companion: on a loaded host it may read a backlog of messages at once, and its next
     # step comes a little later in simulated time; it must still be that step.
@@ -249,7 +249,7 @@ def test_lidar_silence_stops_forward_thrust_until_it_returns(control: Rig) -> No
     assert fnum(stale[0], "t_s") <= fnum(first_past, "t_s"), "a step past the LiDAR timeout still drove"
     assert fnum(stale[0], "t_s") <= t0 + LIDAR_TIMEOUT_S + 0.5
     during = _rows_between(rows, acted_s, t1 - 0.05)  # scans are back at t1
-    assert during and all(r["mode"] == "lidar-stale" and fnum(r, "n0_pct") == 0.0 for r in during)
+    assert during and all(r["mode"] == "lidar-stale" and fnum(r, "n0_pct") <= 0.0 for r in during)
     after = _rows_between(rows, t1 + 1.0, t1 + 3.0)
     assert after and all(r["mode"] != "lidar-stale" for r in after)
     assert max(fnum(r, "n0_pct") for r in after) > 20.0
@@ -259,7 +259,7 @@ def test_lidar_silence_stops_forward_thrust_until_it_returns(control: Rig) -> No
     before = [f for t, f in forward if t0 - 2.0 <= t < t0]
     assert before and min(before) > 10.0
     silent = [f for t, f in forward if t0 + LIDAR_TIMEOUT_S + SLEW_S <= t <= t1]
-    assert silent and max(abs(f) for f in silent) < 2.0
+    assert silent and max(silent) < 2.0  # astern (braking) or neutral
     back = [f for t, f in forward if t1 + 0.5 <= t <= t1 + 3.0]
     assert back and max(back) > 10.0
     texts = control.gcs.statustexts(COMPANION)

@@ -88,6 +88,17 @@ def test_lidar_silence_cuts_forward_thrust():
     assert out.mode == "lidar-stale" and out.n0_pct == 0.0
     _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=None, scan=None), MISSION, PARAMS)
     assert out.mode == "lidar-stale"
+    # going ahead, blind: brake astern as ``blocked`` does, -min(40, 30 % per m/s x 1.0 m/s)
+    _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=0.8, speed_m_s=1.0), MISSION, PARAMS)
+    assert out.mode == "lidar-stale" and out.n0_pct == pytest.approx(-30.0)
+    _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=0.8, speed_m_s=1.0, surge_m_s=-0.3), MISSION, PARAMS)
+    assert out.n0_pct == 0.0  # already going astern: no more of it
+    # the heading a scan last chose is kept (here 120 deg, away from the goal's 90 deg)
+    state = AutopilotState(last_desired_deg=120.0)
+    state, out = autopilot_step(state, inputs(lidar_age_s=0.8), MISSION, PARAMS)
+    assert out.desired_heading_deg == pytest.approx(120.0) and out.heading_error_deg == pytest.approx(30.0)
+    _, out = autopilot_step(state, inputs(t_s=10.1, lidar_age_s=0.9), MISSION, PARAMS)
+    assert out.desired_heading_deg == pytest.approx(120.0)  # and through the silence
     no_lidar = FailsafeParams(use_lidar=False)
     _, out = autopilot_step(AutopilotState(), inputs(lidar_age_s=None, scan=None), MISSION, PARAMS, no_lidar)
     assert out.mode == "waypoint" and out.n0_pct == 60.0
