@@ -22,18 +22,23 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "tests" / "data" / "scenarios" / "vessel-head-on.toml"
 
 
-@pytest.fixture(scope="module")
-def head_on(processes: Processes) -> Rig:
-    sitl = processes.sitl("head-on", str(SCENARIO), 10.0, extra=("--start-speedup", "1", "--lockstep"))
+def _meeting(processes: Processes, name: str, scenario: str) -> Rig:
+    """The boat's mission through ``scenario`` (real time until the first command, then x10 in lockstep)."""
+    sitl = processes.sitl(name, scenario, 10.0, extra=("--start-speedup", "1", "--lockstep"))
     gcs = processes.gcs(sitl.gcs_port)
     sitl.wait_for_lidar()
     start_mission(gcs, sitl)
-    companion = processes.companion("companion", sitl.fc_url, "--lidar", str(sitl.lidar_link), "--exit-when-done",
-                                    "--max-runtime", "60")
+    companion = processes.companion(f"companion-{name}", sitl.fc_url, "--lidar", str(sitl.lidar_link),
+                                    "--exit-when-done", "--max-runtime", "60")
     status = companion.wait(90.0)
     sitl.stop()
     gcs.close()
     return Rig(processes.workdir, sitl, gcs, companion, {"status": status})
+
+
+@pytest.fixture(scope="module")
+def head_on(processes: Processes) -> Rig:
+    return _meeting(processes, "head-on", str(SCENARIO))
 
 
 def test_the_boat_gets_out_of_the_way_and_reaches_the_goal(head_on: Rig) -> None:
@@ -74,16 +79,7 @@ def test_the_sitl_logs_the_vessels_ground_truth(head_on: Rig) -> None:
 def give_way(processes: Processes) -> Rig:
     """``overtaking-give-way``: a launch overtaking from astern that keeps out of the way by
     the rules of the road (behaviour = "give-way"); the boat is the stand-on vessel."""
-    sitl = processes.sitl("give-way", "overtaking-give-way", 10.0, extra=("--start-speedup", "1", "--lockstep"))
-    gcs = processes.gcs(sitl.gcs_port)
-    sitl.wait_for_lidar()
-    start_mission(gcs, sitl)
-    companion = processes.companion("companion-give-way", sitl.fc_url, "--lidar", str(sitl.lidar_link),
-                                    "--exit-when-done", "--max-runtime", "60")
-    status = companion.wait(90.0)
-    sitl.stop()
-    gcs.close()
-    return Rig(processes.workdir, sitl, gcs, companion, {"status": status})
+    return _meeting(processes, "give-way", "overtaking-give-way")
 
 
 def test_a_vessel_that_keeps_out_of_the_way_passes_while_the_boat_stands_on(give_way: Rig) -> None:
