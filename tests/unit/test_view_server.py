@@ -77,9 +77,9 @@ def test_the_stream_delivers_at_the_publish_rate_and_never_holds_up_the_publishe
         k = 0
         while not stop.is_set():
             v = _values(k * 0.05, k * 0.01)
-            t0 = time.perf_counter()
+            t0 = time.thread_time()  # the loop thread's own CPU: not the waits for a core on a busy host
             server.publish(**v)
-            publish_s.append(time.perf_counter() - t0)
+            publish_s.append(time.thread_time() - t0)
             k += 1
             time.sleep(0.05)
 
@@ -111,8 +111,10 @@ def test_the_stream_delivers_at_the_publish_rate_and_never_holds_up_the_publishe
     rate = 24 / elapsed
     assert rate >= 10.0, rate  # 20 Hz published
     assert times == sorted(times) and len(set(times)) == len(times)  # newest each time, never twice
-    # a slot, not a send: even with a reader that never reads (the waits are for the interpreter)
-    assert float(np.median(publish_s)) < 0.0005 and float(np.percentile(publish_s, 95)) < 0.002, publish_s
+    # a slot, not a send: the loop's thread spends no time building or sending the snapshot
+    # (about 0.5-1 ms of CPU each), even with a reader that never reads
+    print("publish CPU s: median", np.median(publish_s), "p95", np.percentile(publish_s, 95))
+    assert float(np.median(publish_s)) < 0.0002 and float(np.percentile(publish_s, 95)) < 0.0004, publish_s
 
 
 def test_non_loopback_needs_a_token_and_requests_without_it_get_401(tmp_path) -> None:
