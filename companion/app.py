@@ -759,7 +759,7 @@ class Companion:
         elif mode == "done":
             self._say("Mission complete: stopped")
         elif mode == "back-out":
-            self._say("Dead end: backing out", warn)
+            self._say("No room ahead: backing out", warn)
         elif prev_mode in ("no-gps", "lidar-stale", "blocked", "back-out"):
             self._say(f"Resumed: {mode}")
 

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from math import isfinite, radians
+from math import hypot, isfinite, radians
 from typing import Any
 
 import numpy as np
@@ -359,7 +359,13 @@ def autopilot_step(
     stuck_since: float | None = state.stuck_since_s
     backing_until: float | None = state.backing_until_s
     range_min_m = params.obstacles.range_min_m
-    if backing_until is not None and t_s < backing_until and _astern_free(inputs, range_min_m, ap):
+    swing_m = 0.5 * hypot(params.boat.length_m, params.boat.width_m) + ap.swing_margin_m
+    if (plan is not None and plan.level is not None and abs(error_deg) > ap.stuck_error_deg
+            and _near_ahead(inputs, range_min_m, swing_m) and _astern_free(inputs, range_min_m, ap)):
+        # too near to turn in place: the bow would sweep into what is ahead; back off it first
+        mode, n0, n = "back-out", ap.back_out_pct, 0.0
+        stuck_since = None
+    elif backing_until is not None and t_s < backing_until and _astern_free(inputs, range_min_m, ap):
         mode, n0 = "back-out", ap.back_out_pct
         stuck_since = None
     else:
@@ -420,6 +426,18 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
                       pid_out.output_pct, pid_out, nearest, zone_bearing, progress.index, distance, mv.arrived_at,
                       plan, n_moving, n_water, ())
     return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None, state.colregs), out
+
+
+def _near_ahead(inputs: AutopilotInputs, range_min_m: float, within_m: float) -> bool:
+    """A return in the forward half of the scan nearer than ``within_m``."""
+    if inputs.scan is None:
+        return False
+    angles = np.asarray(inputs.scan[0], dtype=float)
+    ranges = np.asarray(inputs.scan[1], dtype=float)
+    ahead = np.abs((angles + 180.0) % 360.0 - 180.0) < 90.0
+    with np.errstate(invalid="ignore"):
+        near = ahead & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < within_m)
+    return bool(near.any())
 
 
 def _astern_free(inputs: AutopilotInputs, range_min_m: float, ap: AutopilotParams = AutopilotParams()) -> bool:

@@ -101,6 +101,10 @@ class AutopilotParams(ParamSet):
                                    doc="back out only if nothing is nearer than this astern (the stern is 0.6 m behind the scan centre) ...")
     back_out_sector_deg: float = param(30.0, lo=0.0, hi=180.0, unit="deg", gcs="AP_BACKOUT_SECT",
                                        doc="... within this half-width of the sector astern")
+    swing_margin_m: float = param(0.1, lo=0.0, hi=2.0, unit="m", gcs="AP_SWING_MARGIN",
+                                  doc="with the planner ours, a return ahead nearer than the hull's swing radius (half its "
+                                      "diagonal, 0.68 m) plus this, and a turn over stuck_error_deg to make: back off astern "
+                                      "before turning in place (a pivot sweeps the bow into it)")
     hold_inner_fraction: float = param(0.5, lo=0.0, hi=1.0, gcs="AP_HOLD_INNER",
                                        cite="ours (as Rover's loiter)",
                                        doc="holding at a loiter point, the thrusters rest inside this fraction of its radius ...")

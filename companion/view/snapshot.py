@@ -28,7 +28,7 @@ FAILSAFE_MODES = {
     "lidar-stale": "LiDAR silent: no forward thrust",
     "no-gps": "no GPS fix: stopped",
     "blocked": "boxed in: no safety zone, stopped",
-    "back-out": "dead end: backing out",
+    "back-out": "no room ahead: backing out",
 }
 LINK_LOST = "flight controller link lost"  # companion.control.engagement's reason
 ROUND_M = 3  # decimals kept: millimetres and thousandths of a degree are plenty for a screen

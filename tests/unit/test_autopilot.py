@@ -227,3 +227,32 @@ def test_no_arrival_while_the_filter_refuses_the_gps():
     assert out.arrived_at is None
     state, out = autopilot_step(AutopilotState(), inputs(position_reset_age_s=30.0), mission, PARAMS)
     assert out.arrived_at == 0 and state.progress.index == 1
+
+
+def test_too_near_to_turn_in_place_it_backs_off_first():
+    # Heading north, the goal east: a 90 deg turn.  A post 0.7 m dead ahead (two beams) is
+    # inside the hull's swing radius, 0.5 x hypot(1.2, 0.64) = 0.68 m, plus the 0.1 m
+    # margin: a pivot would sweep the bow into it, so the boat backs off astern, not turning.
+    assert 0.5 * math.hypot(PARAMS.boat.length_m, PARAMS.boat.width_m) + PARAMS.autopilot.swing_margin_m \
+        == pytest.approx(0.78, abs=0.005)
+    a, r = circle()
+    r[0:2] = 0.7
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=0.0, scan=(a, r)), MISSION, PARAMS)
+    assert out.mode == "back-out" and out.n0_pct == PARAMS.autopilot.back_out_pct and out.n_pct == 0.0
+    assert out.thrust.port_pct == out.thrust.stbd_pct < 0.0
+    # 0.9 m ahead: room to turn
+    r[0:2] = 0.9
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=0.0, scan=(a, r)), MISSION, PARAMS)
+    assert out.mode != "back-out" and out.n_pct != 0.0
+    # near ahead but something 1 m astern too: no backing into it
+    r[0:2] = 0.7
+    r[179:181] = 1.0
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=0.0, scan=(a, r)), MISSION, PARAMS)
+    assert out.mode != "back-out"
+    # nearly aligned (the goal 10 deg off): no turn to speak of, no backing off
+    r[179:181] = np.nan
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=80.0, scan=(a, r)), MISSION, PARAMS)
+    assert out.mode != "back-out"
+    # the paper's planner has no such rule
+    _, out = autopilot_step(AutopilotState(), inputs(heading_deg=0.0, scan=(a, r)), MISSION, with_planner(PARAMS, "paper"))
+    assert out.mode != "back-out"

@@ -171,7 +171,7 @@ def test_the_schema_covers_every_field_of_every_section():
     in_file = {path for path, spec in leaves if spec.in_file}
     derived = {(e.section,) + e.path for keys in SCHEMA.values() for e in keys.values()}
     assert derived == in_file
-    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 145
+    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 146
     assert [path for path, spec in leaves if not spec.in_file] == [("failsafe", "use_lidar")]  # set by --lidar
     for keys in SCHEMA.values():
         for e in keys.values():
@@ -187,7 +187,7 @@ def test_the_ground_station_table_is_derived_and_keeps_its_names():
     names = [e.gcs for e in GCS_ENTRIES]
     assert [n for n in names if n in GCS_NAMES_KEPT] == GCS_NAMES_KEPT  # all kept, in their order
     added = [n for n in names if n not in GCS_NAMES_KEPT]
-    assert added[0] == "ZONE_CRUISE_SPD" and all(n.startswith("AP_") for n in added[1:-14]) and len(names) == 89
+    assert added[0] == "ZONE_CRUISE_SPD" and all(n.startswith("AP_") for n in added[1:-14]) and len(names) == 90
     assert added[-14:-8] == ["AIS_ENABLE", "AIS_TIMEOUT_S", "AIS_FUSE_GATE_M", "AIS_PLAN", "AIS_CPA_M", "AIS_CPA_HOR_S"]
     assert added[-8:] == ["COLREG_ENABLE", "COLREG_HEADON", "COLREG_RANGE_M", "COLREG_PASS_M", "COLREG_ALTER",
                           "COLREG_SO_TCPA", "COLREG_LID_SPD", "COLREG_SWEEP_S"]
@@ -269,7 +269,7 @@ def test_check_params_cli_exits_2_with_one_line(tmp_path, capsys):
     assert err == f"companion params: error: {bad}:4: safety_zone.margin_levels: 20 is outside [1, 16]\n"
     assert companion_main(["params"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[-1].startswith("145 parameters, 89 settable from a ground station")
+    assert out[-1].startswith("146 parameters, 90 settable from a ground station")
     assert any(line.startswith("autopilot.stuck_s") and "[AP_STUCK_S]" in line and "8.0 s" in line for line in out)
 
 
@@ -289,4 +289,4 @@ def test_docs_list_every_parameter_as_the_command_prints_them(capsys):
     table = capsys.readouterr().out.strip()
     doc = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
     assert table in doc, "docs/parameters.md is stale: paste `companion params --markdown`"
-    assert table.count("\n") == 2 + 145 - 1
+    assert table.count("\n") == 2 + 146 - 1
