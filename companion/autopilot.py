@@ -206,8 +206,9 @@ def autopilot_step(
     colregs_on = params.colregs.enabled and ours and goal_heading is not None and not mv.holding
     if colregs_on and goal_heading is not None:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
+        vessels_known = frozenset(e.key for e in state.colregs.encounters)
         lidar = tracks_as_targets(without_fused(moving_tracks(state.tracks, params.tracking), inputs.ais_tracks,
-                                                params.ais.fuse_gate_m), params.colregs) \
+                                                params.ais.fuse_gate_m), params.colregs, known=vessels_known) \
             if params.tracking.enabled else ()
         known = (*inputs.targets, *tracks_as_targets(inputs.ais_tracks, params.colregs, "ais", 0.0))
         targets = merge_targets(known, lidar, params.colregs)

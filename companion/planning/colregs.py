@@ -150,6 +150,12 @@ class ColregsParams(ParamSet):
                                       "horizon_s): the rules keep the pass from afar, the sweep the hull")
     close_quarters_tcpa_s: float = param(15.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
                                          doc="close quarters: a target first known with a TCPA under this")
+    lidar_velocity_error_m_s: float = param(0.25, lo=0.0, hi=5.0, unit="m/s",
+                                            doc="a LiDAR target's velocity may be off by this along and across its "
+                                                "course: its CPA is the least of the five")
+    lidar_keep_speed_m_s: float = param(0.35, lo=0.0, hi=50.0, unit="m/s",
+                                        doc="a LiDAR track already taken for a vessel stays one down to this speed "
+                                            "(at most lidar_min_speed_m_s)")
 
     def _check(self) -> None:
         if not self.speed_fractions or self.speed_fractions[0] != 1.0:
@@ -383,20 +389,20 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     # relative motion starts from where the turn ends, and the closest approach during the
     # turn counts too.
     turn_s = (np.abs(_wrap_180_array(headings - heading_deg)) / params.turn_rate_deg_s)[None, :, None]  # (1, M, 1)
-    nvn, nve = tvn - own_vn, tve - own_ve  # (N,): the relative velocity now
-    v2_now = nvn * nvn + nve * nve
-    t_now = np.where(v2_now > 1e-12, -(tn * nvn + te * nve) / np.where(v2_now > 1e-12, v2_now, 1.0), 0.0)
-    t_turn = np.clip(t_now[None, None, :], 0.0, turn_s)
-    d_turn = np.hypot(tn + nvn * t_turn, te + nve * t_turn)  # (1, M, N)
-    pn, pe = tn + nvn * turn_s, te + nve * turn_s  # (1, M, N)
-    rvn = tvn[None, None, :] - cvn[:, :, None]  # (S, M, N)
-    rve = tve[None, None, :] - cve[:, :, None]
-    v2 = rvn * rvn + rve * rve
-    with np.errstate(invalid="ignore", divide="ignore"):
-        tc = np.where(v2 > 1e-12, -(pn * rvn + pe * rve) / np.where(v2 > 1e-12, v2, 1.0), 0.0)
-    tc = np.clip(tc, 0.0, params.horizon_s)
-    dn, de = pn + rvn * tc, pe + rve * tc
-    cpa = np.minimum(np.hypot(dn, de), d_turn)
+    cpa, tc, dn, de = _candidate_cpa(tn, te, tvn, tve, own_vn, own_ve, cvn, cve, turn_s, params.horizon_s)
+    # A LiDAR target's velocity is a few seconds of noisy centres (the boat's own position error
+    # is in it): its CPA is the least over its velocity and that velocity off by the error along
+    # and across its course, so that a pass does not hang on an estimate that wanders.
+    err = np.array([params.lidar_velocity_error_m_s if tg.source == "lidar" else 0.0 for tg in targets])
+    if err.any():
+        spd = np.hypot(tvn, tve)
+        moving = spd > 1e-6
+        un = np.where(moving, tvn / np.where(moving, spd, 1.0), 1.0)  # along the course (north when still)
+        ue = np.where(moving, tve / np.where(moving, spd, 1.0), 0.0)
+        for an, ae in ((un, ue), (-un, -ue), (-ue, un), (ue, -un)):
+            cpa_h = _candidate_cpa(tn, te, tvn + err * an, tve + err * ae, own_vn, own_ve, cvn, cve, turn_s,
+                                   params.horizon_s)[0]
+            cpa = np.minimum(cpa, cpa_h)
     # Close quarters (a target first known near with little time left, e.g. by a LiDAR of short
     # range): the full pass distance may be out of reach; ask for a fraction of the range when
     # it was first known, and no less than the hulls plus half a metre.
@@ -466,6 +472,30 @@ def colregs_step(state: ColregsState, targets: tuple[Target, ...], own_north_m: 
     return ColregsState(encounters, heading), ColregsDecision(heading, float(speeds[s]), encounters)
 
 
+def _candidate_cpa(tn: np.ndarray, te: np.ndarray, tvn: np.ndarray, tve: np.ndarray, own_vn: float, own_ve: float,
+                   cvn: np.ndarray, cve: np.ndarray, turn_s: np.ndarray,
+                   horizon_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each candidate's CPA with each target, shape (S, M, N), and its TCPA and the target's
+    offset at it (from where the turn ends): targets at (tn, te) relative to the boat with
+    velocities (tvn, tve), shape (N,); the boat on (own_vn, own_ve) for ``turn_s`` (1, M, 1),
+    then on the candidates' velocities (cvn, cve), shape (S, M).  The closest approach during
+    the turn counts too."""
+    nvn, nve = tvn - own_vn, tve - own_ve  # (N,): the relative velocity now
+    v2_now = nvn * nvn + nve * nve
+    t_now = np.where(v2_now > 1e-12, -(tn * nvn + te * nve) / np.where(v2_now > 1e-12, v2_now, 1.0), 0.0)
+    t_turn = np.clip(t_now[None, None, :], 0.0, turn_s)
+    d_turn = np.hypot(tn + nvn * t_turn, te + nve * t_turn)  # (1, M, N)
+    pn, pe = tn + nvn * turn_s, te + nve * turn_s  # (1, M, N)
+    rvn = tvn[None, None, :] - cvn[:, :, None]  # (S, M, N)
+    rve = tve[None, None, :] - cve[:, :, None]
+    v2 = rvn * rvn + rve * rve
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tc = np.where(v2 > 1e-12, -(pn * rvn + pe * rve) / np.where(v2 > 1e-12, v2, 1.0), 0.0)
+    tc = np.clip(tc, 0.0, horizon_s)
+    dn, de = pn + rvn * tc, pe + rve * tc
+    return np.minimum(np.hypot(dn, de), d_turn), tc, dn, de
+
+
 def _must_act(enc: Encounter, tg: Target, own_n: float, own_e: float, speed_m_s: float, own_length_m: float,
               params: ColregsParams) -> bool:
     """A stand-on vessel must act: it has, or the CPA on its course (at its speed) is short of the
@@ -484,15 +514,24 @@ def _with_acted(enc: Encounter) -> Encounter:
 
 
 def tracks_as_targets(tracks: tuple, params: ColregsParams = ColregsParams(), source: str = "lidar",
-                      min_speed_m_s: float | None = None) -> tuple[Target, ...]:
+                      min_speed_m_s: float | None = None, known: frozenset[str] = frozenset()) -> tuple[Target, ...]:
     """Tracks as targets (``track_id``, position, velocity, ``radius_m``: length and beam twice
     the radius): LiDAR tracks (:func:`companion.perception.tracking.moving_tracks`) at
-    ``lidar_min_speed_m_s`` or more, or others (AIS tracks) at ``min_speed_m_s`` or more."""
+    ``lidar_min_speed_m_s`` or more, or others (AIS tracks) at ``min_speed_m_s`` or more.
+
+    A LiDAR track whose key is in ``known`` (the encounters of the last step: a vessel
+    already) stays a target down to ``lidar_keep_speed_m_s``: its speed estimate wanders,
+    and a vessel that drops out for a scan or two loses its encounter and the pass it asked."""
     floor = params.lidar_min_speed_m_s if min_speed_m_s is None else min_speed_m_s
-    v2 = floor * floor
-    return tuple(Target(tr.north_m, tr.east_m, tr.vel_north_m_s, tr.vel_east_m_s, 2.0 * tr.radius_m, 2.0 * tr.radius_m,
-                        source, tr.track_id) for tr in tracks
-                 if tr.vel_north_m_s * tr.vel_north_m_s + tr.vel_east_m_s * tr.vel_east_m_s >= v2)
+    keep = min(floor, params.lidar_keep_speed_m_s) if min_speed_m_s is None else floor
+    v2, keep2 = floor * floor, keep * keep
+    out = []
+    for tr in tracks:
+        s2 = tr.vel_north_m_s * tr.vel_north_m_s + tr.vel_east_m_s * tr.vel_east_m_s
+        if s2 >= v2 or (s2 >= keep2 and known and f"{source}:{tr.track_id}" in known):
+            out.append(Target(tr.north_m, tr.east_m, tr.vel_north_m_s, tr.vel_east_m_s, 2.0 * tr.radius_m,
+                              2.0 * tr.radius_m, source, tr.track_id))
+    return tuple(out)
 
 
 def strongest_mode(encounters: tuple[Encounter, ...]) -> str:
