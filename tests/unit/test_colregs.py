@@ -164,6 +164,40 @@ def test_tracks_as_targets_keeps_lidar_tracks_from_the_vessel_speed():
     assert [t.key for t in tracks_as_targets((slow, fast), P, "ais", 0.0)] == ["ais:3", "ais:4"]
 
 
+def test_a_lidar_vessel_already_known_stays_one_down_to_the_keep_speed():
+    from companion.planning.colregs import tracks_as_targets
+    from companion.perception.tracking import Track
+    cov = (0.01, 0.0, 0.01)
+    # 0.3 north, 0.4 east: 0.5 m/s, under lidar_min_speed_m_s (0.6) and over lidar_keep_speed_m_s (0.35)
+    dipped = Track(3, 1.0, 10.0, 0.0, 0.3, 0.4, cov, cov, 0.4, 50)
+    slow = Track(5, 1.0, 10.0, 0.0, 0.3, 0.0, cov, cov, 0.4, 50)  # 0.3 m/s < 0.35
+    p = replace(P, lidar_keep_speed_m_s=0.35)
+    assert tracks_as_targets((dipped, slow), p) == ()  # not known: no vessels
+    known = frozenset({"lidar:3", "lidar:5"})
+    assert [t.key for t in tracks_as_targets((dipped, slow), p, known=known)] == ["lidar:3"]
+    # the keep speed is at most the vessel speed, and other sources keep their own floor
+    assert tracks_as_targets((dipped,), replace(p, lidar_keep_speed_m_s=0.9), known=known) == ()
+    assert tracks_as_targets((dipped,), p, "ais", 0.6, known=frozenset({"ais:3"})) == ()
+
+
+def test_a_lidar_target_is_passed_clear_of_its_velocity_error():
+    # A vessel 20 m dead ahead on our course at our speed: no relative motion, CPA 20 m, and
+    # nothing to do.  Its speed known only to 0.25 m/s, it may be going 0.75 m/s: closing at
+    # 0.25 m/s, CPA 0 in 80 s (within the 90 s horizon).  Held off 0.25 m/s across its course
+    # or 1.25 m/s along it, the range opens.  So the boat leaves the course by the least angle
+    # whose CPA with the 0.75 m/s ship clears 9.5 m (0.6 + 0.4 + 8.5 for a 0.8 m track):
+    # on heading h, v = (0.75 - cos h, -sin h), CPA = 20 sin h / |v|: 6 deg gives 7.9 m,
+    # 8 deg 10.0 m (the 0.27 s turn moves the start by 0.07 m); a speed cut to 0.6 would cost 24 deg.
+    tg = Target(20.0, 0.0, 1.0, 0.0, 0.8, 0.8, "lidar", 1)
+    p = replace(P, lidar_velocity_error_m_s=0.25)
+    assert step(ColregsState(), [tg], params=replace(p, lidar_velocity_error_m_s=0.0))[1].heading_deg is None
+    assert step(ColregsState(), [tg._replace(source="ais")], params=p)[1].heading_deg is None  # AIS: as reported
+    _, d = step(ColregsState(), [tg], params=p)
+    assert d.speed_m_s == 1.0 and abs((d.heading_deg + 180.0) % 360.0 - 180.0) == pytest.approx(8.0)
+    h = math.radians(d.heading_deg)
+    assert cpa_tcpa(20.0, 0.0, 0.75 - math.cos(h), -math.sin(h))[0] == pytest.approx(10.0, abs=0.1)
+
+
 def test_merge_drops_lidar_tracks_of_ais_vessels():
     ais = (ship(20.0, 20.0, 270.0, i=7),)
     lidar = (ship(21.0, 21.0, 270.0, i=3, source="lidar"), ship(-20.0, 0.0, 0.0, i=4, source="lidar"))

@@ -171,7 +171,7 @@ def test_the_schema_covers_every_field_of_every_section():
     in_file = {path for path, spec in leaves if spec.in_file}
     derived = {(e.section,) + e.path for keys in SCHEMA.values() for e in keys.values()}
     assert derived == in_file
-    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 145
+    assert len(derived) == sum(len(keys) for keys in SCHEMA.values()) == 147
     assert [path for path, spec in leaves if not spec.in_file] == [("failsafe", "use_lidar")]  # set by --lidar
     for keys in SCHEMA.values():
         for e in keys.values():
@@ -269,7 +269,7 @@ def test_check_params_cli_exits_2_with_one_line(tmp_path, capsys):
     assert err == f"companion params: error: {bad}:4: safety_zone.margin_levels: 20 is outside [1, 16]\n"
     assert companion_main(["params"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[-1].startswith("145 parameters, 89 settable from a ground station")
+    assert out[-1].startswith("147 parameters, 89 settable from a ground station")
     assert any(line.startswith("autopilot.stuck_s") and "[AP_STUCK_S]" in line and "8.0 s" in line for line in out)
 
 
@@ -289,4 +289,4 @@ def test_docs_list_every_parameter_as_the_command_prints_them(capsys):
     table = capsys.readouterr().out.strip()
     doc = (ROOT / "docs" / "parameters.md").read_text(encoding="utf-8")
     assert table in doc, "docs/parameters.md is stale: paste `companion params --markdown`"
-    assert table.count("\n") == 2 + 145 - 1
+    assert table.count("\n") == 2 + 147 - 1
