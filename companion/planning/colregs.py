@@ -44,7 +44,10 @@ both map to it, so the planner does not know where a target came from.
    goes on its own.  Its CPA with each target within ``horizon_s`` must clear the hulls
    plus ``pass_margin_m`` (at close quarters -- a target first known with a TCPA under
    ``close_quarters_tcpa_s`` -- ``close_quarters_fraction`` of the range it was first
-   known at); the rules add costs (in degrees of deviation):
+   known at).  A LiDAR target's CPA is the least over its estimated velocity and that
+   velocity off by ``lidar_velocity_error_m_s`` ahead, astern and to either side of its
+   course (a few seconds of noisy centres, the boat's own position error in them).  The
+   rules add costs (in degrees of deviation):
 
    - give-way and head-on: no alteration to port, and until an alteration of
      ``min_alteration_deg`` to starboard has been made, none smaller (Rule 16, "early
