@@ -19,7 +19,10 @@ Failsafes decided here, from data (a stale sensor is data):
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held;
 - a dead end (standing still for ``autopilot.stuck_s``, aligned with a heading whose way is shut, so
   that the speed limit keeps n0 at 0) → back out astern (``back-out``) for ``back_out_s``
-  with the heading held, if the scan shows nothing near astern; then plan again.
+  with the heading held, if the scan shows nothing near astern; then plan again;
+- too near to turn in place (planner ``ours``: a return ahead inside the hull's swing
+  radius plus ``autopilot.swing_margin_m``, and a turn over ``stuck_error_deg`` to make) →
+  ``back-out`` straight astern, if nothing is near astern, until there is room to turn.
 
 Beyond the paper, n0 shrinks with the heading error (``thrust.turn_slowdown_deg``): the
 boat turns before it goes, instead of sweeping wide at cruise speed.  With the planner
