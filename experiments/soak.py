@@ -333,8 +333,13 @@ def _exit_on_sigterm(signum: int, frame: object) -> None:
 
 
 def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[str, ...] = FAULT_KINDS,
-             corrupt_prob: float = 0.001, workdir: Path | None = None, progress: bool = True) -> dict[str, Any]:
-    """Run the soak (module docstring) and return its figures (the ``--json`` keys)."""
+             corrupt_prob: float = 0.001, workdir: Path | None = None, progress: bool = True,
+             fc_param_values: dict[str, float] | None = None) -> dict[str, Any]:
+    """Run the soak (module docstring) and return its figures (the ``--json`` keys).
+
+    ``fc_param_values``: flight-controller parameters set before the start, as an operator
+    would load them (e.g. ``{"RC_OVERRIDE_TIME": 1.0}``); the rest are the boat's file's.
+    """
     if not (hours > 0 and math.isfinite(hours)):
         raise ExperimentError(f"--hours must be > 0, got {hours}")
     sim_s = hours * 3600.0
@@ -354,6 +359,12 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     cparams = load_params(str(params_path))
     timeouts = {"lidar_timeout_s": cparams.failsafe.lidar_timeout_s, "gps_timeout_s": cparams.failsafe.gps_timeout_s}
     sim = Simulation(config)
+    for name, value in (fc_param_values or {}).items():
+        try:
+            sim.fc.params.set(name, value)
+        except (KeyError, ValueError) as e:
+            sim.close()
+            raise ExperimentError(f"--fc-param {name}={value:g}: {e}") from None
     fc_params = {name: float(sim.fc.params.get(name)) for name in ("MOT_SLEWRATE", "RC_OVERRIDE_TIME")}
     watch = _Watch()
     companion: subprocess.Popen[bytes] | None = None
@@ -481,6 +492,7 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
         "sim_hours": round(sim.t_s / 3600.0, 3),
         "wall_s": round(wall_s, 1),
         "seed": seed,
+        "fc_params": fc_params,
         "faults": counts,
         "violations": sorted(watch.violations, key=lambda v: v["t_s"]),
         "schedule": [{"t_s": f.t_s, "kind": f.kind, "duration_s": f.duration_s} for f in faults],
@@ -606,11 +618,29 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--per-hour", type=float, default=4.0, help="faults of each kind per simulated hour (default 4)")
     p.add_argument("--kinds", default=",".join(FAULT_KINDS), help=f"comma list of fault kinds (default all: {','.join(FAULT_KINDS)})")
     p.add_argument("--workdir", help="keep the companion's logs here (default: a temporary directory, removed)")
+    p.add_argument("--fc-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a flight-controller parameter set before the start (repeatable), e.g. RC_OVERRIDE_TIME=1")
 
 
 def _run(args: argparse.Namespace) -> dict[str, Any]:
     kinds = tuple(k for k in args.kinds.split(",") if k)
-    return run_soak(args.hours, args.seed, args.per_hour, kinds, workdir=Path(args.workdir) if args.workdir else None)
+    return run_soak(args.hours, args.seed, args.per_hour, kinds, workdir=Path(args.workdir) if args.workdir else None,
+                    fc_param_values=parse_fc_params(args.fc_param))
+
+
+def parse_fc_params(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` items as a mapping (ExperimentError for one that is not)."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not name.strip() or not math.isfinite(number):
+            raise ExperimentError(f"--fc-param wants NAME=VALUE with a finite number, got {item!r}")
+        out[name.strip().upper()] = number
+    return out
 
 
 def _print(result: dict[str, Any]) -> None:

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from e2e_harness import BIN
-from experiments.soak import FAULT_KINDS, neutral_deadline_s, schedule
+from experiments.common import ExperimentError
+from experiments.soak import FAULT_KINDS, neutral_deadline_s, parse_fc_params, run_soak, schedule
 
 pytestmark = pytest.mark.slow
 KINDS = ("lidar_silent", "link_drop", "fc_reboot", "corrupt")
@@ -39,6 +40,15 @@ def test_failsafe_deadlines_from_the_parameters() -> None:
     assert neutral_deadline_s("lidar_silent", {**fc, "MOT_SLEWRATE": 50.0}, companion) == pytest.approx(2.6)
     assert neutral_deadline_s("fc_reboot", fc, companion) == pytest.approx(0.1)
     assert neutral_deadline_s("gps_jump", fc, companion) is None
+
+
+def test_flight_controller_parameters_for_the_soak_are_checked() -> None:
+    assert parse_fc_params(["rc_override_time=1", "MOT_SLEWRATE = 50"]) == {"RC_OVERRIDE_TIME": 1.0, "MOT_SLEWRATE": 50.0}
+    for bad in (["RC_OVERRIDE_TIME"], ["RC_OVERRIDE_TIME=nan"], ["=1"], ["RC_OVERRIDE_TIME=one"]):
+        with pytest.raises(ExperimentError, match="NAME=VALUE"):
+            parse_fc_params(bad)
+    with pytest.raises(ExperimentError, match="NOPE_X"):  # before anything starts
+        run_soak(0.01, fc_param_values={"NOPE_X": 1.0}, progress=False)
 
 
 def test_a_short_soak_holds_every_invariant() -> None:
