@@ -49,8 +49,12 @@ def test_a_boat_wedged_in_a_gap_backs_out_and_gets_through() -> None:
     result, run, _ = run_navigation(sc, "ours", 479, None, 120.0)
     assert result["reached"] and result["collisions"] == 0
     assert "back-out" in run.modes
-    # without backing out it stands there until the time runs out
+    # The buoy is inside the hull's swing radius (0.68 m + autopilot.swing_margin_m), so the
+    # boat backs off before it would turn in place (room to turn), long before the dead-end
+    # timer (stuck_s, 8 s) runs out: with that timer off it gets through all the same.
+    first_back_out_s = run.t_s[list(run.modes).index("back-out")]
     params = load_params()
     never = replace(params, autopilot=replace(params.autopilot, stuck_s=600.0))  # longer than the run
-    result, run, _ = run_navigation(sc, "ours", 479, never, 120.0)
-    assert not result["reached"] and result["collisions"] == 0 and "back-out" not in run.modes
+    timer_off, run_off, _ = run_navigation(sc, "ours", 479, never, 120.0)
+    assert timer_off["reached"] and timer_off["collisions"] == 0 and "back-out" in run_off.modes
+    assert run_off.t_s[list(run_off.modes).index("back-out")] == first_back_out_s

@@ -99,7 +99,7 @@ def test_the_list_is_the_derived_table(rig: Rig) -> None:
     replies = rig.serve(lambda mav: mav.param_request_list_send(1, COMPANION))
     values = [m for m in replies if m.get_type() == "PARAM_VALUE"]
     assert [v.param_id for v in values] == [e.gcs for e in ENTRIES]
-    assert {v.param_count for v in values} == {len(ENTRIES)} == {89}
+    assert {v.param_count for v in values} == {len(ENTRIES)} == {90}
     by_name = {v.param_id: v.param_value for v in values}
     assert by_name["HDG_KP"] == 1.5 and by_name["AP_BACKOUT_PCT"] == -25.0 and by_name["OBS_FILL_GAP"] == 2.0
     replies = rig.serve(lambda mav: mav.param_request_read_send(1, COMPANION, b"AP_HOLD_SPD", -1))
