@@ -38,6 +38,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from companion.io.params import load_params  # noqa: E402
+from companion.io.telemetry import loop_logs  # noqa: E402
 from experiments.demo import connect_gcs, free_port, sitl_command, start_mission  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402
 
@@ -90,7 +91,10 @@ def run(hogs: int, duration_s: float, work: Path) -> dict[str, Any]:
                     p.wait(timeout=10)
                 except subprocess.TimeoutExpired:
                     p.kill()
-    return figures(next(logdir.glob("companion-*.csv")))
+    logs = loop_logs(logdir)
+    if not logs:
+        raise SystemExit(f"starved_cpu: the companion wrote no log in {logdir} (see {work / 'companion.err'})")
+    return figures(logs[-1])
 
 
 def figures(csv_path: Path) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from typing import Any, TextIO
 from pymavlink import mavutil
 
 from companion.frames import LocalNedFrame
+from companion.io.telemetry import loop_logs
 from sitl.scenario import load_scenario
 
 mavlink = mavutil.mavlink
@@ -324,7 +325,7 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
     if progress is not None:
         progress.write("\n")
         progress.flush()
-    logs = sorted(p for p in logdir.glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
+    logs = loop_logs(logdir)
     tlogs = sorted(logdir.glob("companion-*.tlog"))
     return Session(work, truth, logs[-1] if logs else None, tlogs[-1] if tlogs else None, out_text, status,
                    launched, wall, rss_peak, hwm, sitl_log_path.read_text(encoding="utf-8", errors="replace"), notes)
@@ -332,7 +333,7 @@ def run_session(scenario_name: str = "towing-tank-1", seed: int = 0, speedup: fl
 
 def _progress_line(stream: TextIO, name: str, logdir: Path, wall_s: float) -> None:
     """``name: t = 12.3 s simulated, 1.0 s wall, mode avoid, waypoint 1`` from the newest log row."""
-    logs = sorted(p for p in logdir.glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
+    logs = loop_logs(logdir)
     line = _last_line(logs[-1]) if logs else None
     text = f"{name}: {wall_s:5.1f} s wall, companion starting"
     if line:
@@ -486,7 +487,7 @@ def main(argv=None) -> int:
     finally:
         stop_processes(companion, sitl)
     result = evaluate(truth, scenario.mission_ned_m[-1], scenario.arrival_radius_m)
-    logs = sorted(p for p in (out / "companion-log").glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
+    logs = loop_logs(out / "companion-log")
     picture = plot_demo(scenario, truth, out / f"demo-{scenario.name}.png")
     panels = None
     if logs:

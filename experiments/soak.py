@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 from pymavlink import mavutil
 
+from companion.io.telemetry import loop_logs
 from experiments.common import Experiment, ExperimentError, print_table
 from experiments.demo import command, connect_gcs, free_port, status_kb, upload_items, wait_ready
 from sitl.sim import SimConfig, Simulation
@@ -557,7 +558,7 @@ def _clear(sim: Simulation, f: Fault, gcs: _Gcs | None) -> None:
 
 
 def _companion_rows(work: Path) -> list[dict[str, str]]:
-    logs = sorted(work.glob("companion-*.csv"))
+    logs = loop_logs(work)
     rows: list[dict[str, str]] = []
     for path in logs:
         with open(path, newline="", encoding="utf-8") as fh:

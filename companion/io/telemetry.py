@@ -92,6 +92,12 @@ def encounter_texts(before: tuple[Encounter, ...], now: tuple[Encounter, ...]) -
     return texts
 
 
+def loop_logs(log_dir: Path) -> list[Path]:
+    """The loop CSVs (``companion-<stamp>.csv``, one per run) in ``log_dir``, oldest first;
+    not the obstacle and contact logs beside them."""
+    return sorted(p for p in log_dir.glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
+
+
 def _f(v: float | None, nd: int = 3) -> str:
     return "" if v is None else f"{v:.{nd}f}"
 

@@ -31,6 +31,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.frames import LocalNedFrame
+from companion.io.telemetry import loop_logs
 from sitl.scenario import load_scenario
 
 BIN = Path(sys.executable).parent
@@ -408,7 +409,7 @@ class CompanionProcess:
         return self.stderr_path.read_text(encoding="utf-8", errors="replace")
 
     def csv_path(self) -> Path:
-        logs = sorted(p for p in self.log_dir.glob("companion-*.csv") if not p.name.endswith((".obstacles.csv", ".contacts.csv")))
+        logs = loop_logs(self.log_dir)
         assert logs, f"no companion CSV in {self.log_dir}"
         return logs[-1]
 
