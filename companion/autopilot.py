@@ -48,6 +48,7 @@ lower the speed; without any, nothing changes.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from math import hypot, isfinite, radians
@@ -432,25 +433,27 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
     return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None, state.colregs), out
 
 
-def _near_ahead(inputs: AutopilotInputs, range_min_m: float, within_m: float) -> bool:
-    """A return in the forward half of the scan nearer than ``within_m``."""
+def _near_in_sector(inputs: AutopilotInputs, range_min_m: float, within_m: float,
+                    sector: Callable[[np.ndarray], np.ndarray]) -> bool | None:
+    """Whether the scan has a return nearer than ``within_m`` (and beyond ``range_min_m``,
+    the boat's own hull) at the bearings that ``sector`` picks from the scan's bearings
+    (deg counter-clockwise from the bow); None without a scan."""
     if inputs.scan is None:
-        return False
+        return None
     angles = np.asarray(inputs.scan[0], dtype=float)
     ranges = np.asarray(inputs.scan[1], dtype=float)
-    ahead = np.abs((angles + 180.0) % 360.0 - 180.0) < 90.0
     with np.errstate(invalid="ignore"):
-        near = ahead & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < within_m)
+        near = sector(angles) & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < within_m)
     return bool(near.any())
+
+
+def _near_ahead(inputs: AutopilotInputs, range_min_m: float, within_m: float) -> bool:
+    """A return in the forward half of the scan nearer than ``within_m``."""
+    return bool(_near_in_sector(inputs, range_min_m, within_m, lambda a: np.abs(wrap_180_deg(a)) < 90.0))
 
 
 def _astern_free(inputs: AutopilotInputs, range_min_m: float, ap: AutopilotParams = AutopilotParams()) -> bool:
     """Nothing nearer than ``ap.back_out_free_m`` within ``ap.back_out_sector_deg`` of the stern in the scan."""
-    if inputs.scan is None:
-        return False
-    angles = np.asarray(inputs.scan[0], dtype=float)
-    ranges = np.asarray(inputs.scan[1], dtype=float)
-    astern = np.abs((angles - 180.0 + 180.0) % 360.0 - 180.0) <= ap.back_out_sector_deg
-    with np.errstate(invalid="ignore"):
-        near = astern & np.isfinite(ranges) & (ranges > range_min_m) & (ranges < ap.back_out_free_m)
-    return not bool(near.any())
+    sector = ap.back_out_sector_deg
+    return _near_in_sector(inputs, range_min_m, ap.back_out_free_m,
+                           lambda a: np.abs(wrap_180_deg(a - 180.0)) <= sector) is False

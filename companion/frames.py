@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 from pyproj import CRS, Proj, Transformer
@@ -35,8 +35,12 @@ def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@overload
+def wrap_180_deg(angle_deg: float) -> float: ...
+@overload
+def wrap_180_deg(angle_deg: np.ndarray) -> np.ndarray: ...
 def wrap_180_deg(angle_deg: float | np.ndarray) -> float | np.ndarray:
-    """Wrap an angle in degrees to [-180, 180)."""
+    """Wrap an angle in degrees to [-180, 180) (element-wise for an array)."""
     return (angle_deg + 180.0) % 360.0 - 180.0
 
 

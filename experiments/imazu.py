@@ -39,6 +39,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 
 import numpy as np
 
+from companion.frames import wrap_180_deg
 from companion.io.params import CompanionParams, load_params
 from companion.planning.colregs import ColregsParams, Target, classify, cpa_tcpa, safe_distance_m
 from companion.planning.guidance import Mission, MissionStep, Waypoint
@@ -187,7 +188,7 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
                 return False
         if role in ("stand-on", "overtaken"):
             overlap = any(windows[g][0] <= k1 and k0 <= windows[g][1] for g in give)
-            off_course = abs((float(run.heading_deg[k0]) + 180.0) % 360.0 - 180.0) > cp.hold_tolerance_deg
+            off_course = abs(wrap_180_deg(float(run.heading_deg[k0]))) > cp.hold_tolerance_deg
             if not overlap and not off_course and not _stood_on(run, ships[j], k0, k1, own_length_m, cp):
                 return False
     return True
@@ -195,7 +196,7 @@ def judge(run: RunResult, ships: tuple[ShipStart, ...], own_length_m: float, cp:
 
 def _deviation_deg(run: RunResult, k0: int, k1: int) -> np.ndarray:
     c0 = float(run.heading_deg[k0])
-    return (run.heading_deg[k0 : k1 + 1] - c0 + 180.0) % 360.0 - 180.0
+    return wrap_180_deg(run.heading_deg[k0 : k1 + 1] - c0)
 
 
 def _gave_way(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, own_length_m: float,
@@ -229,7 +230,7 @@ def _at_risk(run: RunResult, ship: ShipStart, k0: int, k1: int, own_length_m: fl
 
 def _gave_way_from(run: RunResult, ship: ShipStart, k0: int, k1: int, min_d: float, ref_deg: float,
                    cp: ColregsParams) -> bool:
-    dev = (run.heading_deg[k0 : k1 + 1] - ref_deg + 180.0) % 360.0 - 180.0  # starboard > 0
+    dev = wrap_180_deg(run.heading_deg[k0 : k1 + 1] - ref_deg)  # starboard > 0
     off = np.nonzero(np.abs(dev) > cp.hold_tolerance_deg)[0]
     if off.size == 0:
         return min_d >= cp.pass_margin_m

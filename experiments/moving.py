@@ -53,6 +53,7 @@ from typing import Any, NamedTuple, TextIO
 
 import numpy as np
 
+from companion.frames import wrap_180_deg
 from companion.io.params import load_params
 from companion.params import CompanionParams
 from experiments.harness import run_scenario, with_planner
@@ -82,7 +83,7 @@ MIN_START_GAP_M = 4.0  # the target starts at least this far from the boat (cent
 
 def sector(bearing_deg: float) -> str:
     """The sector of a relative bearing (deg clockwise from the bow, any wrap)."""
-    b = (bearing_deg + 180.0) % 360.0 - 180.0
+    b = wrap_180_deg(bearing_deg)
     if abs(b) <= AHEAD_HALF_DEG:
         return "ahead"
     if abs(b) > ABAFT_DEG:
