@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -33,14 +33,9 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.mavlink_loop import session  # noqa: E402
+from experiments.demo import free_port  # noqa: E402
 
 GOALS = {"rss_mb": 150.0, "p99_ms": 5.0}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class _Browser:
@@ -91,7 +86,7 @@ def one_run(kind: str, speedup: float, chromium: str | None) -> dict[str, Any]:
         return r
     if chromium is None:
         raise SystemExit("view_cost.py: error: the 'on' runs need Debian's chromium (apt-get install chromium)")
-    port = _free_port()
+    port = free_port()
     browser = _Browser(f"http://127.0.0.1:{port}/", chromium)
     try:
         r = session(speedup=speedup, companion_args=("--view", f"127.0.0.1:{port}"))
@@ -102,11 +97,10 @@ def one_run(kind: str, speedup: float, chromium: str | None) -> dict[str, Any]:
 
 
 def _median_range(values: list[float]) -> dict[str, float | None]:
-    v = sorted(x for x in values if x is not None)
+    v = [x for x in values if x is not None]
     if not v:
         return {"median": None, "min": None, "max": None}
-    mid = v[len(v) // 2] if len(v) % 2 else 0.5 * (v[len(v) // 2 - 1] + v[len(v) // 2])
-    return {"median": round(mid, 3), "min": round(v[0], 3), "max": round(v[-1], 3)}
+    return {"median": round(statistics.median(v), 3), "min": round(min(v), 3), "max": round(max(v), 3)}
 
 
 def main(argv: list[str] | None = None) -> int:
