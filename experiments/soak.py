@@ -360,12 +360,11 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     cparams = load_params(str(params_path))
     timeouts = {"lidar_timeout_s": cparams.failsafe.lidar_timeout_s, "gps_timeout_s": cparams.failsafe.gps_timeout_s}
     sim = Simulation(config)
-    for name, value in (fc_param_values or {}).items():
-        try:
-            sim.fc.params.set(name, value)
-        except (KeyError, ValueError) as e:
-            sim.close()
-            raise ExperimentError(f"--fc-param {name}={value:g}: {e}") from None
+    try:
+        sim.fc.params.apply(fc_param_values or {})  # all checked before any is set
+    except (KeyError, ValueError) as e:
+        sim.close()
+        raise ExperimentError(f"--fc-param: {e}") from None
     fc_params = {name: float(sim.fc.params.get(name)) for name in ("MOT_SLEWRATE", "RC_OVERRIDE_TIME")}
     watch = _Watch()
     companion: subprocess.Popen[bytes] | None = None
