@@ -17,7 +17,7 @@ from typing import Any
 from sitl.clearance import hull_clearance_m
 from sitl.fc import EARTH_RADIUS_M
 from sitl.geometry import Circle, Point, Polygon, World, WorldError, _finite, _point, _positive, wrap_pi
-from sitl.vessels import AT_END, Behaviour, GiveWay, StandOn, Vessel, hull_polygon
+from sitl.vessels import AT_END, GIVE_WAY_LIMITS, Behaviour, GiveWay, StandOn, Vessel, hull_polygon
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -372,13 +372,7 @@ class _Reader:
 
 _TOP_KEYS = {"name", "description", "home", "start", "mission", "gps", "walls", "circles", "polygons", "vessels"}
 #: The optional keys of a give-way vessel: its :class:`sitl.vessels.GiveWay` field and highest value.
-_GIVE_WAY_KEYS = {
-    "give_way_turn_deg": ("turn_deg", 90.0),
-    "give_way_cpa_m": ("cpa_m", 1000.0),
-    "give_way_act_range_m": ("act_range_m", 2000.0),
-    "give_way_horizon_s": ("horizon_s", 3600.0),
-    "give_way_turn_rate_deg_s": ("turn_rate_deg_s", 360.0),
-}
+_GIVE_WAY_KEYS = {f"give_way_{name}": (name, most) for name, most in GIVE_WAY_LIMITS.items()}
 _VESSEL_KEYS = {
     "name", "length_m", "beam_m", "height_m", "north_m", "east_m", "lat_deg", "lon_deg", "course_deg", "speed_m_s",
     "waypoints_ned_m", "at_end", "ais", "mmsi", "callsign", "ais_period_s", "behaviour",

@@ -52,6 +52,7 @@ __all__ = [
     "AT_END",
     "AisReport",
     "Behaviour",
+    "GIVE_WAY_LIMITS",
     "GIVE_WAY_ROLES",
     "GiveWay",
     "GiveWayState",
@@ -125,6 +126,10 @@ _SECTORS = ColregsParams()
 #: The roles in which a :class:`GiveWay` vessel keeps out of the boat's way: head-on
 #: (Rule 14), the boat crossing from its starboard side (Rule 15), overtaking it (Rule 13).
 GIVE_WAY_ROLES = ("head-on", "give-way", "overtaking")
+#: The highest value of each :class:`GiveWay` field (each must also be > 0); a scenario
+#: file sets them as ``give_way_<field>``.
+GIVE_WAY_LIMITS = {"turn_deg": 90.0, "cpa_m": 1000.0, "act_range_m": 2000.0, "horizon_s": 3600.0,
+                   "turn_rate_deg_s": 360.0}
 #: Off its route, a :class:`GiveWay` vessel has reached a waypoint within this many turning
 #: radii (speed / rate of turn): more than one, so that it never circles a waypoint that
 #: lies inside its turning circle.
@@ -156,11 +161,11 @@ class GiveWay:
     turn_deg : float
         The alteration to starboard, deg, in (0, 90] (Rule 16: early and substantial).
     cpa_m : float
-        Risk of collision: the CPA with the boat (centre to centre) under this, m (> 0), ...
+        Risk of collision: the CPA with the boat (centre to centre) under this, m (> 0, <= 1000), ...
     act_range_m : float
-        ... the boat nearer than this, m (> 0), ...
+        ... the boat nearer than this, m (> 0, <= 2000), ...
     horizon_s : float
-        ... and the CPA within this time, s (> 0).
+        ... and the CPA within this time, s (> 0, <= 3600).
     turn_rate_deg_s : float
         How fast it turns, deg/s (> 0, <= 360).
     """
@@ -172,10 +177,9 @@ class GiveWay:
     turn_rate_deg_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for name, most in (("turn_deg", 90.0), ("cpa_m", None), ("act_range_m", None), ("horizon_s", None),
-                           ("turn_rate_deg_s", 360.0)):
+        for name, most in GIVE_WAY_LIMITS.items():
             v = _positive(name, getattr(self, name))
-            if most is not None and v > most:
+            if v > most:
                 raise WorldError(f"{name} must be in (0, {most:g}], got {getattr(self, name)!r}")
             object.__setattr__(self, name, v)
 
