@@ -299,7 +299,7 @@ def test_hold_releases_the_overrides_and_manual_reengages(control: Rig) -> None:
     rc = [(m.time_boot_ms / 1000.0, m.chan1_raw, m.chan3_raw) for m in gcs.messages("RC_CHANNELS", src=(1, 1))]
     driven = [c3 for t, _, c3 in rc if t_hold - 1.0 <= t < t_hold]
     assert driven and any(c3 != TRIM_US for c3 in driven), "the companion was not overriding before HOLD"
-    # released at once (0 = release), not left to RC_OVERRIDE_TIME (3 s)
+    # released at once (0 = release), not left to RC_OVERRIDE_TIME (1 s in the boat's file)
     released = [(c1, c3) for t, c1, c3 in rc if t_hold + 0.5 <= t < t_manual]
     assert released and set(released) == {(TRIM_US, TRIM_US)}
     servo = [(m.time_usec / 1e6, m.servo1_raw, m.servo3_raw) for m in gcs.messages("SERVO_OUTPUT_RAW", src=(1, 1))]
@@ -416,5 +416,5 @@ def test_ctrl_c_releases_the_overrides_first_and_exits_cleanly(control: Rig) -> 
     rc = [(m.time_boot_ms / 1000.0, m.chan3_raw) for h in gcs2.heard
           if h.wall_s > s.marks["sigint_wall"] and (m := h.msg).get_type() == "RC_CHANNELS" and m.get_srcComponent() == 1]
     t_stop = s.marks["sigint_fc_s"]
-    late = [c3 for t, c3 in rc if t > t_stop + 1.0]
-    assert late and set(late) == {TRIM_US}  # released, well before RC_OVERRIDE_TIME would have
+    late = [c3 for t, c3 in rc if t > t_stop + 0.5]
+    assert late and set(late) == {TRIM_US}  # released, before RC_OVERRIDE_TIME (1 s) would have

@@ -2,7 +2,8 @@
 
 Nothing of the companion runs after SIGKILL: no release, no neutral.  What brings the
 thrusters back is the flight controller's own override timeout, RC_OVERRIDE_TIME (3 s by
-default, ARDUPILOT.md).  The test measures, on the SITL's clock, from the kill to the
+ArduPilot's default, ARDUPILOT.md; 1 s in the boat's file, read back from the flight
+controller here).  The test measures, on the SITL's clock, from the kill to the
 moment both outputs are back at trim and stay there, and requires it within
 RC_OVERRIDE_TIME + 0.5 s: the override's own timeout, the companion's last command up to
 a loop period before the kill, through ArduRover's mixer (rc-mixed) the throttle's slew
@@ -31,7 +32,6 @@ from e2e_harness import MANUAL, Processes
 pytestmark = pytest.mark.slow
 
 SPEEDUP = 1.0  # real time: the kill is placed on the SITL's clock by what the ground station last heard
-RC_OVERRIDE_TIME_S = 3.0  # the SITL's default, as ArduPilot's
 TRIM_US = 1500
 TURN_TARGET_NE_M = (0.0, 25.0)  # due east of a boat that starts heading north: a turn to starboard
 
@@ -57,6 +57,9 @@ def test_a_killed_companion_leaves_the_outputs_at_trim_within_the_override_timeo
         for n, f in ((1, 51), (3, 53)):  # RCIN1 / RCIN3 passthrough
             echo = gcs.set_param(f"SERVO{n}_FUNCTION", f)
             assert echo is not None and echo.param_value == f
+    timeout = gcs.read_param("RC_OVERRIDE_TIME")
+    assert timeout is not None and timeout.param_value > 0
+    override_time_s = float(timeout.param_value)
     gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0)
     # the flight controller's clock at 20 Hz, to place the kill on it to 0.05 s
     gcs.set_rate(mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 20.0)
@@ -77,19 +80,19 @@ def test_a_killed_companion_leaves_the_outputs_at_trim_within_the_override_timeo
     kill_wall = time.time()
     companion.wait(10.0)
     t_kill = _fc_time_at(gcs, kill_wall)
-    gcs.wait_fc_time(t_kill + RC_OVERRIDE_TIME_S + 2.0)
+    gcs.wait_fc_time(t_kill + override_time_s + 2.0)
     outputs = [(m.time_usec / 1e6, m.servo1_raw, m.servo3_raw)
                for m in gcs.messages("SERVO_OUTPUT_RAW", src=(1, 1)) if m.time_usec / 1e6 >= t_kill]
-    assert outputs and outputs[-1][0] >= t_kill + RC_OVERRIDE_TIME_S + 1.5
+    assert outputs and outputs[-1][0] >= t_kill + override_time_s + 1.5
     # still driven just after the kill: nothing released the overrides
     assert any((s1, s3) != (TRIM_US, TRIM_US) for t, s1, s3 in outputs if t < t_kill + 1.0)
     # at trim from some moment on, and for good
     last_driven = max(t for t, s1, s3 in outputs if (s1, s3) != (TRIM_US, TRIM_US))
     neutral_after_s = last_driven + 0.1 - t_kill  # the next sample, at 10 Hz, is at trim
-    print(f"{method}: outputs at trim {neutral_after_s:.2f} s after SIGKILL")
+    print(f"{method}: outputs at trim {neutral_after_s:.2f} s after SIGKILL (RC_OVERRIDE_TIME {override_time_s:g} s)")
     # ArduPilot's own SITL was seen at trim about 3.4 s after the last override (ARDUPILOT.md)
-    assert neutral_after_s <= RC_OVERRIDE_TIME_S + 0.5
-    assert neutral_after_s >= RC_OVERRIDE_TIME_S - 0.3  # the flight controller's timeout did it, not something else
+    assert neutral_after_s <= override_time_s + 0.5
+    assert neutral_after_s >= override_time_s - 0.3  # the flight controller's timeout did it, not something else
     sitl.stop()
 
 

@@ -242,7 +242,7 @@ def test_throttle_override_drives_both_thrusters_as_ardupilot() -> None:
     fc = boat_fc()
     clock = ready(fc)
     fc.handle_rc_override(clock.t_s, GCS, overrides(ch3=1800))
-    clock.run(1.0)  # MOT_SLEWRATE 100 %/s: 57 % is reached after 0.57 s
+    clock.run(0.9)  # MOT_SLEWRATE 100 %/s: 57 % is reached after 0.57 s (inside RC_OVERRIDE_TIME, 1 s)
     assert fc.servo_pwm[0] == 1785 and fc.servo_pwm[2] == 1785
     assert_allclose(fc.thrust_pct(), (57.0, 57.0))
 
@@ -261,7 +261,7 @@ def test_steering_reverses_when_backing_up() -> None:
     fc = boat_fc()
     clock = ready(fc)
     fc.handle_rc_override(clock.t_s, GCS, overrides(ch1=1800, ch3=1200))
-    clock.run(1.0)
+    clock.run(0.9)
     left, right = fc.servo_pwm[0], fc.servo_pwm[2]
     # stick right while backing: steering is reversed, the port thruster backs hardest
     assert (left, right) == (1000, 1501)
@@ -271,7 +271,7 @@ def test_two_paddles_steer_type_maps_ch1_ch3_to_left_right() -> None:
     fc = boat_fc({"PILOT_STEER_TYPE": 1})
     clock = ready(fc)
     fc.handle_rc_override(clock.t_s, GCS, overrides(ch1=1800, ch3=1500))
-    clock.run(1.0)
+    clock.run(0.9)
     assert (fc.servo_pwm[0], fc.servo_pwm[2]) == (1787, 1500)
 
 
@@ -299,7 +299,7 @@ def test_overrides_from_another_sysid_are_ignored() -> None:
     assert fc.servo_pwm[0] == 1500 and fc.servo_pwm[2] == 1500
     fc.params.set("SYSID_MYGCS", 1)  # now the companion's sysid is the GCS
     assert fc.handle_rc_override(clock.t_s, 1, overrides(ch3=1800))
-    clock.run(1.0)
+    clock.run(0.9)
     assert fc.servo_pwm[0] == 1785
 
 
@@ -311,7 +311,7 @@ def test_zero_releases_and_65535_leaves_alone() -> None:
     fc.handle_rc_override(clock.t_s, GCS, overrides())  # all 65535: nothing changes
     assert fc.radio_in(3) == 1800
     fc.handle_rc_override(clock.t_s, GCS, overrides(ch3=0))
-    clock.run(1.0)
+    clock.run(0.4)  # ch1's override is 0.9 s old: within RC_OVERRIDE_TIME (1 s)
     assert fc.radio_in(3) == 1500 and fc.radio_in(1) == 1600
 
 
@@ -334,19 +334,24 @@ def test_channels_9_to_18_use_65534_to_release() -> None:
     assert fc.servo_pwm[8] == 1500
 
 
-def test_overrides_time_out_after_rc_override_time() -> None:
-    fc = boat_fc()
+@pytest.mark.parametrize("timeout_s", [None, 3.0])  # the boat's file (1 s), ArduPilot's default
+def test_overrides_time_out_after_rc_override_time(timeout_s: float | None) -> None:
+    fc = boat_fc(None if timeout_s is None else {"RC_OVERRIDE_TIME": timeout_s})
+    expected_s = float(fc.params.get("RC_OVERRIDE_TIME"))
+    assert expected_s == (1.0 if timeout_s is None else timeout_s)
     clock = ready(fc)
     t_last = clock.t_s
     fc.handle_rc_override(t_last, GCS, overrides(ch3=1800))
+    clock.run(0.6)
+    assert fc.servo_pwm[0] == 1785  # driven: the throttle reached 57 %
     back_at = None
     while clock.t_s < t_last + 6.0:
         clock.run(DT)
-        if back_at is None and clock.t_s > t_last + 1 and fc.servo_pwm[0] == 1500:
+        if back_at is None and fc.servo_pwm[0] == 1500:
             back_at = clock.t_s - t_last
     assert back_at is not None
-    # 3 s timeout, then the throttle slews down from 57 % at 100 %/s (ArduPilot: ~3.4 s seen)
-    assert 3.0 <= back_at <= 3.7
+    # the timeout, then the throttle slews down from 57 % at 100 %/s (ArduPilot at 3 s: ~3.4 s seen)
+    assert expected_s <= back_at <= expected_s + 0.7
     assert fc.servo_pwm[2] == 1500
 
 
@@ -469,7 +474,7 @@ def test_reversed_output_and_thrust_pct() -> None:
     fc = boat_fc({"SERVO3_REVERSED": 1})
     clock = ready(fc)
     fc.handle_rc_override(clock.t_s, GCS, overrides(ch3=1800))
-    clock.run(1.0)
+    clock.run(0.9)
     assert (fc.servo_pwm[0], fc.servo_pwm[2]) == (1785, 1215)
     assert_allclose(fc.thrust_pct(), (57.0, 57.0))
 

@@ -334,7 +334,7 @@ def test_manual_overrides_move_and_turn_the_boat_then_time_out(start_sitl: Start
     back = servo_outputs(gcs, lambda m: (m.servo1_raw, m.servo3_raw) == (1500, 1500), timeout_s=3.0)
     assert back is not None
     elapsed_s = ((back.time_usec - last.time_usec) & 0xFFFFFFFF) * 1e-6
-    assert 2.6 <= elapsed_s <= 4.0  # 3 s timeout + slew down at 100 %/s (ArduPilot: ~3.4 s)
+    assert 0.6 <= elapsed_s <= 2.0  # the boat file's 1 s timeout + slew down at 100 %/s (ArduPilot at 3 s: ~3.4 s)
 
 
 @pytest.mark.slow
