@@ -12,8 +12,10 @@ Failsafes decided here, from data (a stale sensor is data):
   the heading held at the last one a scan chose (the goal's bearing ignores what the boat
   was turning away from; coasting toward it at cruise carried the boat 3 m, into a buoy it
   was avoiding);
-- no usable position (no GPS fix, or older than ``gps_timeout_s``) → both thrusters
-  neutral (stop);
+- no usable position (no GPS fix, or older than ``gps_timeout_s``) → stop: astern on both
+  sides while the boat still goes ahead (the filter's surge, dead-reckoned on the IMU),
+  for at most ``autopilot.brake_max_s`` after the failsafe begins, then both thrusters
+  neutral (coasting from cruise carried the boat onto a buoy 11 s after a loss);
 - mission complete → brake astern while the boat still goes ahead (when its speed is
   known; for at most ``autopilot.brake_max_s``), then both thrusters neutral; the last waypoint is approached at reduced n0;
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held;
@@ -183,7 +185,12 @@ def autopilot_step(
         raise AutopilotInputError(f"t_s and heading_deg must be finite, got {inputs.t_s}, {inputs.heading_deg}")
     north_m, east_m, gps_age_s = inputs.north_m, inputs.east_m, inputs.gps_age_s
     if north_m is None or east_m is None or gps_age_s is None or not gps_age_s <= failsafe.gps_timeout_s:
-        out = _new_output("no-gps", STOP, None, None, 0.0, 0.0, None, None, None, state.progress.index, None, None,
+        thrust, n0 = STOP, 0.0
+        if gps_age_s is not None and gps_age_s - failsafe.gps_timeout_s <= params.autopilot.brake_max_s:
+            brake = _brake_pct(ahead_speed_m_s(inputs), 0.0, params.autopilot)
+            if brake is not None:  # still going ahead: astern on both sides
+                thrust, n0 = mix_thrust(brake, 0.0, params.thrust.limits), brake
+        out = _new_output("no-gps", thrust, None, None, n0, 0.0, None, None, None, state.progress.index, None, None,
                           None, 0, 0, ())
         return _new_state(state.progress, PID_START, state.last_desired_deg, state.leg_start_ned_m, state.done_t_s,
                           state.tracks, state.stuck_since_s, state.backing_until_s, state.colregs), out

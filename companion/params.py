@@ -73,7 +73,8 @@ class AutopilotParams(ParamSet):
                                      doc="astern thrust per m/s of speed (above the limit) while braking ...")
     brake_max_pct: float = param(40.0, lo=0.0, hi=100.0, unit="%", gcs="AP_BRAKE_MAX_PCT", doc="... at most this much astern")
     brake_max_s: float = param(4.0, lo=0.0, hi=60.0, unit="s", gcs="AP_BRAKE_MAX_S",
-                               doc="after the mission ends, brake for at most this long (a speed without sign cannot tell astern)")
+                               doc="after the mission ends or the GPS is lost, brake for at most this long (a speed without sign "
+                                   "cannot tell astern; without GPS the speed is dead-reckoned)")
     brake_decel_m_s2: float = param(0.7, lo=0.05, hi=10.0, unit="m/s^2", gcs="AP_BRAKE_DECEL",
                                     doc="what braking astern achieves, conservatively (about 0.9 m/s^2 at -40 %): the stopping distance")
     overspeed_m_s: float = param(0.2, lo=0.0, hi=5.0, unit="m/s", gcs="AP_OVERSPEED",

@@ -278,12 +278,17 @@ def test_gps_loss_stops_the_boat_until_the_fix_returns(control: Rig) -> None:
     assert stopped, "the companion never noticed the lost fix"
     assert fnum(stopped[0], "t_s") <= t0 + GPS_TIMEOUT_S + 0.3  # the last fix came just before t0
     during = _rows_between(rows, t0 + GPS_TIMEOUT_S + 0.3, t1 - 0.05)
-    assert during and all(r["mode"] == "no-gps" and fnum(r, "port_pct") == fnum(r, "stbd_pct") == 0.0 for r in during)
+    # stopping: the same thrust on both sides, astern while it still goes ahead, else neutral
+    assert during and all(r["mode"] == "no-gps" and fnum(r, "port_pct") == fnum(r, "stbd_pct") <= 0.0 for r in during)
+    assert all(fnum(r, "port_pct") == 0.0 for r in during if fnum(r, "surge_m_s") <= 0.15)
+    assert any(fnum(r, "port_pct") < -10.0 for r in during)  # it was cruising: it braked
     after = _rows_between(rows, t1 + 1.0, t1 + 3.0)
     assert after and all(r["mode"] != "no-gps" for r in after)
     truth = armed_rows(control.sitl.truth())
     idle = [r for r in truth if t0 + GPS_TIMEOUT_S + 0.3 + SLEW_S <= fnum(r, "t_s") <= t1]
-    assert idle and all(abs(fnum(r, "thrust_port_pct")) < 2.0 and abs(fnum(r, "thrust_stbd_pct")) < 2.0 for r in idle)
+    assert idle and all(fnum(r, "thrust_port_pct") < 2.0 and fnum(r, "thrust_stbd_pct") < 2.0 for r in idle)
+    surge = [fnum(r, "surge_m_s") for r in idle]
+    assert surge[-1] < 0.5 * surge[0]  # the boat slowed down (true surge)
     texts = control.gcs.statustexts(COMPANION)
     assert "No GPS fix: stopped" in texts
     assert any(t.startswith("Resumed") for t in texts[texts.index("No GPS fix: stopped"):])

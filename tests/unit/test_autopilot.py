@@ -111,6 +111,25 @@ def test_no_gps_stops():
     assert out.mode == "no-gps"
 
 
+def test_no_gps_brakes_astern_while_still_going_ahead_then_neutral():
+    # fix 3 s old (the failsafe at 2 s), 1.2 m/s ahead: -min(40, 30 % per m/s x 1.2) = -36 % on both sides
+    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, speed_m_s=1.2, surge_m_s=1.2), MISSION, PARAMS)
+    assert out.mode == "no-gps" and out.n0_pct == pytest.approx(-36.0)
+    assert out.thrust.port_pct == pytest.approx(-36.0) and out.thrust.stbd_pct == pytest.approx(-36.0)
+    # 2.0 m/s: capped at brake_max_pct, 40 %
+    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, surge_m_s=2.0), MISSION, PARAMS)
+    assert out.n0_pct == pytest.approx(-40.0)
+    # already astern, or slow (0.15 m/s), or braking over brake_max_s (4 s) after the failsafe: neutral
+    for kw in (dict(surge_m_s=-0.3), dict(surge_m_s=0.15), dict(gps_age_s=6.1, surge_m_s=1.2)):
+        _, out = autopilot_step(AutopilotState(), inputs(**{"gps_age_s": 3.0, **kw}), MISSION, PARAMS)
+        assert out.mode == "no-gps" and (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0), kw
+    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=5.9, surge_m_s=1.2), MISSION, PARAMS)
+    assert out.n0_pct == pytest.approx(-36.0)  # 3.9 s into the failsafe: still braking
+    # never had a fix: nothing to brake on
+    _, out = autopilot_step(AutopilotState(), inputs(north_m=None, gps_age_s=None, surge_m_s=1.2), MISSION, PARAMS)
+    assert (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0)
+
+
 def test_arrival_completes_and_stops():
     state, out = autopilot_step(AutopilotState(), inputs(north_m=0.5, east_m=28.5), MISSION, PARAMS)
     assert out.arrived_at == 0 and out.mode == "done" and out.thrust.port_pct == 0.0
