@@ -137,6 +137,16 @@ def schedule(rng: np.random.Generator, sim_s: float, per_hour: float, kinds: tup
     return tuple(faults)
 
 
+def fault_before(faults: tuple[Fault, ...], t_s: float, within_s: float = 30.0) -> str | None:
+    """The newest fault that began at most ``within_s`` before ``t_s``, said for a violation's
+    record (e.g. ``"gps_lost at 5336.0 s, 11.4 s before, for 14.4 s"``); None if none did."""
+    began = [f for f in faults if t_s - within_s <= f.t_s <= t_s]
+    if not began:
+        return None
+    f = max(began, key=lambda g: g.t_s)
+    return f"{f.kind} at {f.t_s:.1f} s, {t_s - f.t_s:.1f} s before, for {f.duration_s:.1f} s"
+
+
 def neutral_deadline_s(kind: str, fc_params: dict[str, float], companion_timeouts: dict[str, float]) -> float | None:
     """How long after the start of a fault the thrust must be neutral, s (None: no failsafe).
 
@@ -402,7 +412,10 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
             watch.min_clearance_m = min(watch.min_clearance_m, hull)
             if hull <= 0.0 and not watch.in_contact:
                 watch.collisions += 1
-                watch.violations.append({"t_s": round(t, 1), "kind": "collision", "clearance_m": round(hull, 3)})
+                contact = {"t_s": round(t, 1), "kind": "collision", "clearance_m": round(hull, 3)}
+                if (after := fault_before(faults, t)) is not None:
+                    contact["after"] = after
+                watch.violations.append(contact)
             watch.in_contact = hull <= 0.0
             b = s.boat
             watch.truth.append((time.time(), t, b.north_m, b.east_m))
@@ -654,7 +667,7 @@ def _print(result: dict[str, Any]) -> None:
     print(f"  companion RSS {result['rss_start_mb']} -> {result['rss_end_mb']} MB ({result['rss_growth_mb_per_h']} MB/h), "
           f"loop latency p99 {result['latency_p99_ms']} ms")
     for v in result["violations"][:20]:
-        print(f"  t = {v['t_s']} s: {v['kind']}")
+        print(f"  t = {v['t_s']} s: {v['kind']}" + (f" (after {v['after']})" if "after" in v else ""))
     for e in result["exceptions"][:5]:
         print(f"  exception: {e}")
 

@@ -63,9 +63,21 @@ def test_a_short_soak_holds_every_invariant() -> None:
     assert r["violations"] == [] and r["collisions"] == 0 and r["exceptions"] == [], r
     assert r["fc_reboots"] == 1 and r["rearms"] >= 1  # booted afresh, armed again by the ground station
     assert set(r["neutral_delay_max_s"]) == {"lidar_silent", "link_drop", "fc_reboot"}
-    assert r["neutral_delay_max_s"]["link_drop"] <= 4.1 and r["neutral_delay_max_s"]["lidar_silent"] <= 1.6
+    # the FC lets the last override go after its RC_OVERRIDE_TIME (the boat's file: 1 s), + a loop + the slew
+    assert r["fc_params"]["RC_OVERRIDE_TIME"] == 1.0
+    assert r["neutral_delay_max_s"]["link_drop"] <= 1.0 + 0.1 + 1.0 and r["neutral_delay_max_s"]["lidar_silent"] <= 1.6
     assert set(r["resume_delay_max_s"]) == set(KINDS)
     assert r["laps"] >= 1 and r["sim_hours"] == pytest.approx(0.09, abs=0.002)
+
+
+def test_a_contact_names_the_fault_that_came_before_it() -> None:
+    from experiments.soak import Fault, fault_before
+
+    faults = (Fault(100.0, "lidar_silent", 5.0, 1), Fault(5336.0, "gps_lost", 14.4, 2), Fault(5400.0, "corrupt", 12.0, 3))
+    assert fault_before(faults, 5347.4) == "gps_lost at 5336.0 s, 11.4 s before, for 14.4 s"
+    assert fault_before(faults, 5400.0) == "corrupt at 5400.0 s, 0.0 s before, for 12.0 s"
+    assert fault_before(faults, 5366.1) is None  # 30.1 s after the last one
+    assert fault_before(faults, 50.0) is None  # before any
 
 
 def test_the_waypoint_judge_on_hand_made_rows() -> None:
