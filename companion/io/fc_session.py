@@ -60,6 +60,11 @@ class StartupError(RuntimeError):
     """The companion cannot start (a clear message for the user, exit status 2)."""
 
 
+ADVISED_OVERRIDE_TIME_S = 1.0
+"""Above this RC_OVERRIDE_TIME the companion warns: a dead link leaves the last thrust on
+that long (2 h soaks at 3 s touched buoys after link losses; at 1 s none did)."""
+
+
 class FcSession:
     """The link to one flight controller and what is known of it.
 
@@ -192,9 +197,14 @@ class FcSession:
             timeout = link.read_param("RC_OVERRIDE_TIME", on_other=self._on_message)
             if timeout is not None and timeout == 0:
                 raise StartupError("RC_OVERRIDE_TIME is 0 on the flight controller: it ignores RC overrides; "
-                                   "set it to 3 (or choose actuation.method = \"servo\")")
+                                   "set it to 1 (or choose actuation.method = \"servo\")")
             if timeout is not None and timeout < 0:
                 self._say("RC_OVERRIDE_TIME=-1: overrides never time out", mavlink.MAV_SEVERITY_WARNING)
+            elif timeout is not None and timeout > ADVISED_OVERRIDE_TIME_S:
+                logger.warning("RC_OVERRIDE_TIME is %g s: if the link to the companion dies, the flight controller "
+                               "keeps its last thrust that long (at 3 s a boat at cruise runs on blind about 3.5 m); "
+                               "%g s is advised (docs/companion.md)", timeout, ADVISED_OVERRIDE_TIME_S)
+                self._say(f"RC_OVERRIDE_TIME={timeout:g}: lost link drives {timeout:g} s", mavlink.MAV_SEVERITY_WARNING)
         self.read_pwm_ranges(act)
         if method == "rc-direct":
             for ch in (act.port.channel, act.stbd.channel):
