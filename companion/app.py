@@ -68,7 +68,7 @@ from companion.io.sd_notify import Notifier
 from companion.io.sensor_threads import LidarThread, NmeaGpsThread, Waker, WitImuThread
 from companion.io.telemetry import Telemetry, contact_callsign, encounter_texts
 from companion.params import CompanionParams
-from companion.perception.ais_tracks import (AisReport, AisTrackSet, ContactTable, Threat, contacts_step,
+from companion.perception.ais_tracks import (AisPlan, AisReport, AisTrackSet, ContactTable, Threat, contacts_step,
                                             most_dangerous)
 from companion.planning.guidance import Mission, MissionProgress
 from companion.planning.zones import ScanPlan
@@ -215,7 +215,7 @@ class Companion:
         # AIS-only ones the planner sweeps (companion.perception.ais_tracks).
         self.ais = AisTrackSet()
         self.contacts = ContactTable()
-        self.ais_planned: tuple[Any, ...] = ()
+        self.ais_planned = AisPlan()
         self.threat: Threat | None = None
         self.contact_mmsi: dict[int, int] = {}  # the MMSI each contact number was last fused with
 

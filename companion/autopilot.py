@@ -90,7 +90,8 @@ class AutopilotInputs:
     (None: never received).  ``ais_tracks`` are vessels heard on AIS (where the LiDAR sees
     one too, at the LiDAR's position with AIS's velocity), in the LiDAR tracks' form
     (:func:`companion.perception.ais_tracks.ais_moving_tracks`): their predicted paths are
-    swept as the moving tracks' are, in place of the LiDAR tracks they stand for.
+    swept as the moving tracks' are, in place of the LiDAR tracks they stand for
+    (``ais_lidar_ids``, as the contact table fused them).
     """
 
     t_s: float
@@ -111,6 +112,7 @@ class AutopilotInputs:
     # Vessels known otherwise (local NED at t_s), as the COLREGs planner's targets beside the
     # LiDAR's and the AIS tracks (companion.planning.colregs.Target).
     targets: tuple[Target, ...] = ()
+    ais_lidar_ids: frozenset[int] = frozenset()  # the LiDAR tracks that ais_tracks stand for
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,8 +220,8 @@ def autopilot_step(
     if colregs_on and goal_heading is not None:
         # COLREGs: the rules choose the course (and speed) toward which the planners below steer
         vessels_known = frozenset(e.key for e in state.colregs.encounters)
-        lidar = tracks_as_targets(without_fused(moving_tracks(state.tracks, params.tracking), inputs.ais_tracks,
-                                                params.ais.fuse_gate_m), params.colregs, known=vessels_known) \
+        lidar = tracks_as_targets(without_fused(moving_tracks(state.tracks, params.tracking), inputs.ais_lidar_ids),
+                                  params.colregs, known=vessels_known) \
             if params.tracking.enabled else ()
         known = (*inputs.targets, *tracks_as_targets(inputs.ais_tracks, params.colregs, "ais", 0.0))
         targets = merge_targets(known, lidar, params.colregs)
@@ -262,7 +264,7 @@ def autopilot_step(
             tracks = track_step(tracks, clusters, t_s, tp)
             moving = moving_tracks(tracks, tp)
             if inputs.ais_tracks:  # vessels heard on AIS, in place of the LiDAR tracks they stand for
-                moving = (*without_fused(moving, inputs.ais_tracks, params.ais.fuse_gate_m), *inputs.ais_tracks)
+                moving = (*without_fused(moving, inputs.ais_lidar_ids), *inputs.ais_tracks)
             n_moving = len(moving)
             unseen = remembered_tracks(tracks, t_s, moving, tp) if tilted else ()
             if unseen:  # out of view where the tilt may hide it: perhaps passed over or taken as water, not gone

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from companion.autopilot import AutopilotInputs
+from companion.perception.ais_tracks import AisPlan
 
 if TYPE_CHECKING:
     from companion.estimation.kf import NavEstimate
@@ -93,7 +94,7 @@ def position_ned_m(state: SensorState, estimate: NavEstimate | None, source: str
 
 
 def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | None,
-                     position_source: str, ais_tracks: tuple[Any, ...] = ()) -> AutopilotInputs | None:
+                     position_source: str, ais: AisPlan = AisPlan()) -> AutopilotInputs | None:
     """The autopilot's inputs at ``t_s`` from the newest samples (None: no heading yet).
 
     Parameters
@@ -106,8 +107,9 @@ def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | Non
         The navigation filter's estimate, None while it has none.
     position_source : str
         ``"kf"``, ``"lpf"`` or ``"raw"`` (:func:`position_ned_m`).
-    ais_tracks : tuple of Track
-        Vessels heard on AIS only, for the planner (``AutopilotInputs.ais_tracks``).
+    ais : AisPlan
+        Vessels heard on AIS, for the planner, and the LiDAR tracks they stand for
+        (``AutopilotInputs.ais_tracks`` and ``ais_lidar_ids``).
 
     The ages of the fix and the scan are never negative (a sample stamped a little after
     ``t_s`` is fresh).  The speed is the filter's, else the GPS's; the signed surge (for
@@ -132,6 +134,6 @@ def autopilot_inputs(t_s: float, state: SensorState, estimate: NavEstimate | Non
     reset_t = kf.position_reset_t_s if kf is not None else None
     return AutopilotInputs(t_s, pos[0] if pos is not None else None, pos[1] if pos is not None else None,
                            math.degrees(heading_rad) % 360.0, yaw_rate, state.scan, lidar_age_s, gps_age_s,
-                           speed_m_s, surge_m_s, roll_deg, pitch_deg, tuple(ais_tracks),
+                           speed_m_s, surge_m_s, roll_deg, pitch_deg, ais.tracks,
                            None if reset_t is None else max(0.0, t_s - reset_t),
-                           kf is not None and kf.gps_rejecting)
+                           kf is not None and kf.gps_rejecting, ais_lidar_ids=ais.lidar_ids)

@@ -30,7 +30,7 @@ from companion.autopilot import AutopilotInputs, AutopilotOutput, AutopilotState
 from companion.estimation.lpf import PositionLpf
 from companion.io.params import load_params
 from companion.params import CompanionParams
-from companion.perception.ais_tracks import AisReport, AisTrackSet, ContactTable, contacts_step
+from companion.perception.ais_tracks import AisPlan, AisReport, AisTrackSet, ContactTable, contacts_step
 from companion.planning.guidance import Mission, Waypoint
 from companion.sensor_state import SensorState, autopilot_inputs
 from companion.types import FailsafeParams
@@ -156,7 +156,7 @@ def run_scenario(
     ais_vessels = [v for v in sc.vessels if v.ais] if params.ais.enabled else []
     ais_due_s = [0.0] * len(ais_vessels)
     ais, contacts = AisTrackSet(), ContactTable()
-    ais_planned: tuple = ()
+    ais_planned = AisPlan()
     n_beams = lidar.n_beams
     imu_dt_s = IMU_EVERY * PHYSICS_DT_S
     gps_dt_s = GPS_EVERY * PHYSICS_DT_S

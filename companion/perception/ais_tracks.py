@@ -23,7 +23,8 @@ With no clock and no I/O, like the other cores:
 4. :func:`ais_moving_tracks` gives the contacts heard on AIS in the LiDAR tracks' form,
    so that the planner sweeps their predicted paths as it does a moving buoy's
    (:func:`companion.perception.tracking.inject_predicted`) and the rules of the road take
-   them as targets; :func:`without_fused` drops the LiDAR tracks they stand for.
+   them as targets; :func:`without_fused` drops the LiDAR tracks they stand for, as the
+   contact table fused them (:func:`fused_lidar_ids`; both in an :class:`AisPlan`).
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ from companion.perception.tracking import Track, TrackingParams, TrackSet
 
 __all__ = [
     "AisParams",
+    "AisPlan",
     "AisReport",
     "AisTrack",
     "AisTrackSet",
@@ -42,6 +44,7 @@ __all__ = [
     "ContactTable",
     "Threat",
     "ais_moving_tracks",
+    "fused_lidar_ids",
     "without_fused",
     "contacts_step",
     "cpa",
@@ -397,25 +400,41 @@ def ais_moving_tracks(table: ContactTable, ais: AisTrackSet, t_s: float) -> tupl
     return tuple(out)
 
 
-def without_fused(lidar: tuple[Track, ...], ais: tuple[Track, ...], gate_m: float) -> tuple[Track, ...]:
-    """The LiDAR tracks that are none of the AIS ones (:func:`ais_moving_tracks`): farther
-    than ``gate_m`` from each.  A fused vessel is then planned around once, with AIS's velocity."""
-    if not ais:
+def fused_lidar_ids(table: ContactTable) -> frozenset[int]:
+    """The LiDAR track ids the table takes for vessels heard on AIS: each fused contact's
+    pair and the tracks it absorbed (a hull seen as two clusters)."""
+    heard = {c.contact_id for c in table.contacts if c.mmsi is not None}
+    return frozenset(lid for lid, cid in table.lidar_ids if cid in heard)
+
+
+def without_fused(lidar: tuple[Track, ...], fused_ids: frozenset[int]) -> tuple[Track, ...]:
+    """The LiDAR tracks that stand for no AIS contact (:func:`fused_lidar_ids`, as the
+    contact table decided it): a fused vessel is then planned around once, as
+    :func:`ais_moving_tracks` gives it, with AIS's velocity."""
+    if not fused_ids:
         return lidar
-    return tuple(tr for tr in lidar
-                 if all(math.hypot(tr.north_m - a.north_m, tr.east_m - a.east_m) > gate_m for a in ais))
+    return tuple(tr for tr in lidar if tr.track_id not in fused_ids)
+
+
+@dataclass(frozen=True, slots=True)
+class AisPlan:
+    """What the planner takes of the contacts: the vessels heard on AIS as tracks
+    (:func:`ais_moving_tracks`) and the LiDAR tracks they stand for (:func:`fused_lidar_ids`)."""
+
+    tracks: tuple[Track, ...] = ()
+    lidar_ids: frozenset[int] = frozenset()
 
 
 def contacts_step(table: ContactTable, ais: AisTrackSet, t_s: float, lidar: TrackSet, tracking: TrackingParams,
-                  params: AisParams = AisParams()) -> tuple[ContactTable, AisTrackSet, tuple[Track, ...],
-                                                            tuple[Contact, ...]]:
+                  params: AisParams = AisParams()) -> tuple[ContactTable, AisTrackSet, AisPlan, tuple[Contact, ...]]:
     """One update of everything above at ``t_s``, as the runtime and the in-process harness
     make it: the AIS tracks expired, the contacts from them and the LiDAR's tracks
-    (confirmed at ``tracking.min_hits``), and the tracks for the planner (none unless
-    ``params.plan``).  Returns (contacts, AIS tracks, planner's tracks, contacts new now)."""
+    (confirmed at ``tracking.min_hits``), and the planner's share of them (an empty
+    :class:`AisPlan` unless ``params.plan``).  Returns (contacts, AIS tracks, the plan's
+    share, contacts new now)."""
     ais = ais.expire(t_s, params)
     table, new = update_contacts(table, t_s, lidar.tracks, ais, tracking.min_hits, params)
-    planned: tuple[Track, ...] = ()
+    planned = AisPlan()
     if params.plan:
-        planned = ais_moving_tracks(table, ais, t_s)
+        planned = AisPlan(ais_moving_tracks(table, ais, t_s), fused_lidar_ids(table))
     return table, ais, planned, new

@@ -20,16 +20,19 @@ from companion.param_schema import ParamError
 from companion.params import CompanionParams
 from companion.perception.ais_tracks import (
     AisParams,
+    AisPlan,
     AisReport,
     AisTrackSet,
     ContactTable,
     ais_moving_tracks,
-    without_fused,
+    contacts_step,
     cpa,
+    fused_lidar_ids,
     most_dangerous,
     update_contacts,
+    without_fused,
 )
-from companion.perception.tracking import Track
+from companion.perception.tracking import Track, TrackingParams, TrackSet
 from companion.planning.guidance import Mission, Waypoint
 
 P = AisParams()
@@ -179,10 +182,30 @@ def test_ais_only_contacts_become_tracks_for_the_planner() -> None:
     assert first.radius_m == pytest.approx(0.5 * math.hypot(3.0, 1.2))
     # the second is fused with LiDAR track 5: the LiDAR's position, AIS's velocity (0)
     assert (fused.north_m, fused.east_m, fused.vel_north_m_s) == pytest.approx((4.2, 0.0, 0.0))
-    # ... and stands for that track: the LiDAR track 0.2 m from it is dropped, one 5 m off kept
+    # ... and stands for that track: the planner drops track 5, keeps one 5 m off
     other = lidar(6, 2.0, 9.2, 0.0)
-    assert without_fused((lidar(5, 2.0, 4.2, 0.0), other), (first, fused), 3.0) == (other,)
-    assert without_fused((other,), (), 3.0) == (other,)
+    assert fused_lidar_ids(table) == {5}
+    assert without_fused((lidar(5, 2.0, 4.2, 0.0), other), fused_lidar_ids(table)) == (other,)
+    assert without_fused((other,), frozenset()) == (other,)
+
+
+def test_the_planner_drops_the_lidar_tracks_the_table_fused_and_no_others() -> None:
+    # AIS vessel 2 at 4 m; LiDAR track 5 at 4.2 m (its pair), 7 at 6.5 m (2.5 m off, inside the
+    # 3 m gate: the same hull seen as a second cluster), 6 at 9.2 m (another object)
+    ais = AisTrackSet().update(report(2, 0.0, 4.0, 0.0))
+    tracks = (lidar(5, 2.0, 4.2, 0.0), lidar(7, 2.0, 6.5, 0.0), lidar(6, 2.0, 9.2, 0.0))
+    table, _ = update_contacts(ContactTable(), 2.0, tracks, ais, 10, P)
+    assert fused_lidar_ids(table) == {5, 7}
+    assert [tr.track_id for tr in without_fused(tracks, fused_lidar_ids(table))] == [6]
+    # a LiDAR-only contact is no AIS vessel: nothing dropped without AIS
+    table, _ = update_contacts(ContactTable(), 2.0, tracks, AisTrackSet(), 10, P)
+    assert len(table.contacts) == 3 and fused_lidar_ids(table) == frozenset()
+    # the step's share for the planner carries both, and none when the AIS tracks are not planned
+    _, _, plan, _ = contacts_step(ContactTable(), ais, 2.0, TrackSet(tracks), TrackingParams(min_hits=10), P)
+    assert plan.lidar_ids == {5, 7} and [tr.track_id for tr in plan.tracks] == [-1]
+    _, _, plan, _ = contacts_step(ContactTable(), ais, 2.0, TrackSet(tracks), TrackingParams(min_hits=10),
+                                  replace(P, plan=False))
+    assert plan == AisPlan()
 
 
 def test_autopilot_sweeps_an_ais_vessel_coming_head_on() -> None:
