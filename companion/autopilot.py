@@ -14,8 +14,10 @@ Failsafes decided here, from data (a stale sensor is data):
   was avoiding);
 - no usable position (no GPS fix, or older than ``gps_timeout_s``) → stop: astern on both
   sides while the boat still goes ahead (the filter's surge, dead-reckoned on the IMU),
-  for at most ``autopilot.brake_max_s`` after the failsafe begins, then both thrusters
-  neutral (coasting from cruise carried the boat onto a buoy 11 s after a loss);
+  for at most ``autopilot.brake_max_s`` after the failsafe begins and at most the time to
+  stop from the surge at its start at ``brake_decel_m_s2`` (a surge gone stale would
+  otherwise back the boat away), then both thrusters neutral (coasting from cruise
+  carried the boat onto a buoy 11 s after a loss);
 - mission complete → brake astern while the boat still goes ahead (when its speed is
   known; for at most ``autopilot.brake_max_s``), then both thrusters neutral; the last waypoint is approached at reduced n0;
 - obstacles in range and no safety zone (``blocked``) → n0 = 0 and the heading is held;
@@ -126,6 +128,9 @@ class AutopilotState:
     stuck_since_s: float | None = None  # since when the boat has stood still with no way ahead
     backing_until_s: float | None = None  # backing out of a dead end until this time
     colregs: ColregsState = ColregsState()  # the encounters' modes (companion.planning.colregs)
+    # the surge ahead when the fix was lost: braking without GPS lasts at most the time to
+    # stop from it, so that a surge estimate gone stale (no accelerometer) cannot back the boat away
+    no_gps_surge_m_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,15 +192,18 @@ def autopilot_step(
         raise AutopilotInputError(f"t_s and heading_deg must be finite, got {inputs.t_s}, {inputs.heading_deg}")
     north_m, east_m, gps_age_s = inputs.north_m, inputs.east_m, inputs.gps_age_s
     if north_m is None or east_m is None or gps_age_s is None or not gps_age_s <= failsafe.gps_timeout_s:
-        thrust, n0 = STOP, 0.0
-        if gps_age_s is not None and gps_age_s - failsafe.gps_timeout_s <= params.autopilot.brake_max_s:
-            brake = _brake_pct(ahead_speed_m_s(inputs), 0.0, params.autopilot)
-            if brake is not None:  # still going ahead: astern on both sides
-                thrust, n0 = mix_thrust(brake, 0.0, params.thrust.limits), brake
+        thrust, n0, ap = STOP, 0.0, params.autopilot
+        ahead = ahead_speed_m_s(inputs)
+        onset = state.no_gps_surge_m_s if state.no_gps_surge_m_s is not None else ahead
+        if gps_age_s is not None and onset is not None:
+            braking_s = gps_age_s - failsafe.gps_timeout_s  # since the failsafe began
+            brake = _brake_pct(ahead, 0.0, ap)
+            if brake is not None and braking_s <= min(ap.brake_max_s, onset / ap.brake_decel_m_s2):
+                thrust, n0 = mix_thrust(brake, 0.0, params.thrust.limits), brake  # astern on both sides
         out = _new_output("no-gps", thrust, None, None, n0, 0.0, None, None, None, state.progress.index, None, None,
                           None, 0, 0, ())
         return _new_state(state.progress, PID_START, state.last_desired_deg, state.leg_start_ned_m, state.done_t_s,
-                          state.tracks, state.stuck_since_s, state.backing_until_s, state.colregs), out
+                          state.tracks, state.stuck_since_s, state.backing_until_s, state.colregs, onset), out
 
     north_m, east_m = float(north_m), float(east_m)
     # A position just reset to a GPS that the filter had refused for gps_reset_s may be the
@@ -309,7 +317,7 @@ def autopilot_step(
             thrust = mix_thrust(n0, 0.0, thrust_params.limits)
         out = _new_output("done", thrust, None, None, n0, 0.0, None, nearest, zone_bearing,
                           progress.index, None, arrived_at, plan, n_moving, n_water, encounters)
-        return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None, colregs_state), out
+        return _new_state(progress, PID_START, None, leg_start, done_t, tracks, None, None, colregs_state, None), out
 
     if lidar_stale and state.last_desired_deg is not None:
         desired_deg = state.last_desired_deg  # blind: the last heading a scan chose
@@ -397,7 +405,7 @@ def autopilot_step(
     out = _new_output(mode, thrust, desired_deg, error_deg, n0, n, pid_out, nearest, zone_bearing, progress.index,
                       distance_to_wp_m, arrived_at, plan, n_moving, n_water, encounters)
     return _new_state(progress, pid_state, desired_deg, leg_start, None, tracks, stuck_since, backing_until,
-                      colregs_state), out
+                      colregs_state, None), out
 
 
 _new_state = frozen_constructor(AutopilotState)
@@ -427,7 +435,7 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
             n0 = -min(ap.brake_max_pct, ap.brake_pct_per_m_s * ahead)
         out = _new_output("hold", mix_thrust(n0, 0.0, limits), None, None, n0, 0.0, None, nearest, zone_bearing,
                           progress.index, distance, mv.arrived_at, plan, n_moving, n_water, ())
-        return _new_state(progress, PID_START, None, leg_start, None, tracks, None, None, state.colregs), out
+        return _new_state(progress, PID_START, None, leg_start, None, tracks, None, None, state.colregs, None), out
     pid_state, pid_out = heading_pid_step(state.pid, desired, heading_deg, t_s, params.heading_pid, inputs.yaw_rate_deg_s)
     speed = min(ap.hold_speed_m_s, ap.hold_gain_1_s * (distance - inner))
     slow = params.thrust.turn_slowdown_deg
@@ -439,7 +447,7 @@ def _hold_step(state: AutopilotState, inputs: AutopilotInputs, mv: MissionValues
     out = _new_output("hold", mix_thrust(n0, pid_out.output_pct, limits), desired, pid_out.error_deg, n0,
                       pid_out.output_pct, pid_out, nearest, zone_bearing, progress.index, distance, mv.arrived_at,
                       plan, n_moving, n_water, ())
-    return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None, state.colregs), out
+    return _new_state(progress, pid_state, desired, leg_start, None, tracks, None, None, state.colregs, None), out
 
 
 def _near_in_sector(inputs: AutopilotInputs, range_min_m: float, within_m: float,

@@ -299,6 +299,10 @@ def _position(gcs: Gcs) -> tuple[float, float, float]:
 def test_manual_overrides_move_and_turn_the_boat_then_time_out(start_sitl: Start) -> None:
     sitl = start_sitl(speedup=10.0)
     gcs = sitl.gcs()
+    # ArduPilot's default override timeout, 3 s (the boat's file sets 1 s: tests/sitl/test_fc.py):
+    # at 10x a test that resends every 50 ms of wall time keeps well inside it on a loaded host
+    echo = gcs.set_param("RC_OVERRIDE_TIME", 3.0)
+    assert echo is not None and echo.param_value == 3.0
     arm(gcs)
     gcs.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 50_000)
     lat0, lon0, hdg0 = _position(gcs)
@@ -334,7 +338,7 @@ def test_manual_overrides_move_and_turn_the_boat_then_time_out(start_sitl: Start
     back = servo_outputs(gcs, lambda m: (m.servo1_raw, m.servo3_raw) == (1500, 1500), timeout_s=3.0)
     assert back is not None
     elapsed_s = ((back.time_usec - last.time_usec) & 0xFFFFFFFF) * 1e-6
-    assert 0.6 <= elapsed_s <= 2.0  # the boat file's 1 s timeout + slew down at 100 %/s (ArduPilot at 3 s: ~3.4 s)
+    assert 2.6 <= elapsed_s <= 4.0  # 3 s timeout + slew down at 100 %/s (ArduPilot: ~3.4 s)
 
 
 @pytest.mark.slow

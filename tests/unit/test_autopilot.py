@@ -113,21 +113,35 @@ def test_no_gps_stops():
 
 def test_no_gps_brakes_astern_while_still_going_ahead_then_neutral():
     # fix 3 s old (the failsafe at 2 s), 1.2 m/s ahead: -min(40, 30 % per m/s x 1.2) = -36 % on both sides
-    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, speed_m_s=1.2, surge_m_s=1.2), MISSION, PARAMS)
+    state, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, speed_m_s=1.2, surge_m_s=1.2), MISSION, PARAMS)
     assert out.mode == "no-gps" and out.n0_pct == pytest.approx(-36.0)
     assert out.thrust.port_pct == pytest.approx(-36.0) and out.thrust.stbd_pct == pytest.approx(-36.0)
+    assert state.no_gps_surge_m_s == pytest.approx(1.2)  # the surge when the failsafe began, kept
     # 2.0 m/s: capped at brake_max_pct, 40 %
     _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, surge_m_s=2.0), MISSION, PARAMS)
     assert out.n0_pct == pytest.approx(-40.0)
-    # already astern, or slow (0.15 m/s), or braking over brake_max_s (4 s) after the failsafe: neutral
-    for kw in (dict(surge_m_s=-0.3), dict(surge_m_s=0.15), dict(gps_age_s=6.1, surge_m_s=1.2)):
-        _, out = autopilot_step(AutopilotState(), inputs(**{"gps_age_s": 3.0, **kw}), MISSION, PARAMS)
+    # already astern, or slow (0.15 m/s): neutral
+    for kw in (dict(surge_m_s=-0.3), dict(surge_m_s=0.15)):
+        _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=3.0, **kw), MISSION, PARAMS)
         assert out.mode == "no-gps" and (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0), kw
-    _, out = autopilot_step(AutopilotState(), inputs(gps_age_s=5.9, surge_m_s=1.2), MISSION, PARAMS)
-    assert out.n0_pct == pytest.approx(-36.0)  # 3.9 s into the failsafe: still braking
+    # at most the time to stop from the surge at the start, 1.2 / brake_decel 0.7 = 1.71 s: a surge
+    # that stays 1.2 m/s (an estimate gone stale) brakes 1.7 s into the failsafe, no longer at 1.8 s
+    _, out = autopilot_step(state, inputs(t_s=10.7, gps_age_s=3.7, surge_m_s=1.2), MISSION, PARAMS)
+    assert out.n0_pct == pytest.approx(-36.0)
+    _, out = autopilot_step(state, inputs(t_s=10.8, gps_age_s=3.8, surge_m_s=1.2), MISSION, PARAMS)
+    assert (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0)
+    # and at most brake_max_s (4 s): from 3.5 m/s the time to stop would be 5 s
+    fast = AutopilotState(no_gps_surge_m_s=3.5)
+    _, out = autopilot_step(fast, inputs(gps_age_s=5.9, surge_m_s=0.9), MISSION, PARAMS)
+    assert out.n0_pct == pytest.approx(-27.0)
+    _, out = autopilot_step(fast, inputs(gps_age_s=6.1, surge_m_s=0.9), MISSION, PARAMS)
+    assert out.n0_pct == 0.0
     # never had a fix: nothing to brake on
     _, out = autopilot_step(AutopilotState(), inputs(north_m=None, gps_age_s=None, surge_m_s=1.2), MISSION, PARAMS)
     assert (out.thrust.port_pct, out.thrust.stbd_pct) == (0.0, 0.0)
+    # the fix back: the onset is forgotten
+    state, _ = autopilot_step(state, inputs(t_s=11.0), MISSION, PARAMS)
+    assert state.no_gps_surge_m_s is None
 
 
 def test_arrival_completes_and_stops():

@@ -85,7 +85,7 @@ SAMPLES = [
     (GuidanceOutput, (MissionProgress(1, False), 123.0, 4.5, 0)),
     (HeadingDecision, ("avoid", 271.5, 1.25)),
     (AutopilotState, (MissionProgress(2, True), PidState(1.0, 2.0, 3.0, 4.0), 90.0, (1.0, -2.0), 5.0,
-                      AutopilotState().tracks, None, 7.5, AutopilotState().colregs)),
+                      AutopilotState().tracks, None, 7.5, AutopilotState().colregs, 1.2)),
     (AutopilotOutput, ("waypoint", THRUST, 12.0, -3.0, 45.0, 7.0, PID_OUT, None, 8.0, 1, 3.25, None, None, 2, 5,
                        (Encounter("ais:1", "give-way", 1.0, 350.0),))),
     (AutopilotOutput, ("no-gps", THRUST, None, None, 0.0, 0.0, None, None, None, 0, None, None, None, 0, 0, ())),
