@@ -514,6 +514,7 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
         "rss_start_mb": round(float(rss[0, 1]), 1) if len(rss) else None,
         "rss_end_mb": round(float(rss[-1, 1]), 1) if len(rss) else None,
         "rss_growth_mb_per_h": round(growth, 2) if growth is not None else None,
+        "rss_mb": [[round(float(t), 1), round(float(mb), 2)] for t, mb in rss],  # (simulated s, MB) each minute
         "latency_p99_ms": round(float(np.percentile(latencies, 99)), 2) if latencies.size else None,
         "exceptions": exceptions,
         "neutral_delay_max_s": {k: max(v) for k, v in sorted(watch.neutral_delays_s.items())},
@@ -672,7 +673,46 @@ def _print(result: dict[str, Any]) -> None:
         print(f"  exception: {e}")
 
 
+def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
+    """The companion's resident memory over the run with its fitted growth, above the faults
+    (one row per kind, a bar for each one's duration) and the violations (red)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    rss = np.array(result["rss_mb"], dtype=float).reshape(-1, 2)
+    if len(rss):
+        ax1.plot(rss[:, 0] / 3600.0, rss[:, 1], ".", ms=3, color="tab:blue", label="companion VmRSS, each simulated minute")
+    growth = result["rss_growth_mb_per_h"]
+    if growth is not None and len(rss) >= 3:
+        h = rss[:, 0] / 3600.0
+        fit = np.polyfit(h, rss[:, 1], 1)
+        ax1.plot(h, np.polyval(fit, h), "-", color="k", lw=1, label=f"least squares: {growth:+.2f} MB/h")
+    ax1.set_ylabel("resident memory (MB)")
+    ax1.legend(loc="lower right", fontsize=8)
+    kinds = list(FAULT_KINDS)
+    for f in result["schedule"]:
+        row = kinds.index(f["kind"]) if f["kind"] in kinds else len(kinds)
+        ax2.plot([f["t_s"] / 3600.0, (f["t_s"] + max(f["duration_s"], 5.0)) / 3600.0], [row, row], "-",
+                 lw=4, color="tab:gray", solid_capstyle="butt")
+    for v in result["violations"]:
+        ax2.axvline(v["t_s"] / 3600.0, color="tab:red", lw=1)
+    ax2.set_yticks(range(len(kinds)), kinds, fontsize=7)
+    ax2.set_xlabel("simulated time (h)")
+    fig.suptitle(f"Soak, seed {result['seed']}: {sum(result['faults'].values())} faults, "
+                 f"{len(result['violations'])} violations, {result['collisions']} collisions, "
+                 f"loop p99 {result['latency_p99_ms']} ms", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return [out]
+
+
 EXPERIMENTS = {
-    "soak": Experiment(_run, _print, None, _add_arguments,
+    "soak": Experiment(_run, _print, _plot, _add_arguments,
                        "hours on a buoy loop in fast time with faults injected at random; invariants checked"),
 }

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,11 +52,13 @@ def test_flight_controller_parameters_for_the_soak_are_checked() -> None:
         run_soak(0.01, fc_param_values={"NOPE_X": 1.0}, progress=False)
 
 
-def test_a_short_soak_holds_every_invariant() -> None:
+def test_a_short_soak_holds_every_invariant(tmp_path: Path) -> None:
+    png = tmp_path / "soak.png"
     out = subprocess.run([str(BIN / "boat-sitl"), "experiment", "soak", "--hours", "0.09", "--per-hour", "18",
-                          "--kinds", ",".join(KINDS), "--seed", "1", "--json"],
+                          "--kinds", ",".join(KINDS), "--seed", "1", "--json", "--plot", str(png)],
                          capture_output=True, text=True, timeout=600, check=False)
     assert out.returncode == 0, out.stderr[-3000:]
+    assert f"plot: {png}" in out.stderr and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = json.loads(out.stdout)
     print({k: r[k] for k in ("sim_hours", "wall_s", "faults", "neutral_delay_max_s", "resume_delay_max_s",
                              "latency_p99_ms", "laps")})
@@ -68,6 +71,11 @@ def test_a_short_soak_holds_every_invariant() -> None:
     assert r["neutral_delay_max_s"]["link_drop"] <= 1.0 + 0.1 + 1.0 and r["neutral_delay_max_s"]["lidar_silent"] <= 1.6
     assert set(r["resume_delay_max_s"]) == set(KINDS)
     assert r["laps"] >= 1 and r["sim_hours"] == pytest.approx(0.09, abs=0.002)
+    # the memory samples behind the growth, each simulated minute from the 2-minute warm-up on
+    times = [t for t, _ in r["rss_mb"]]
+    assert times[0] >= 120.0 and len(times) >= 3
+    assert all(b - a == pytest.approx(60.0, abs=1.0) for a, b in zip(times, times[1:]))
+    assert (r["rss_mb"][0][1], r["rss_mb"][-1][1]) == pytest.approx((r["rss_start_mb"], r["rss_end_mb"]), abs=0.05)
 
 
 def test_a_contact_names_the_fault_that_came_before_it() -> None:
