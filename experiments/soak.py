@@ -147,6 +147,15 @@ def fault_before(faults: tuple[Fault, ...], t_s: float, within_s: float = 30.0) 
     return f"{f.kind} at {f.t_s:.1f} s, {t_s - f.t_s:.1f} s before, for {f.duration_s:.1f} s"
 
 
+def rss_trend(rss_mb: np.ndarray) -> tuple[float, float] | None:
+    """The least-squares line through (simulated s, MB) samples: (growth, MB/h; MB at 0 h);
+    None with fewer than three."""
+    if len(rss_mb) < 3:
+        return None
+    slope, intercept = np.polyfit(rss_mb[:, 0] / 3600.0, rss_mb[:, 1], 1)
+    return float(slope), float(intercept)
+
+
 def neutral_deadline_s(kind: str, fc_params: dict[str, float], companion_timeouts: dict[str, float]) -> float | None:
     """How long after the start of a fault the thrust must be neutral, s (None: no failsafe).
 
@@ -500,7 +509,8 @@ def run_soak(hours: float, seed: int = 0, per_hour: float = 4.0, kinds: tuple[st
     watch.violations.extend(_waypoint_violations(csv_rows, watch.truth, sim.scenario))
     latencies = np.array([float(r["latency_ms"]) for r in csv_rows if r.get("latency_ms")], dtype=float)
     rss = np.array(watch.rss, dtype=float).reshape(-1, 2)
-    growth = float(np.polyfit(rss[:, 0] / 3600.0, rss[:, 1], 1)[0]) if len(rss) >= 3 else None
+    trend = rss_trend(rss)
+    growth = trend[0] if trend is not None else None
     result = {
         "sim_hours": round(sim.t_s / 3600.0, 3),
         "wall_s": round(wall_s, 1),
@@ -687,16 +697,15 @@ def _plot(result: dict[str, Any], out_path: Path) -> list[Path]:
     rss = np.array(result["rss_mb"], dtype=float).reshape(-1, 2)
     if len(rss):
         ax1.plot(rss[:, 0] / 3600.0, rss[:, 1], ".", ms=3, color="tab:blue", label="companion VmRSS, each simulated minute")
-    growth = result["rss_growth_mb_per_h"]
-    if growth is not None and len(rss) >= 3:
+    trend = rss_trend(rss)
+    if trend is not None:
         h = rss[:, 0] / 3600.0
-        fit = np.polyfit(h, rss[:, 1], 1)
-        ax1.plot(h, np.polyval(fit, h), "-", color="k", lw=1, label=f"least squares: {growth:+.2f} MB/h")
+        ax1.plot(h, trend[1] + trend[0] * h, "-", color="k", lw=1, label=f"least squares: {trend[0]:+.2f} MB/h")
     ax1.set_ylabel("resident memory (MB)")
     ax1.legend(loc="lower right", fontsize=8)
     kinds = list(FAULT_KINDS)
     for f in result["schedule"]:
-        row = kinds.index(f["kind"]) if f["kind"] in kinds else len(kinds)
+        row = kinds.index(f["kind"])  # schedule() took only known kinds
         ax2.plot([f["t_s"] / 3600.0, (f["t_s"] + max(f["duration_s"], 5.0)) / 3600.0], [row, row], "-",
                  lw=4, color="tab:gray", solid_capstyle="butt")
     for v in result["violations"]:

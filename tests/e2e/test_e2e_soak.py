@@ -78,6 +78,16 @@ def test_a_short_soak_holds_every_invariant(tmp_path: Path) -> None:
     assert (r["rss_mb"][0][1], r["rss_mb"][-1][1]) == pytest.approx((r["rss_start_mb"], r["rss_end_mb"]), abs=0.05)
 
 
+def test_the_memory_trend_is_the_least_squares_line_per_hour() -> None:
+    from experiments.soak import rss_trend
+
+    # 100, 101.5, 101, 103 MB at 0, 1, 2, 3 h: slope = sum((h - 1.5)(y - 101.375)) / sum((h - 1.5)^2)
+    # = (2.0625 - 0.0625 - 0.1875 + 2.4375) / 5 = 0.85 MB/h, at 0 h 101.375 - 0.85 * 1.5 = 100.1 MB
+    samples = np.array([[0.0, 100.0], [3600.0, 101.5], [7200.0, 101.0], [10800.0, 103.0]])
+    assert rss_trend(samples) == pytest.approx((0.85, 100.1))
+    assert rss_trend(samples[:2]) is None
+
+
 def test_a_contact_names_the_fault_that_came_before_it() -> None:
     from experiments.soak import Fault, fault_before
 
