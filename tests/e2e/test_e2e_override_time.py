@@ -7,6 +7,7 @@ ArduPilot's 3 s touched buoys after link losses) and drives.  The boat's own fil
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -55,4 +56,18 @@ def test_a_long_override_time_is_warned_of_and_the_boats_own_is_not(
     assert (WARNING in texts) is warned, texts
     assert ("advised" in companion.stderr) is warned
     assert len(WARNING) <= 50  # one STATUSTEXT
+    companion.stop()
+
+
+def test_a_saved_blueboat_file_at_ardupilots_3_s_is_warned_of(processes: Processes) -> None:
+    # a parameter file saved from a real BlueBoat (tests/data/ardupilot-parm, RC_OVERRIDE_TIME 3)
+    blueboat = Path(__file__).resolve().parents[1] / "data" / "ardupilot-parm" / "BlueBoat120.params"
+    sitl = processes.sitl("override-blueboat", "open-water", 1.0, lidar=False, extra=("--params", str(blueboat)))
+    gcs = processes.gcs(sitl.gcs_port)
+    gcs.wait_ready()
+    value = gcs.read_param("RC_OVERRIDE_TIME")
+    assert value is not None and value.param_value == pytest.approx(3.0)
+    companion = processes.companion("override-blueboat-companion", sitl.fc_url, "--lidar", "none",
+                                    "--actuation", "rc-mixed")
+    assert gcs.wait_text(WARNING, timeout_s=30.0) is not None, companion.stderr[-1500:]
     companion.stop()
